@@ -1,0 +1,30 @@
+# adaptarm: `make demo` sets everything up and runs the main job; `make test` runs the test-suite.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= out
+
+.PHONY: all venv demo test bench lint clean
+
+all: demo
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test,fast]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/adaptarm reproduce --out $(OUT)
+
+test: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench.py --out bench-out
+
+clean:
+	rm -rf $(VENV) $(OUT) bench-out .pytest_cache .hypothesis

@@ -1,0 +1,6 @@
+"""``python -m adaptarm``."""
+
+from .cli import entry
+
+if __name__ == "__main__":
+    entry()

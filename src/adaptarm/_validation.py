@@ -1,0 +1,97 @@
+"""Input validation used by every public constructor.
+
+The helpers turn scalars, sequences and diagonal matrices into validated 1-D float arrays and raise
+:class:`~adaptarm.errors.ParameterError` naming the parameter when the input does not fit.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ParameterError
+
+FloatArray = NDArray[np.float64]
+
+
+def as_vector(name: str, value: ArrayLike, size: int | None = None) -> FloatArray:
+    """Return ``value`` as a finite 1-D float array, broadcasting a scalar to ``size``."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, f"expected numbers, got {value!r}") from exc
+    if arr.ndim == 0:
+        if size is None:
+            arr = arr.reshape(1)
+        else:
+            arr = np.full(size, float(arr))
+    elif arr.ndim != 1:
+        raise ParameterError(name, f"expected a vector, got an array of shape {arr.shape}")
+    if size is not None and arr.shape[0] != size:
+        raise ParameterError(name, f"expected {size} entries, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, f"entries must be finite, got {arr.tolist()}")
+    return arr.copy()
+
+
+def as_diagonal(name: str, value: ArrayLike, size: int, *, positive: bool = True) -> FloatArray:
+    """Return the diagonal of a gain given as a scalar, a vector or a diagonal matrix.
+
+    Off-diagonal entries of a matrix must be zero: the control laws of the thesis use diagonal gains.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, f"expected numbers, got {value!r}") from exc
+    if arr.ndim == 2:
+        if arr.shape != (size, size):
+            raise ParameterError(name, f"expected a {size}x{size} matrix, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(name, "entries must be finite")
+        off = arr - np.diag(np.diag(arr))
+        if np.any(off != 0.0):
+            raise ParameterError(name, "must be diagonal (off-diagonal entries must be 0)")
+        arr = np.diag(arr).copy()
+    diag = as_vector(name, arr, size)
+    if positive and np.any(diag <= 0.0):
+        raise ParameterError(name, f"entries must be > 0, got {diag.tolist()}")
+    return diag
+
+
+def as_positive_scalar(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a finite float that is > 0 (or >= 0 with ``allow_zero``)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, f"expected a number, got {value!r}") from exc
+    if not np.isfinite(x):
+        raise ParameterError(name, f"must be finite, got {x}")
+    if allow_zero and x < 0.0:
+        raise ParameterError(name, f"must be >= 0, got {x}")
+    if not allow_zero and x <= 0.0:
+        raise ParameterError(name, f"must be > 0, got {x}")
+    return x
+
+
+def check_bounds(
+    lower_name: str, lower: FloatArray, upper_name: str, upper: FloatArray, *, floor: float | None
+) -> None:
+    """Check ``floor < lower < upper`` component-wise (``floor`` may be None)."""
+    if floor is not None and np.any(lower <= floor):
+        raise ParameterError(lower_name, f"must be > {floor} (so that I + delta stays invertible), got {lower.tolist()}")
+    if np.any(lower >= upper):
+        raise ParameterError(
+            lower_name, f"must be < {upper_name} component-wise, got {lower.tolist()} vs {upper.tolist()}"
+        )
+
+
+def check_within(name: str, value: FloatArray, lower: FloatArray, upper: FloatArray, *, strict: bool) -> None:
+    """Check that ``value`` lies inside ``[lower, upper]`` (or the open interval if ``strict``)."""
+    bad = (value <= lower) | (value >= upper) if strict else (value < lower) | (value > upper)
+    if np.any(bad):
+        kind = "open interval" if strict else "interval"
+        raise ParameterError(
+            name, f"must lie in the {kind} ({lower.tolist()}, {upper.tolist()}) component-wise, got {value.tolist()}"
+        )

@@ -1,0 +1,116 @@
+"""Control effectiveness Lambda(t) = I + delta(t) (diagonal), the thesis's model of actuator faults.
+
+``delta_i = -0.75`` means joint ``i`` delivers 25 % of the commanded torque (75 % deficiency);
+``delta_i = +0.4`` is a 40 % overdrive.  Lambda must stay positive definite (``delta > -1``); a dead
+actuator (``delta = -1``) is accepted only with ``allow_dead=True``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validation import FloatArray, as_positive_scalar, as_vector
+from ..errors import ParameterError
+
+
+def _check_delta(name: str, delta: FloatArray, allow_dead: bool) -> FloatArray:
+    bad = delta < -1.0 if allow_dead else delta <= -1.0
+    if np.any(bad):
+        rel = ">= -1" if allow_dead else "> -1"
+        raise ParameterError(name, f"entries must be {rel} so that Lambda = I + delta stays positive definite, got {delta.tolist()}")
+    return delta
+
+
+class Effectiveness(ABC):
+    """Diagonal control effectiveness; ``delta(t)`` returns the diagonal of delta at time t."""
+
+    n_joints: int
+    allow_dead: bool = False
+
+    @abstractmethod
+    def delta(self, t: float) -> FloatArray: ...
+
+    def diagonal(self, t: float) -> FloatArray:
+        """Diagonal of Lambda(t) = I + delta(t)."""
+        return 1.0 + self.delta(t)
+
+    def apply(self, t: float, tau: FloatArray) -> FloatArray:
+        """Torque delivered by the actuators for the commanded ``tau``."""
+        return self.diagonal(t) * tau
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times where delta jumps (adaptive solvers restart there)."""
+        return ()
+
+    @abstractmethod
+    def describe(self) -> dict[str, Any]: ...
+
+
+class ConstantEffectiveness(Effectiveness):
+    """Constant delta per joint.
+
+    Examples
+    --------
+    >>> ConstantEffectiveness([-0.75, -0.75]).diagonal(0.0).tolist()
+    [0.25, 0.25]
+    """
+
+    def __init__(self, delta: ArrayLike, *, allow_dead: bool = False) -> None:
+        d = as_vector("delta", delta)
+        self.allow_dead = allow_dead
+        self._delta = _check_delta("delta", d, allow_dead)
+        self.n_joints = d.shape[0]
+
+    def delta(self, t: float) -> FloatArray:
+        return self._delta.copy()
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "constant", "delta": self._delta.tolist()}
+
+
+class StepFault(Effectiveness):
+    """delta jumps from ``before`` to ``after`` at ``t_fault`` (a sudden actuator fault)."""
+
+    def __init__(self, before: ArrayLike, after: ArrayLike, t_fault: float, *, allow_dead: bool = False) -> None:
+        b = as_vector("before", before)
+        a = as_vector("after", after, b.shape[0])
+        self.allow_dead = allow_dead
+        self._before = _check_delta("before", b, allow_dead)
+        self._after = _check_delta("after", a, allow_dead)
+        self.t_fault = as_positive_scalar("t_fault", t_fault, allow_zero=True)
+        self.n_joints = b.shape[0]
+
+    def delta(self, t: float) -> FloatArray:
+        return (self._after if t >= self.t_fault else self._before).copy()
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        return (self.t_fault,)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "step", "before": self._before.tolist(), "after": self._after.tolist(), "t_fault": self.t_fault}
+
+
+class TimeVaryingEffectiveness(Effectiveness):
+    """delta given by a function of time, checked at every evaluation."""
+
+    def __init__(self, function: Callable[[float], ArrayLike], n_joints: int, *, allow_dead: bool = False) -> None:
+        if not callable(function):
+            raise ParameterError("function", "must be callable as function(t) -> delta")
+        self._function = function
+        self.n_joints = int(n_joints)
+        self.allow_dead = allow_dead
+        self.delta(0.0)  # fail early on a bad function
+
+    def delta(self, t: float) -> FloatArray:
+        d = as_vector(f"delta(t={t:.6g})", self._function(t), self.n_joints)
+        return _check_delta(f"delta(t={t:.6g})", d, self.allow_dead)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "time-varying", "function": getattr(self._function, "__name__", repr(self._function))}

@@ -1,0 +1,60 @@
+"""Closed-form Lyapunov derivatives of the thesis's proofs, for checking simulated runs.
+
+Along any closed-loop trajectory the proofs of Theorems 1 and 2 give::
+
+    dV/dt = r^T X - r^T Kr r - kn rho^2 ||r||^2 - e^T mu e + residual                  (3.42)
+    X     = M(q)(ddqd + mu de) + C(q, dq)(dqd + mu e) + G(q) + F(dq) - Yd(qd, dqd, ddqd) phi  (3.28)
+
+with ``residual = 0`` for BAC with the proof-consistent update (V1 of (3.38)), ``residual <= 0`` for PAC
+(V2 of (3.45), by the projection property (3.35)), ``residual = -2 sum dtilde_i r_i tau_i`` for BAC
+with the printed sign of (3.33), and ``residual = -sum delta_i r_i tau_i`` for SAC (which ignores
+Lambda).  These closed forms use the true model and are independent of the simulator's code path
+(they never call the controller's update law).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..laws.controllers import BAC, PAC, SAC, AdaptiveController
+from ..models.base import KernelModel
+
+
+def auxiliary_term(
+    model: KernelModel, q: FloatArray, dq: FloatArray, qd: FloatArray, dqd: FloatArray, ddqd: FloatArray,
+    mu: FloatArray,
+) -> FloatArray:
+    """X of (3.28), computed with the true model."""
+    k, th = model.kernels, model.theta
+    e, de = qd - q, dqd - dq
+    yd_phi = k.regressor(th, qd, dqd, ddqd) @ model.parameters
+    return (
+        k.inertia(th, q) @ (ddqd + mu * de) + k.coriolis(th, q, dq) @ (dqd + mu * e)
+        + k.gravity(th, q) + k.friction(th, dq) - yd_phi
+    )
+
+
+def lyapunov_rate_closed_form(
+    model: KernelModel, ctrl: AdaptiveController, q: FloatArray, dq: FloatArray,
+    qd: FloatArray, dqd: FloatArray, ddqd: FloatArray,
+) -> float:
+    """``r^T X - r^T Kr r - kn rho^2 ||r||^2 - e^T mu e``: the right side of (3.42) / bound of (3.47)."""
+    e, de = qd - q, dqd - dq
+    r = de + ctrl.mu * e
+    rho = ctrl.rho(e)
+    x_aux = auxiliary_term(model, q, dq, qd, dqd, ddqd, ctrl.mu)
+    return float(r @ x_aux - r @ (ctrl.kr * r) - ctrl.kn * rho**2 * (r @ r) - e @ (ctrl.mu * e))
+
+
+def expected_residual(
+    ctrl: AdaptiveController, r: FloatArray, tau: FloatArray, delta_hat: FloatArray, delta: FloatArray
+) -> float | None:
+    """The exact residual ``dV/dt - closed form`` predicted by the analysis, or None for PAC (<= 0)."""
+    if isinstance(ctrl, PAC):
+        return None
+    if isinstance(ctrl, BAC):
+        return 0.0 if ctrl.update_sign == "proof" else float(-2.0 * np.sum((delta - delta_hat) * r * tau))
+    if isinstance(ctrl, SAC):
+        return float(-np.sum(delta * r * tau))
+    raise TypeError(f"no Lyapunov analysis for {type(ctrl).__name__}")

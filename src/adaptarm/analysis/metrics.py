@@ -1,0 +1,72 @@
+"""Performance metrics of a run (the rows of the thesis's tables, and more).
+
+Definitions, for a run over ``[0, T]`` with joint errors ``e_i(t)`` and commanded torques ``tau_i(t)``:
+
+- ``ise[i]`` = integral of ``e_i(t)^2`` dt [rad^2 s] (Table 4.1 rows 1-2; trapezoidal rule);
+- ``ist[i]`` = integral of ``tau_i(t)^2`` dt [N^2 m^2 s] of the *commanded* torque (Table 4.1 rows 3-4).
+  In sampled mode the torque is held between samples, so the left-rectangle sum is exact;
+  ``ist_applied`` is the same for the delivered torque ``Lambda tau``;
+- ``rms_error_deg[i]`` = sqrt(mean of e_i^2), ``max_error_deg[i]`` = max |e_i|, in degrees;
+- ``average_error_deg`` = (1/T) integral of ||e(t)||_2 dt in degrees: the time average of the norm of
+  the joint error vector.  The thesis's abstract describes its figure as "the norm of the square of
+  the total error is averaged" without a formula; this is our reading.  ``rms_norm_error_deg``
+  = sqrt((1/T) integral ||e||^2 dt) is reported beside it for readers who take the other reading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.integrate import trapezoid
+
+from .._validation import FloatArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..simulation.result import SimulationResult
+
+
+@dataclass(frozen=True)
+class Metrics:
+    ise: list[float]
+    ist: list[float]
+    ist_applied: list[float]
+    rms_error_deg: list[float]
+    max_error_deg: list[float]
+    average_error_deg: float
+    rms_norm_error_deg: float
+    duration: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def held_integral(t: FloatArray, values: FloatArray) -> FloatArray:
+    """Integral of a zero-order-held signal: sum of ``values[k] (t[k+1] - t[k])`` (column-wise)."""
+    return np.sum(values[:-1] * np.diff(t)[:, None], axis=0)
+
+
+def compute_metrics(result: SimulationResult) -> Metrics:
+    t = result.t
+    e = result.e
+    duration = float(t[-1] - t[0])
+    ise = trapezoid(e * e, t, axis=0)
+    if result.mode == "sampled":
+        ist = held_integral(t, result.tau**2)
+        ist_app = held_integral(t, result.tau_applied**2)
+    else:
+        ist = trapezoid(result.tau**2, t, axis=0)
+        ist_app = trapezoid(result.tau_applied**2, t, axis=0)
+    e_deg = np.degrees(e)
+    norm_deg = np.sqrt(np.sum(e_deg**2, axis=1))
+    return Metrics(
+        ise=ise.tolist(),
+        ist=ist.tolist(),
+        ist_applied=ist_app.tolist(),
+        rms_error_deg=np.sqrt(trapezoid(e_deg**2, t, axis=0) / duration).tolist(),
+        max_error_deg=np.max(np.abs(e_deg), axis=0).tolist(),
+        average_error_deg=float(trapezoid(norm_deg, t) / duration),
+        rms_norm_error_deg=float(np.sqrt(trapezoid(norm_deg**2, t) / duration)),
+        duration=duration,
+    )

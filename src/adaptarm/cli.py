@@ -1,0 +1,157 @@
+"""Command line: ``adaptarm run | verify | reproduce | scenarios``.
+
+Exit codes: 0 success, 1 a verification check failed, 2 bad input, 3 the simulation diverged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from . import __version__
+from .errors import GainConditionWarning, ParameterError, SimulationDiverged
+
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
+
+err_console = Console(stderr=True)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="adaptarm", description="Adaptive control of manipulators with actuator deficiency.")
+    p.add_argument("--version", action="version", version=f"adaptarm {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("scenario", help="scenario name (see 'adaptarm scenarios')")
+        sp.add_argument("--controller", default="pac", help="sac, bac, pac, pd or ct (default pac)")
+        sp.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a setting (repeatable); lists as 0.5,0.5 or [0.5,0.5]")
+        sp.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+
+    run = sub.add_parser("run", help="simulate one scenario with one controller")
+    common(run)
+    run.add_argument("--out", type=Path, help="write DIR/trace.parquet and DIR/summary.json")
+
+    ver = sub.add_parser("verify", help="run the verification checks on a scenario")
+    common(ver)
+    ver.add_argument("--seed", type=int, default=0, help="seed of the random test points (default 0)")
+    ver.add_argument("--horizon", type=float, default=5.0, help="length of the run-based checks [s] (default 5)")
+
+    rep = sub.add_parser("reproduce", help="reproduce the thesis's chapter 4 study and write a report")
+    rep.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
+    rep.add_argument("--no-resume", action="store_true", help="recompute runs already present in the output folder")
+    rep.add_argument("--skip-sensitivity", action="store_true", help="only the three default runs")
+
+    sub.add_parser("scenarios", help="list the scenarios and their settings")
+    return p
+
+
+def _run(args: argparse.Namespace, out: Console) -> int:
+    from .scenarios import get_scenario, parse_assignments
+
+    scenario = get_scenario(args.scenario)
+    scenario.check_controller(args.controller)
+    settings = scenario.settings(parse_assignments(args.assignments))
+    result = scenario.run(settings, args.controller)
+    summary = result.summary()
+    if args.out:
+        result.save(args.out)
+    if args.json:
+        print(json.dumps(summary))
+        return EXIT_OK
+    m = result.metrics
+    table = Table(title=f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)")
+    table.add_column("metric")
+    for j in range(result.n_joints):
+        table.add_column(f"joint {j + 1}", justify="right")
+    for label, values in (
+        ("integral e^2 [rad^2 s]", m.ise), ("integral tau^2 [N^2 m^2 s]", m.ist),
+        ("RMS error [deg]", m.rms_error_deg), ("max error [deg]", m.max_error_deg),
+        ("final delta_hat", result.delta_hat[-1].tolist()), ("bound enforcements", result.bound_enforcements),
+    ):
+        table.add_row(label, *[f"{v:.4g}" for v in values])
+    out.print(table)
+    out.print(f"average error {m.average_error_deg:.4g} deg; wall time {result.meta['wall_time_s']:.2f} s")
+    if args.out:
+        out.print(f"wrote {args.out / 'trace.parquet'} and {args.out / 'summary.json'}")
+    return EXIT_OK
+
+
+def _verify(args: argparse.Namespace, out: Console) -> int:
+    from .scenarios import get_scenario, parse_assignments
+    from .verification import run_verification
+
+    scenario = get_scenario(args.scenario)
+    scenario.check_controller(args.controller)
+    settings = scenario.settings(parse_assignments(args.assignments))
+    if args.horizon <= 0:
+        raise ParameterError("--horizon", f"must be > 0, got {args.horizon}")
+    checks = run_verification(scenario, settings, args.controller, seed=args.seed, horizon=args.horizon)
+    passed = all(c.passed for c in checks)
+    if args.json:
+        print(json.dumps({"scenario": scenario.name, "controller": args.controller, "passed": passed,
+                          "checks": [c.to_dict() for c in checks]}))
+    else:
+        table = Table(title=f"verification: {scenario.name} / {args.controller.upper()}")
+        for col in ("check", "passed", "value", "tolerance", "what"):
+            table.add_column(col)
+        for c in checks:
+            table.add_row(c.name, "[green]yes[/]" if c.passed else "[red]NO[/]", f"{c.value:.3g}", f"{c.tolerance:.3g}", c.detail)
+        out.print(table)
+    return EXIT_OK if passed else EXIT_CHECK_FAILED
+
+
+def _reproduce(args: argparse.Namespace, out: Console) -> int:
+    from .reports.ch4 import reproduce_ch4
+
+    paths = reproduce_ch4(args.out, resume=not args.no_resume, sensitivity=not args.skip_sensitivity, console=out)
+    out.print(f"report: {paths['markdown']} and {paths['html']}")
+    return EXIT_OK
+
+
+def _scenarios(args: argparse.Namespace, out: Console) -> int:
+    from .scenarios import SCENARIOS
+
+    for sc in SCENARIOS.values():
+        table = Table(title=f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})")
+        table.add_column("setting")
+        table.add_column("default")
+        for key, value in sc.settings().model_dump(mode="json").items():
+            table.add_row(key, json.dumps(value))
+        out.print(table)
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (see module docstring)."""
+    args = _parser().parse_args(argv)
+    out = Console(stderr=bool(getattr(args, "json", False)))  # keep stdout pure JSON with --json
+    handlers: dict[str, Any] = {"run": _run, "verify": _verify, "reproduce": _reproduce, "scenarios": _scenarios}
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", GainConditionWarning)
+        warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {msg}")  # type: ignore[assignment]
+        try:
+            return int(handlers[args.command](args, out))
+        except ParameterError as exc:
+            err_console.print(f"[red]error:[/] {exc}")
+            return EXIT_BAD_INPUT
+        except SimulationDiverged as exc:
+            err_console.print(f"[red]diverged:[/] {exc}")
+            if getattr(args, "json", False):
+                print(json.dumps({"diverged": True, "time": exc.time, "signal": exc.signal, "message": str(exc)}))
+            return EXIT_DIVERGED
+
+
+def entry() -> None:  # pragma: no cover - console script
+    sys.exit(main())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    entry()

@@ -1,0 +1,199 @@
+"""The control and adaptation laws as pure functions of floats and arrays.
+
+These are the single implementation of each equation.  The controller objects in
+:mod:`adaptarm.laws.controllers` validate gains and call them; a compiled engine can ``numba.njit``
+the same functions (the test-suite does, and checks agreement to round-off).
+
+Notation (thesis chapter 3)::
+
+    e = qd - q,  r = de + mu e                                   (3.2), (3.3)
+    u = Yd phi_hat + Kr r + kn rho^2 r + e                       (3.17)
+    tau = (I + delta_hat)^-1 u                                   (3.31); SAC: delta_hat = 0
+    dphi_hat = Gamma Yd^T r                                      (3.18), (3.32)
+
+The effectiveness update laws, with ``s = +1`` (default, consistent with the proofs) or ``s = -1``
+(the signs printed in (3.33) and (3.34)):
+
+    BAC: ddelta_hat_i = s gamma_i (dh_i - dmax_i)(dh_i - dmin_i) r_i tau_i
+    PAC: ddelta_hat_i = s gamma_i Proj(dh_i, -s tau_i r_i)
+
+Why ``s = +1``: differentiating V1 (3.38) gives (3.41), whose last term equals
+``sum_i dtilde_i r_i tau_i`` only if ``ddelta_hat_i = +gamma_i (dh_i - dmax_i)(dh_i - dmin_i) r_i tau_i``;
+that cancels the ``-r^T dtilde tau`` of (3.36).  The printed minus sign doubles the term instead.
+For PAC, V2 = ... + sum dtilde_i^2 / (2 gamma_i) gives ``-sum dtilde_i ddelta_hat_i / gamma_i``; with
+``ddelta_hat = gamma Proj(dh, -tau r)`` the remainder is ``(dh - delta)(Proj(dh, y) - y) <= 0`` by
+(3.35) with ``y = -tau r``.  The printed ``-gamma Proj(dh, tau r)`` projects the opposite of the actual
+update direction, so the projection scales the wrong half-plane and does not keep the bounds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._kernel import kernel
+
+from .._validation import FloatArray
+
+ESTIMATOR_NONE = 0  # SAC: no effectiveness estimate
+ESTIMATOR_BOUND = 1  # BAC (3.33)
+ESTIMATOR_PROJECTION = 2  # PAC (3.34)
+
+SIGN_PROOF = 1.0
+SIGN_AS_PRINTED = -1.0
+
+
+@kernel
+def projection(theta: FloatArray, y: FloatArray, lower: FloatArray, upper: FloatArray, eps: float) -> FloatArray:
+    """Component-wise projection operator with boundary layer ``eps`` (thesis section 3.2).
+
+    ``Proj(theta_i, y_i) = (upper_i - theta_i) y_i / eps`` if ``theta_i > upper_i - eps`` and ``y_i > 0``,
+    ``(theta_i - lower_i) y_i / eps`` if ``theta_i < lower_i + eps`` and ``y_i < 0``, and ``y_i`` otherwise.
+    It satisfies ``(theta - theta*)^T (Proj(theta, y) - y) <= 0`` for ``theta*`` in the shrunk box (3.35).
+    """
+    out = y.copy()
+    for i in range(theta.shape[0]):
+        if theta[i] > upper[i] - eps and y[i] > 0.0:
+            out[i] = (upper[i] - theta[i]) * y[i] / eps
+        elif theta[i] < lower[i] + eps and y[i] < 0.0:
+            out[i] = (theta[i] - lower[i]) * y[i] / eps
+    return out
+
+
+@kernel
+def rho_value(rho0: float, rho1: float, e: FloatArray) -> float:
+    """Bounding function (3.16): ``rho = max(z1, z3) + max(z2, z4) ||e||``; constant when ``rho1 = 0``."""
+    return rho0 + rho1 * np.sqrt(np.sum(e * e))
+
+
+@kernel
+def filtered_error(e: FloatArray, de: FloatArray, mu: FloatArray) -> FloatArray:
+    """r = de + mu e (3.3), with ``mu`` the diagonal of the gain."""
+    return de + mu * e
+
+
+@kernel
+def bac_rate(
+    delta_hat: FloatArray, lower: FloatArray, upper: FloatArray, gamma: FloatArray, r: FloatArray,
+    tau: FloatArray, sign: float,
+) -> FloatArray:
+    """Bound-based effectiveness update (3.33), sign ``s`` as in the module docstring."""
+    return sign * gamma * (delta_hat - upper) * (delta_hat - lower) * r * tau
+
+
+@kernel
+def pac_rate(
+    delta_hat: FloatArray, lower: FloatArray, upper: FloatArray, eps: float, gamma: FloatArray,
+    r: FloatArray, tau: FloatArray, sign: float,
+) -> FloatArray:
+    """Projection-based effectiveness update (3.34), sign ``s`` as in the module docstring."""
+    return sign * gamma * projection(delta_hat, -sign * tau * r, lower, upper, eps)
+
+
+@kernel
+def adaptive_law(
+    x: FloatArray,
+    e: FloatArray,
+    de: FloatArray,
+    yd: FloatArray,
+    mu: FloatArray,
+    kr: FloatArray,
+    kn: float,
+    rho0: float,
+    rho1: float,
+    gamma_phi: FloatArray,
+    gamma_delta: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    eps: float,
+    estimator: int,
+    sign: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Desired-compensation adaptive law: torque, state derivative and filtered error.
+
+    ``x = [phi_hat (p), delta_hat (n, absent for SAC)]``; ``yd`` is the regressor at the desired
+    trajectory.  Returns ``(tau, dx, r)``.
+    """
+    p = yd.shape[1]
+    n = e.shape[0]
+    phi_hat = x[:p]
+    r = filtered_error(e, de, mu)
+    rho = rho_value(rho0, rho1, e)
+    u = yd @ phi_hat + kr * r + kn * rho * rho * r + e
+    dx = np.zeros(x.shape[0])
+    dx[:p] = gamma_phi * (yd.T @ r)
+    if estimator == ESTIMATOR_NONE:
+        return u, dx, r
+    delta_hat = x[p : p + n]
+    tau = u / (1.0 + delta_hat)
+    if estimator == ESTIMATOR_BOUND:
+        dx[p : p + n] = bac_rate(delta_hat, lower, upper, gamma_delta, r, tau, sign)
+    else:
+        dx[p : p + n] = pac_rate(delta_hat, lower, upper, eps, gamma_delta, r, tau, sign)
+    return tau, dx, r
+
+
+@kernel
+def clipped_euler_step(
+    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Forward-Euler step ``x + h dx`` that keeps ``x[start:start+n]`` inside ``[lower, upper]`` (PAC).
+
+    Returns the new state and, per bounded component, 1.0 where the Euler step left the bounds and
+    was clipped (0.0 elsewhere).  The projection guarantees the bounds only for an infinitesimal
+    step; a finite step can jump through the boundary layer.  Clipping onto the closed box is safe
+    for PAC because the projection lets an estimate on a bound move back inside.
+    """
+    out = x + h * dx
+    n = lower.shape[0]
+    hits = np.zeros(n)
+    for i in range(n):
+        v = out[start + i]
+        if v < lower[i]:
+            out[start + i] = lower[i]
+            hits[i] = 1.0
+        elif v > upper[i]:
+            out[start + i] = upper[i]
+            hits[i] = 1.0
+    return out, hits
+
+
+@kernel
+def logistic_euler_step(
+    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Forward-Euler step for the BAC law that stays strictly inside ``(lower, upper)`` (BAC).
+
+    In ``s = (dh - lower) / (upper - lower)`` the BAC law (3.33) is the logistic equation
+    ``ds/dt = k s (1 - s)`` with ``k = ddelta_hat (upper - lower) / ((dh - lower)(upper - dh))``
+    (recovered from ``dx`` alone).  Where the Euler step would leave the open interval, the step is
+    replaced by the exact logistic solution with ``k`` held over the sample (the same zero-order hold
+    as the torque), which stays inside for any step size; that replacement is reported as a hit.
+    An estimate that rounding has put on a bound is moved back to the nearest interior float.
+    """
+    out = x + h * dx
+    n = lower.shape[0]
+    hits = np.zeros(n)
+    for i in range(n):
+        v = out[start + i]
+        if lower[i] < v < upper[i]:
+            continue
+        hits[i] = 1.0
+        width = upper[i] - lower[i]
+        d0 = x[start + i]
+        s0 = (d0 - lower[i]) / width
+        if not 0.0 < s0 < 1.0:
+            s = 0.5 if not np.isfinite(s0) else min(max(s0, 1e-12), 1.0 - 1e-12)
+        else:
+            kh = h * dx[start + i] * width / ((d0 - lower[i]) * (upper[i] - d0))
+            if kh >= 0.0:
+                s = s0 / (s0 + (1.0 - s0) * np.exp(-kh))
+            else:
+                g = np.exp(kh)
+                s = s0 * g / (1.0 - s0 + s0 * g)
+        v = lower[i] + s * width
+        if v <= lower[i]:
+            v = np.nextafter(lower[i], upper[i])
+        elif v >= upper[i]:
+            v = np.nextafter(upper[i], lower[i])
+        out[start + i] = v
+    return out, hits

@@ -1,0 +1,14 @@
+"""Manipulator models: an immutable model object over pure, numba-compatible kernels."""
+
+from .base import KernelModel, Manipulator, ModelKernels, forward_dynamics_kernel, inverse_dynamics_kernel
+from .two_link import TWO_LINK_KERNELS, two_link_imi
+
+__all__ = [
+    "KernelModel",
+    "Manipulator",
+    "ModelKernels",
+    "TWO_LINK_KERNELS",
+    "forward_dynamics_kernel",
+    "inverse_dynamics_kernel",
+    "two_link_imi",
+]

@@ -1,0 +1,164 @@
+"""The manipulator-model protocol and a base class that implements it from pure kernels.
+
+A model is immutable and holds no work state (Pinocchio's split between ``Model`` and the
+algorithms).  Its numerical content lives in :class:`ModelKernels`: plain functions of floats and
+arrays, written in the subset of Python that numba's nopython mode compiles, so a compiled engine
+can call the very same code.  The object methods below only bind the model's parameter vector.
+
+Conventions, for an ``n``-joint arm with ``p`` regressor parameters::
+
+    M(q) ddq + C(q, dq) dq + G(q) + F(dq) = tau_applied
+    Y(q, dq, ddq) @ phi = M(q) ddq + C(q, dq) dq + G(q) + F(dq)
+
+``C`` is built from the Christoffel symbols of ``M``, so ``dM/dt - 2 C`` is skew-symmetric.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validation import FloatArray, as_vector
+from ..errors import ParameterError
+
+
+class ModelKernels(NamedTuple):
+    """Pure functions describing a model; ``theta`` is the model's physical parameter vector.
+
+    ``regressor(theta, q, dq, ddq)`` receives ``theta`` too, for models whose regressor depends on
+    known constants (link lengths, say); its columns are multiplied by the regressor parameters phi.
+    """
+
+    inertia: Callable[[FloatArray, FloatArray], FloatArray]
+    coriolis: Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
+    gravity: Callable[[FloatArray, FloatArray], FloatArray]
+    friction: Callable[[FloatArray, FloatArray], FloatArray]
+    regressor: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray]
+    regressor_parameters: Callable[[FloatArray], FloatArray]
+
+
+@runtime_checkable
+class Manipulator(Protocol):
+    """What every manipulator model provides."""
+
+    name: str
+    n_joints: int
+    parameter_names: tuple[str, ...]
+
+    @property
+    def parameters(self) -> FloatArray: ...
+    def inertia(self, q: ArrayLike) -> FloatArray: ...
+    def coriolis(self, q: ArrayLike, dq: ArrayLike) -> FloatArray: ...
+    def gravity(self, q: ArrayLike) -> FloatArray: ...
+    def friction(self, dq: ArrayLike) -> FloatArray: ...
+    def forward_dynamics(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> FloatArray: ...
+    def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray: ...
+    def regressor(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray: ...
+
+
+def forward_dynamics_kernel(
+    kernels: ModelKernels, theta: FloatArray, q: FloatArray, dq: FloatArray, tau: FloatArray
+) -> FloatArray:
+    """ddq = M(q)^-1 (tau - C(q, dq) dq - G(q) - F(dq))."""
+    m = kernels.inertia(theta, q)
+    rhs = tau - kernels.coriolis(theta, q, dq) @ dq - kernels.gravity(theta, q) - kernels.friction(theta, dq)
+    return np.linalg.solve(m, rhs)
+
+
+def inverse_dynamics_kernel(
+    kernels: ModelKernels, theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray
+) -> FloatArray:
+    """tau = M(q) ddq + C(q, dq) dq + G(q) + F(dq)."""
+    return (
+        kernels.inertia(theta, q) @ ddq
+        + kernels.coriolis(theta, q, dq) @ dq
+        + kernels.gravity(theta, q)
+        + kernels.friction(theta, dq)
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class KernelModel:
+    """A manipulator model defined by its :class:`ModelKernels` and physical parameters ``theta``.
+
+    Subclasses fill in ``kernels``, names and defaults; the instance is immutable.
+    """
+
+    name: str
+    n_joints: int
+    theta_names: tuple[str, ...]
+    theta: FloatArray
+    parameter_names: tuple[str, ...]
+    kernels: ModelKernels = field(repr=False)
+
+    def __post_init__(self) -> None:
+        theta = as_vector("theta", self.theta, len(self.theta_names))
+        theta.setflags(write=False)
+        object.__setattr__(self, "theta", theta)
+
+    # -- parameters -------------------------------------------------------------------------
+    @property
+    def parameters(self) -> FloatArray:
+        """The true regressor parameter vector phi (names in ``parameter_names``)."""
+        return np.asarray(self.kernels.regressor_parameters(self.theta), dtype=float)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameter_names)
+
+    def parameter_dict(self) -> dict[str, float]:
+        """The true regressor parameters by name."""
+        return dict(zip(self.parameter_names, self.parameters.tolist(), strict=True))
+
+    def theta_dict(self) -> dict[str, float]:
+        """The physical parameters by name."""
+        return dict(zip(self.theta_names, self.theta.tolist(), strict=True))
+
+    # -- dynamics ---------------------------------------------------------------------------
+    def _q(self, name: str, value: ArrayLike) -> FloatArray:
+        return as_vector(name, value, self.n_joints)
+
+    def inertia(self, q: ArrayLike) -> FloatArray:
+        """Joint-space inertia matrix M(q), symmetric positive definite."""
+        return self.kernels.inertia(self.theta, self._q("q", q))
+
+    def coriolis(self, q: ArrayLike, dq: ArrayLike) -> FloatArray:
+        """Christoffel-consistent Coriolis/centripetal matrix C(q, dq)."""
+        return self.kernels.coriolis(self.theta, self._q("q", q), self._q("dq", dq))
+
+    def gravity(self, q: ArrayLike) -> FloatArray:
+        """Gravity torque vector G(q)."""
+        return self.kernels.gravity(self.theta, self._q("q", q))
+
+    def friction(self, dq: ArrayLike) -> FloatArray:
+        """Friction torque vector F(dq)."""
+        return self.kernels.friction(self.theta, self._q("dq", dq))
+
+    def forward_dynamics(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> FloatArray:
+        """Joint accelerations produced by the applied torque ``tau``."""
+        return forward_dynamics_kernel(
+            self.kernels, self.theta, self._q("q", q), self._q("dq", dq), self._q("tau", tau)
+        )
+
+    def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray:
+        """Torque needed for the accelerations ``ddq``."""
+        return inverse_dynamics_kernel(
+            self.kernels, self.theta, self._q("q", q), self._q("dq", dq), self._q("ddq", ddq)
+        )
+
+    def regressor(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray:
+        """Regressor Y(q, dq, ddq) (n x p), with Y @ parameters = inverse_dynamics."""
+        return self.kernels.regressor(self.theta, self._q("q", q), self._q("dq", dq), self._q("ddq", ddq))
+
+    def with_theta(self, **changes: float) -> KernelModel:
+        """A copy with some physical parameters changed (unknown names are rejected)."""
+        values = self.theta_dict()
+        for key, value in changes.items():
+            if key not in values:
+                raise ParameterError(key, f"unknown parameter; valid names: {', '.join(self.theta_names)}")
+            values[key] = float(value)
+        return replace(self, theta=np.array(list(values.values())))

@@ -1,0 +1,1 @@
+"""Studies that reproduce the thesis and write reports (Markdown and HTML)."""

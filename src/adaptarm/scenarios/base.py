@@ -1,0 +1,106 @@
+"""Scenario machinery: validated settings, ``--set key=value`` parsing, and a registry."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ValidationError
+
+from ..actuators.effectiveness import Effectiveness
+from ..errors import ParameterError
+from ..laws.controllers import Controller
+from ..models.base import KernelModel
+from ..simulation.options import SimulationOptions
+from ..simulation.result import SimulationResult
+from ..simulation.simulator import simulate
+from ..trajectories.trajectories import Trajectory
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Everything one run needs."""
+
+    model: KernelModel
+    controller: Controller
+    trajectory: Trajectory
+    effectiveness: Effectiveness
+    q0: Any
+    dq0: Any
+    options: SimulationOptions
+
+
+def parse_value(text: str) -> Any:
+    """Parse a ``--set`` value: JSON (numbers, lists, true/false/null), ``a,b`` lists, else a string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        pass
+    if "," in text:
+        return [parse_value(part.strip()) for part in text.split(",")]
+    return text
+
+
+def parse_assignments(items: list[str] | None) -> dict[str, Any]:
+    """Turn ``["key=value", ...]`` into a dict (values parsed by :func:`parse_value`)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ParameterError("--set", f"expected key=value, got {item!r}")
+        key, _, value = item.partition("=")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def validation_message(exc: ValidationError) -> ParameterError:
+    """A ParameterError naming the first offending setting."""
+    err = exc.errors()[0]
+    name = ".".join(str(p) for p in err["loc"]) or "settings"
+    return ParameterError(name, err["msg"] + (f" (got {err['input']!r})" if "input" in err else ""))
+
+
+class Scenario(ABC):
+    """A named, fully specified study: settings model + how to build a run."""
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    settings_model: ClassVar[type[BaseModel]]
+    controllers: ClassVar[tuple[str, ...]]
+
+    def settings(self, overrides: dict[str, Any] | None = None) -> BaseModel:
+        """Default settings with ``overrides`` applied; unknown keys list the valid ones."""
+        overrides = overrides or {}
+        valid = list(self.settings_model.model_fields)
+        unknown = [k for k in overrides if k not in valid]
+        if unknown:
+            raise ParameterError(
+                unknown[0], f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
+            )
+        try:
+            return self.settings_model(**overrides)
+        except ValidationError as exc:
+            raise validation_message(exc) from None
+
+    @abstractmethod
+    def build(self, settings: BaseModel, controller: str) -> Setup: ...
+
+    def check_controller(self, controller: str) -> None:
+        if controller not in self.controllers:
+            raise ParameterError("controller", f"must be one of {', '.join(self.controllers)}, got {controller!r}")
+
+    def run(self, settings: BaseModel, controller: str) -> SimulationResult:
+        setup = self.build(settings, controller)
+        meta = {"scenario": self.name, "settings": settings.model_dump(mode="json"), "settings_hash": settings_hash(settings)}
+        return simulate(
+            setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
+            setup.options, meta=meta,
+        )
+
+
+def settings_hash(settings: BaseModel) -> str:
+    """Stable short hash of the settings (used to resume long jobs)."""
+    blob = json.dumps(settings.model_dump(mode="json"), sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]

@@ -1,0 +1,53 @@
+"""Validated simulation options."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+SolverMethod = Literal["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK23"]
+
+
+class SimulationOptions(BaseModel):
+    """How to simulate.
+
+    ``mode="sampled"`` (default, as on hardware): the controller runs every ``1/rate_hz`` s, its torque
+    is held (zero-order hold), its adaptation state advances by one forward-Euler step per sample with
+    bounds enforced, and the plant is integrated by ``substeps`` RK4 steps per sample.
+
+    ``mode="continuous"``: controller and adaptation inside the ODE, integrated by
+    :func:`scipy.integrate.solve_ivp` with ``method``, ``rtol``, ``atol``; signals recorded every
+    ``record_dt`` s (default ``1/rate_hz``).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    t_final: float = Field(20.0, gt=0.0, le=1e6, description="final time [s]")
+    mode: Literal["sampled", "continuous"] = "sampled"
+    rate_hz: float = Field(1000.0, gt=0.0, le=1e7, description="controller rate [Hz]")
+    substeps: int = Field(1, ge=1, le=1000, description="RK4 plant steps per controller sample")
+    method: SolverMethod = "RK45"
+    rtol: float = Field(1e-8, gt=0.0, lt=1.0)
+    atol: float = Field(1e-10, gt=0.0, lt=1.0)
+    max_step: float = Field(math.inf, gt=0.0, description="largest solver step [s] (continuous mode)")
+    record_dt: float | None = Field(None, gt=0.0, description="recording interval, continuous mode [s]")
+    state_bound: float = Field(1e4, gt=0.0, description="|q|, |dq| and |controller state| beyond this = diverged")
+
+    @model_validator(mode="after")
+    def _check_samples(self) -> SimulationOptions:
+        n = self.t_final * self.rate_hz
+        if n < 1:
+            raise ValueError(f"t_final * rate_hz must be >= 1 (one controller sample), got {n:g}")
+        if n > 5e7:
+            raise ValueError(f"t_final * rate_hz = {n:g} samples is too many (at most 5e7)")
+        return self
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.t_final * self.rate_hz))

@@ -1,0 +1,175 @@
+"""The result of a simulation: every signal, metrics, tables, plots, save and load."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .._io import atomic_write_bytes, atomic_write_text
+from .._validation import FloatArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from ..analysis.metrics import Metrics
+
+# Signals stored per sample, with their column prefix in the trace table.
+MATRIX_SIGNALS = ("q", "dq", "qd", "dqd", "e", "r", "tau", "tau_applied", "delta", "phi_hat", "delta_hat", "bound_hits")
+
+
+@dataclass
+class SimulationResult:
+    """Signals sampled at ``t`` (controller instants in sampled mode, ``record_dt`` in continuous mode).
+
+    Attributes
+    ----------
+    t : (N,) time [s]
+    q, dq, qd, dqd, e, r : (N, n) joint signals (e = qd - q, r = de + mu e)
+    tau : (N, n) commanded torque (held over each sample period in sampled mode)
+    tau_applied : (N, n) torque delivered, Lambda(t) tau
+    delta : (N, n) true effectiveness deviation delta(t)
+    phi_hat : (N, p) parameter estimate (p = 0 for PD/CT)
+    delta_hat : (N, n) effectiveness estimate (zeros for controllers that do not estimate it)
+    bound_hits : (N, n) 1 where the sampled-data update had to enforce a bound on delta_hat
+    lyapunov : (N,) Lyapunov function with the true parameters, or None
+    meta : scenario, controller, settings, mode, ...
+    """
+
+    t: FloatArray
+    q: FloatArray
+    dq: FloatArray
+    qd: FloatArray
+    dqd: FloatArray
+    e: FloatArray
+    r: FloatArray
+    tau: FloatArray
+    tau_applied: FloatArray
+    delta: FloatArray
+    phi_hat: FloatArray
+    delta_hat: FloatArray
+    bound_hits: FloatArray
+    lyapunov: FloatArray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    parameter_names: tuple[str, ...] = ()
+    dense: Any = field(default=None, repr=False)  # continuous mode: callable t -> ODE state
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.q.shape[1])
+
+    @property
+    def mode(self) -> str:
+        return str(self.meta.get("mode", "sampled"))
+
+    @property
+    def bound_enforcements(self) -> list[int]:
+        """How many samples enforced a bound on delta_hat, per joint."""
+        return [int(v) for v in self.bound_hits.sum(axis=0)]
+
+    @cached_property
+    def metrics(self) -> Metrics:
+        from ..analysis.metrics import compute_metrics
+
+        return compute_metrics(self)
+
+    def truncate(self, t_end: float) -> SimulationResult:
+        """The same run seen only up to ``t_end`` (exact: the simulation is causal)."""
+        keep = self.t <= t_end + 1e-9 * max(1.0, abs(t_end))
+        arrays = {name: getattr(self, name)[keep] for name in MATRIX_SIGNALS}
+        meta = dict(self.meta)
+        meta["truncated_at"] = float(t_end)
+        return SimulationResult(
+            t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
+            parameter_names=self.parameter_names, **arrays,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: meta, metrics, final estimates, bound enforcement counts."""
+        out = dict(self.meta)
+        out["metrics"] = self.metrics.to_dict()
+        out["final"] = {
+            "phi_hat": self.phi_hat[-1].tolist(),
+            "delta_hat": self.delta_hat[-1].tolist(),
+            "parameter_names": list(self.parameter_names),
+        }
+        out["bound_enforcements"] = self.bound_enforcements
+        return out
+
+    # -- tables -------------------------------------------------------------------------------
+    def to_pandas(self) -> pd.DataFrame:
+        """One row per sample; columns ``t``, ``q1``, ``q2``, ..., ``phi_hat_<name>``, ``V``."""
+        import pandas as pd
+
+        cols: dict[str, FloatArray] = {"t": self.t}
+        for name in MATRIX_SIGNALS:
+            arr = getattr(self, name)
+            for j in range(arr.shape[1]):
+                label = (
+                    f"phi_hat_{self.parameter_names[j]}"
+                    if name == "phi_hat" and j < len(self.parameter_names)
+                    else f"{name}{j + 1}"
+                )
+                cols[label] = arr[:, j]
+        if self.lyapunov is not None:
+            cols["V"] = self.lyapunov
+        return pd.DataFrame(cols)
+
+    # -- persistence --------------------------------------------------------------------------
+    def save(self, directory: str | Path) -> Path:
+        """Write ``trace.parquet`` and ``summary.json`` into ``directory`` (atomically)."""
+        import io
+
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        table = pa.Table.from_pandas(self.to_pandas(), preserve_index=False)
+        meta = {
+            "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
+            "parameter_names": list(self.parameter_names), "meta": self.meta,
+        }
+        table = table.replace_schema_metadata({b"adaptarm": json.dumps(meta).encode()})
+        buf = io.BytesIO()
+        pq.write_table(table, buf)
+        atomic_write_bytes(d / "trace.parquet", buf.getvalue())
+        atomic_write_text(d / "summary.json", json.dumps(self.summary(), indent=2) + "\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | Path) -> SimulationResult:
+        """Read a result written by :meth:`save`."""
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(Path(directory) / "trace.parquet")
+        info = json.loads(table.schema.metadata[b"adaptarm"])
+        df = table.to_pandas()
+        names = tuple(info["parameter_names"])
+        sizes = {name: info["n_joints"] for name in MATRIX_SIGNALS}
+        sizes["phi_hat"] = info["n_phi"]
+        sizes["delta_hat"] = info["n_delta"]
+        sizes["bound_hits"] = info["n_delta"]
+        arrays: dict[str, FloatArray] = {}
+        for name in MATRIX_SIGNALS:
+            labels = [
+                f"phi_hat_{names[j]}" if name == "phi_hat" and j < len(names) else f"{name}{j + 1}"
+                for j in range(sizes[name])
+            ]
+            arrays[name] = df[labels].to_numpy(dtype=float).reshape(len(df), sizes[name])
+        return cls(
+            t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
+            meta=info["meta"], parameter_names=names, **arrays,
+        )
+
+    # -- figures ------------------------------------------------------------------------------
+    def plot(self, kind: str = "overview") -> Figure:
+        """Figure of the run; ``kind`` is ``overview``, ``tracking``, ``torque`` or ``estimates``."""
+        from ..analysis.plots import plot_result
+
+        return plot_result(self, kind=kind)

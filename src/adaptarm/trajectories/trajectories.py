@@ -1,0 +1,131 @@
+"""Desired trajectories: ``evaluate(t) -> (qd, dqd, ddqd)``.
+
+:class:`SmoothSine` is the family used by the thesis (4.1) and chapter 5::
+
+    qd_i(t) = offset_i + a_i sin(w_i t) (1 - exp(-c_i t^3))
+
+The factor ``1 - exp(-c t^3)`` starts the motion with zero velocity and acceleration.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .._kernel import kernel
+from numpy.typing import ArrayLike
+
+from .._validation import FloatArray, as_vector
+from ..errors import ParameterError
+
+Reference = tuple[FloatArray, FloatArray, FloatArray]
+
+
+@kernel
+def smooth_sine_kernel(
+    t: float, amplitude: FloatArray, omega: FloatArray, c: FloatArray, offset: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Position, velocity and acceleration of the smooth-start sine (pure, numba-compatible)."""
+    s = np.sin(omega * t)
+    co = np.cos(omega * t)
+    ex = np.exp(-c * t**3)
+    g = 1.0 - ex
+    dg = 3.0 * c * t**2 * ex
+    ddg = (6.0 * c * t - 9.0 * c * c * t**4) * ex
+    q = offset + amplitude * s * g
+    dq = amplitude * (omega * co * g + s * dg)
+    ddq = amplitude * (-omega * omega * s * g + 2.0 * omega * co * dg + s * ddg)
+    return q, dq, ddq
+
+
+class Trajectory(ABC):
+    """A desired joint trajectory."""
+
+    n_joints: int
+
+    @abstractmethod
+    def evaluate(self, t: float) -> Reference: ...
+
+    @abstractmethod
+    def describe(self) -> dict[str, Any]: ...
+
+
+class SmoothSine(Trajectory):
+    """``offset + amplitude sin(omega t) (1 - exp(-c t^3))`` per joint.
+
+    Examples
+    --------
+    >>> traj = thesis_ch4_trajectory()
+    >>> [v.tolist() for v in traj.evaluate(0.0)]
+    [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+    """
+
+    def __init__(self, amplitude: ArrayLike, omega: ArrayLike, c: ArrayLike, offset: ArrayLike = 0.0) -> None:
+        self.amplitude = as_vector("amplitude", amplitude)
+        n = self.amplitude.shape[0]
+        self.omega = as_vector("omega", omega, n)
+        self.c = as_vector("c", c, n)
+        self.offset = as_vector("offset", offset, n)
+        if np.any(self.c <= 0):
+            raise ParameterError("c", f"entries must be > 0, got {self.c.tolist()}")
+        self.n_joints = n
+
+    def evaluate(self, t: float) -> Reference:
+        return smooth_sine_kernel(float(t), self.amplitude, self.omega, self.c, self.offset)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "smooth-sine", "amplitude": self.amplitude.tolist(), "omega": self.omega.tolist(),
+            "c": self.c.tolist(), "offset": self.offset.tolist(),
+        }
+
+
+def thesis_ch4_trajectory() -> SmoothSine:
+    """Trajectory (4.1): ``[0.7, 1.2] sin(t) (1 - exp(-0.3 t^3))`` rad."""
+    return SmoothSine(amplitude=[0.7, 1.2], omega=1.0, c=0.3)
+
+
+class CallableTrajectory(Trajectory):
+    """A user-supplied trajectory.
+
+    ``position(t)`` is required; ``velocity`` and ``acceleration`` should be given exactly.  Where they
+    are omitted they are computed by central differences with step ``h`` (error O(h^2)).
+    """
+
+    def __init__(
+        self,
+        position: Callable[[float], ArrayLike],
+        velocity: Callable[[float], ArrayLike] | None = None,
+        acceleration: Callable[[float], ArrayLike] | None = None,
+        *,
+        h: float = 1e-4,
+    ) -> None:
+        for name, fn in (("position", position), ("velocity", velocity), ("acceleration", acceleration)):
+            if fn is not None and not callable(fn):
+                raise ParameterError(name, "must be callable as f(t) -> array")
+        self._p, self._v, self._a, self._h = position, velocity, acceleration, float(h)
+        self.n_joints = as_vector("position(0)", position(0.0)).shape[0]
+
+    def _vec(self, name: str, value: ArrayLike) -> FloatArray:
+        return as_vector(name, value, self.n_joints)
+
+    def evaluate(self, t: float) -> Reference:
+        h = self._h
+        q = self._vec("position(t)", self._p(t))
+        if self._v is not None:
+            dq = self._vec("velocity(t)", self._v(t))
+        else:
+            dq = (self._vec("position", self._p(t + h)) - self._vec("position", self._p(t - h))) / (2 * h)
+        if self._a is not None:
+            ddq = self._vec("acceleration(t)", self._a(t))
+        elif self._v is not None:
+            ddq = (self._vec("velocity", self._v(t + h)) - self._vec("velocity", self._v(t - h))) / (2 * h)
+        else:
+            ddq = (self._vec("position", self._p(t + h)) - 2 * q + self._vec("position", self._p(t - h))) / (h * h)
+        return q, dq, ddq
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "callable", "position": getattr(self._p, "__name__", repr(self._p))}

@@ -1,0 +1,82 @@
+"""Command line: JSON contract, files, exit codes, error messages without tracebacks."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from adaptarm.cli import main
+
+SHORT = ["--set", "t_final=0.5"]
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_run_json_contract(capsys):
+    code, out, _ = run_cli(capsys, "run", "thesis-ch4", "--controller", "bac", *SHORT, "--json")
+    assert code == 0
+    obj = json.loads(out)
+    assert obj["scenario"] == "thesis-ch4" and obj["controller"] == "bac"
+    assert obj["settings"]["t_final"] == 0.5 and obj["settings"]["kn"] == 0.5  # defaults included
+    for key in ("ise", "ist", "rms_error_deg", "max_error_deg"):
+        assert len(obj["metrics"][key]) == 2
+    assert len(obj["final"]["delta_hat"]) == 2 and len(obj["final"]["phi_hat"]) == 5
+
+
+def test_run_out_writes_trace_and_summary(capsys, tmp_path):
+    code, out, _ = run_cli(capsys, "run", "thesis-ch4", "--controller", "pac", *SHORT, "--out", str(tmp_path), "--json")
+    assert code == 0
+    assert (tmp_path / "trace.parquet").stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(out)
+
+
+def test_unknown_set_key_lists_valid_keys(capsys):
+    code, out, err = run_cli(capsys, "run", "thesis-ch4", "--set", "gamma=3")
+    assert code == 2 and out == ""
+    assert "gamma" in err and "valid keys" in err and "gamma_delta" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("assignment", "name"),
+    [("delta_min=-1.5", "delta_min"), ("delta_hat0=-0.9", "delta_hat0"), ("kn=-1", "kn"), ("t_final=-1", "t_final"),
+     ("mode=hybrid", "mode"), ("q0=[1,2,3]", "q0"), ("kr=nan", "kr")],
+)
+def test_bad_values_exit_2_and_name_the_parameter(capsys, assignment, name):
+    code, _, err = run_cli(capsys, "run", "thesis-ch4", "--controller", "bac", "--set", assignment)
+    assert code == 2
+    assert name in err and "Traceback" not in err
+
+
+def test_bad_controller_and_scenario(capsys):
+    assert run_cli(capsys, "run", "thesis-ch4", "--controller", "lqr")[0] == 2
+    code, _, err = run_cli(capsys, "run", "no-such-scenario")
+    assert code == 2 and "thesis-ch4" in err
+
+
+def test_diverged_run_exits_3(capsys):
+    code, out, err = run_cli(capsys, "run", "thesis-ch4", "--set", "state_bound=0.1", "--json")
+    assert code == 3
+    assert json.loads(out)["diverged"] is True and "diverged at t" in err
+
+
+def test_verify_json(capsys):
+    code, out, _ = run_cli(capsys, "verify", "thesis-ch4", "--controller", "pac", "--horizon", "0.5", "--json")
+    obj = json.loads(out)
+    assert code == 0 and obj["passed"] is True
+    names = {c["name"] for c in obj["checks"]}
+    assert {"skew_symmetry", "regressor_identity", "projection_property", "lyapunov_pac", "gain_condition"} <= names
+    assert all(set(c) >= {"name", "passed", "value", "tolerance"} for c in obj["checks"])
+
+
+def test_argparse_usage_error_exits_2_without_traceback():
+    proc = subprocess.run([sys.executable, "-m", "adaptarm", "run"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "usage" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--set", "x=1"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr

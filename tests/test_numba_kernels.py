@@ -1,0 +1,60 @@
+"""The pure kernels compile under numba's nopython mode and agree with Python to round-off.
+
+This is what lets a compiled engine reuse the very same laws instead of re-typing them.
+"""
+
+import numpy as np
+import pytest
+
+numba = pytest.importorskip("numba")
+
+from adaptarm.laws import kernels as K  # noqa: E402
+from adaptarm.models import two_link as TL  # noqa: E402
+from adaptarm.trajectories.trajectories import smooth_sine_kernel  # noqa: E402
+
+njit = numba.njit(cache=False)
+
+
+def test_model_kernels_compile_and_agree(rng):
+    theta = np.array([3.473, 0.193, 0.242, 5.3, 1.1])
+    for fn in (TL.two_link_inertia, TL.two_link_gravity):
+        c = njit(fn)
+        for _ in range(20):
+            q = rng.uniform(-3, 3, 2)
+            np.testing.assert_allclose(c(theta, q), fn(theta, q), rtol=1e-15, atol=1e-15)
+    cc, cf = njit(TL.two_link_coriolis), njit(TL.two_link_friction)
+    cy = njit(TL.two_link_regressor)
+    for _ in range(20):
+        q, dq, ddq = rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(cc(theta, q, dq), TL.two_link_coriolis(theta, q, dq), rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(cf(theta, dq), TL.two_link_friction(theta, dq), rtol=1e-15)
+        np.testing.assert_allclose(cy(theta, q, dq, ddq), TL.two_link_regressor(theta, q, dq, ddq), rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("estimator", [K.ESTIMATOR_NONE, K.ESTIMATOR_BOUND, K.ESTIMATOR_PROJECTION])
+@pytest.mark.parametrize("sign", [K.SIGN_PROOF, K.SIGN_AS_PRINTED])
+def test_adaptive_law_compiles_and_agrees(rng, estimator, sign):
+    law = njit(K.adaptive_law)
+    lo, hi = np.array([-0.77, -0.77]), np.array([-0.5, -0.5])
+    for _ in range(20):
+        x = np.concatenate((rng.normal(size=5), rng.uniform(-0.77, -0.5, 2)))[: 5 + (2 if estimator else 0)]
+        args = (x, rng.normal(size=2), rng.normal(size=2), rng.normal(size=(2, 5)), np.array([1.5, 1.5]),
+                np.array([0.55, 0.6]), 0.5, 0.35, 0.1, np.full(5, 0.55), np.full(2, 25.0), lo, hi, 0.01, estimator, sign)
+        for a, b in zip(law(*args), K.adaptive_law(*args), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+
+
+def test_bounded_steps_and_trajectory_compile_and_agree(rng):
+    lo, hi = np.array([-0.77]), np.array([-0.5])
+    for fn in (K.clipped_euler_step, K.logistic_euler_step):
+        c = njit(fn)
+        for _ in range(50):
+            x = np.array([0.3, rng.uniform(-0.77, -0.5)])
+            dx = np.array([1.0, rng.normal(0, 100)])
+            for a, b in zip(c(x, dx, 0.01, 1, lo, hi), fn(x, dx, 0.01, 1, lo, hi), strict=True):
+                np.testing.assert_allclose(a, b, rtol=1e-14)
+    c = njit(smooth_sine_kernel)
+    args = (np.array([0.7, 1.2]), np.array([1.0, 1.0]), np.array([0.3, 0.3]), np.zeros(2))
+    for t in rng.uniform(0, 30, 20):
+        for a, b in zip(c(t, *args), smooth_sine_kernel(t, *args), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)

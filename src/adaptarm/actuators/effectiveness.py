@@ -35,6 +35,10 @@ class Effectiveness(ABC):
     @abstractmethod
     def delta(self, t: float) -> FloatArray: ...
 
+    def delta_many(self, t: FloatArray) -> FloatArray:
+        """``delta`` on a grid, shape ``(len(t), n)``."""
+        return np.array([self.delta(float(tk)) for tk in t]).reshape(len(t), self.n_joints)
+
     def diagonal(self, t: float) -> FloatArray:
         """Diagonal of Lambda(t) = I + delta(t)."""
         return 1.0 + self.delta(t)
@@ -85,6 +89,14 @@ class StepFault(Effectiveness):
         self._after = _check_delta("after", a, allow_dead)
         self.t_fault = as_positive_scalar("t_fault", t_fault, allow_zero=True)
         self.n_joints = b.shape[0]
+
+    @property
+    def before(self) -> FloatArray:
+        return self._before.copy()
+
+    @property
+    def after(self) -> FloatArray:
+        return self._after.copy()
 
     def delta(self, t: float) -> FloatArray:
         return (self._after if t >= self.t_fault else self._before).copy()

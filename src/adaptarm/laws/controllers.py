@@ -12,7 +12,6 @@ Every controller threads its state explicitly (diffrax style)::
 
 from __future__ import annotations
 
-import math
 import warnings
 from abc import ABC, abstractmethod
 from typing import Any, Literal
@@ -185,15 +184,23 @@ class AdaptiveController(Controller):
     def lyapunov(
         self, x: FloatArray, inertia: FloatArray, e: FloatArray, r: FloatArray,
         phi_true: FloatArray, delta_true: FloatArray,
-    ) -> float:
-        """Lyapunov function of the closed loop (SAC: the usual V; BAC: V1 (3.38); PAC: V2 (3.45))."""
-        phi_tilde = phi_true - self.phi_hat(x)
-        return float(
-            0.5 * r @ inertia @ r + 0.5 * e @ e + 0.5 * np.sum(phi_tilde * phi_tilde / self.gamma_phi)
-            + self._delta_lyapunov(self.delta_hat(x), delta_true)
-        )
+    ) -> Any:
+        """Lyapunov function of the closed loop (SAC: the usual V; BAC: V1 (3.38); PAC: V2 (3.45)).
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> float:
+        Works on one sample or on a batch (leading sample axis on ``x``, ``inertia``, ``e``, ``r``,
+        ``delta_true``); returns a float or an array.
+        """
+        x = np.asarray(x)
+        phi_tilde = phi_true - x[..., : self.n_phi]
+        delta_hat = x[..., self.n_phi : self.n_phi + self.n_delta] if self.n_delta else np.zeros_like(e)
+        v = (
+            0.5 * np.einsum("...i,...ij,...j->...", r, inertia, r) + 0.5 * np.sum(e * e, axis=-1)
+            + 0.5 * np.sum(phi_tilde * phi_tilde / self.gamma_phi, axis=-1)
+            + self._delta_lyapunov(delta_hat, delta_true)
+        )
+        return float(v) if np.ndim(v) == 0 else v
+
+    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
         return 0.0
 
     def settings(self) -> dict[str, Any]:
@@ -285,16 +292,16 @@ class BAC(_EffectivenessEstimating):
     def advance(self, x, dx, h):  # type: ignore[override]
         return K.logistic_euler_step(x, dx, h, self.n_phi, self.lower, self.upper)
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> float:
+    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
         width = self.upper - self.lower
-        if np.any(delta_hat <= self.lower) or np.any(delta_hat >= self.upper):
-            return math.nan  # outside the domain of V1 (only reachable through solver round-off)
         sigma = (delta_true - self.upper) / width
-        total = 0.0
-        for i in range(self.n_joints):
-            total += sigma[i] / self.gamma_delta[i] * math.log((self.upper[i] - delta_hat[i]) / width[i])
-            total -= (sigma[i] + 1.0) / self.gamma_delta[i] * math.log((delta_hat[i] - self.lower[i]) / width[i])
-        return total
+        inside = (delta_hat > self.lower) & (delta_hat < self.upper)
+        # outside the open interval V1 is undefined (reachable only through solver round-off): NaN
+        a = np.where(inside, (self.upper - delta_hat) / width, np.nan)
+        b = np.where(inside, (delta_hat - self.lower) / width, np.nan)
+        terms = sigma / self.gamma_delta * np.log(a) - (sigma + 1.0) / self.gamma_delta * np.log(b)
+        return np.sum(terms, axis=-1)
+
 
 class PAC(_EffectivenessEstimating):
     """Projection-based adaptive controller (3.31), (3.32), (3.34).
@@ -319,9 +326,9 @@ class PAC(_EffectivenessEstimating):
     def advance(self, x, dx, h):  # type: ignore[override]
         return K.clipped_euler_step(x, dx, h, self.n_phi, self.lower, self.upper)
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> float:
+    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
         dt = delta_true - delta_hat
-        return float(np.sum(dt * dt / (2.0 * self.gamma_delta)))
+        return np.sum(dt * dt / (2.0 * self.gamma_delta), axis=-1)
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()

@@ -14,7 +14,8 @@ Settings the thesis does not state, and our choices (all overridable with ``--se
   strictly interior start).
 - ``epsilon = 0.01``: boundary layer of the projection, 4 % of the bound interval.
 - sampled-data at 1 kHz with one RK4 plant step per sample (``mode="continuous"`` for the theory's
-  setting).
+  setting); ``engine="auto"`` runs the compiled loop when numba is installed (same kernels, same
+  numbers to round-off; the first run of a process pays ~15 s of compilation).
 - PD/CT baselines (not in the thesis): ``kp = 15``, ``kd = 10`` (the same error filter, mu = 1.5).
 """
 
@@ -50,6 +51,7 @@ class ThesisCh4Settings(BaseModel):
     atol: float = Field(1e-10, gt=0, lt=1)
     record_dt: float | None = Field(None, gt=0, description="recording interval, continuous mode [s]")
     state_bound: float = Field(1e4, gt=0)
+    engine: Literal["python", "compiled", "auto"] = "auto"
     # plant
     p1: float = THESIS_VALUES["p1"]
     p2: float = THESIS_VALUES["p2"]
@@ -86,7 +88,7 @@ class ThesisCh4Settings(BaseModel):
         return SimulationOptions(
             t_final=self.t_final, mode=self.mode, rate_hz=self.rate_hz, substeps=self.substeps,
             method=self.method, rtol=self.rtol, atol=self.atol, record_dt=self.record_dt,
-            state_bound=self.state_bound,
+            state_bound=self.state_bound, engine=self.engine,
         )
 
 

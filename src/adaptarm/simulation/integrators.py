@@ -5,9 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from .._kernel import kernel
 from .._validation import FloatArray
 
 
+@kernel
 def rk4_step(f: Callable[..., FloatArray], t: float, x: FloatArray, h: float, *args: Any) -> FloatArray:
     """One classical fourth-order Runge-Kutta step of ``dx/dt = f(t, x, *args)``."""
     k1 = f(t, x, *args)

@@ -17,6 +17,9 @@ class SimulationOptions(BaseModel):
     is held (zero-order hold), its adaptation state advances by one forward-Euler step per sample with
     bounds enforced, and the plant is integrated by ``substeps`` RK4 steps per sample.
 
+    ``engine`` (sampled mode only): ``"python"`` (reference), ``"compiled"`` (numba, same kernels;
+    an error if unsupported) or ``"auto"`` (compiled where supported, else Python).
+
     ``mode="continuous"``: controller and adaptation inside the ODE, integrated by
     :func:`scipy.integrate.solve_ivp` with ``method``, ``rtol``, ``atol``; signals recorded every
     ``record_dt`` s (default ``1/rate_hz``).
@@ -34,6 +37,10 @@ class SimulationOptions(BaseModel):
     max_step: float = Field(math.inf, gt=0.0, description="largest solver step [s] (continuous mode)")
     record_dt: float | None = Field(None, gt=0.0, description="recording interval, continuous mode [s]")
     state_bound: float = Field(1e4, gt=0.0, description="|q|, |dq| and |controller state| beyond this = diverged")
+    engine: Literal["python", "compiled", "auto"] = Field(
+        "python",
+        description="sampled mode: 'compiled' runs the numba loop (same kernels), 'auto' uses it where supported",
+    )
 
     @model_validator(mode="after")
     def _check_samples(self) -> SimulationOptions:

@@ -92,14 +92,26 @@ def simulate(
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
+    engine = "python"
     if opts.mode == "sampled":
-        t, z, x, tau, hits = _run_sampled(model, controller, trajectory, effectiveness, q_init, dq_init, opts)
+        from . import compiled
+
+        reason = compiled.supports(controller, trajectory, effectiveness)
+        if opts.engine == "compiled" and reason is not None:
+            raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
+        if opts.engine != "python" and reason is None:
+            engine = "compiled"
+            t, z, x, tau, hits = compiled.run_sampled_compiled(
+                model, controller, trajectory, effectiveness, q_init, dq_init, opts  # type: ignore[arg-type]
+            )
+        else:
+            t, z, x, tau, hits = _run_sampled(model, controller, trajectory, effectiveness, q_init, dq_init, opts)
         dense = None
     else:
         t, z, x, dense = _run_continuous(model, controller, trajectory, effectiveness, q_init, dq_init, opts)
         tau, hits = None, np.zeros((t.shape[0], controller.n_delta))
     wall = _time.perf_counter() - started
-    info = {"mode": opts.mode, "options": opts.model_dump(mode="json"), "wall_time_s": wall}
+    info = {"mode": opts.mode, "engine": engine, "options": opts.model_dump(mode="json"), "wall_time_s": wall}
     info.update(meta or {})
     return _assemble(model, controller, trajectory, effectiveness, t, z, x, tau, hits, info, dense)
 
@@ -205,24 +217,21 @@ def _assemble(model, controller, trajectory, lam, t, z, x, tau_rec, hits, info, 
     n = model.n_joints
     size = t.shape[0]
     q, dq = z[:, :n], z[:, n:]
-    qd, dqd = np.empty((size, n)), np.empty((size, n))
-    tau = np.empty((size, n)) if tau_rec is None else tau_rec
-    tau_applied, delta = np.empty((size, n)), np.empty((size, n))
-    r = np.empty((size, n))
-    lyap = np.empty(size) if isinstance(controller, AdaptiveController) else None
-    phi_true = model.parameters
-    for k in range(size):
-        ref = trajectory.evaluate(t[k])
-        qd[k], dqd[k] = ref[0], ref[1]
-        if tau_rec is None:  # continuous mode: the law is pure, so re-evaluating it is exact
-            tau[k], _ = controller.evaluate(x[k], t[k], q[k], dq[k], *ref)
-        delta[k] = lam.delta(t[k])
-        tau_applied[k] = (1.0 + delta[k]) * tau[k]
-        e_k = qd[k] - q[k]
-        r[k] = controller.filtered_error(e_k, dqd[k] - dq[k])
-        if lyap is not None:
-            m = model.kernels.inertia(model.theta, q[k])
-            lyap[k] = controller.lyapunov(x[k], m, e_k, r[k], phi_true, delta[k])
+    qd, dqd, ddqd = trajectory.evaluate_many(t)
+    if tau_rec is None:  # continuous mode: the law is pure, so re-evaluating it is exact
+        tau = np.empty((size, n))
+        for k in range(size):
+            tau[k], _ = controller.evaluate(x[k], t[k], q[k], dq[k], qd[k], dqd[k], ddqd[k])
+    else:
+        tau = tau_rec
+    delta = lam.delta_many(t)
+    tau_applied = (1.0 + delta) * tau
+    e = qd - q
+    r = controller.filtered_error(e, dqd - dq)
+    lyap = None
+    if isinstance(controller, AdaptiveController):
+        inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
+        lyap = controller.lyapunov(x, inertia, e, r, model.parameters, delta)
     phi_hat = x[:, : controller.n_phi]
     delta_hat = x[:, controller.n_phi :] if controller.n_delta else np.zeros((size, n))
     meta = {
@@ -232,7 +241,7 @@ def _assemble(model, controller, trajectory, lam, t, z, x, tau_rec, hits, info, 
     }
     meta.update(info)
     return SimulationResult(
-        t=t, q=q, dq=dq, qd=qd, dqd=dqd, e=qd - q, r=r, tau=tau, tau_applied=tau_applied, delta=delta,
+        t=t, q=q, dq=dq, qd=qd, dqd=dqd, e=e, r=r, tau=tau, tau_applied=tau_applied, delta=delta,
         phi_hat=phi_hat, delta_hat=delta_hat, bound_hits=hits if controller.n_delta else np.zeros((size, n)),
         lyapunov=lyap, meta=meta, parameter_names=model.parameter_names if controller.n_phi else (), dense=dense,
     )

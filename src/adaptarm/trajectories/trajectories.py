@@ -49,6 +49,11 @@ class Trajectory(ABC):
     @abstractmethod
     def evaluate(self, t: float) -> Reference: ...
 
+    def evaluate_many(self, t: ArrayLike) -> Reference:
+        """``evaluate`` on a grid: arrays of shape ``(len(t), n)``."""
+        refs = [self.evaluate(float(tk)) for tk in np.asarray(t, dtype=float)]
+        return tuple(np.array([ref[i] for ref in refs]).reshape(len(refs), self.n_joints) for i in range(3))  # type: ignore[return-value]
+
     @abstractmethod
     def describe(self) -> dict[str, Any]: ...
 
@@ -75,6 +80,10 @@ class SmoothSine(Trajectory):
 
     def evaluate(self, t: float) -> Reference:
         return smooth_sine_kernel(float(t), self.amplitude, self.omega, self.c, self.offset)
+
+    def evaluate_many(self, t: ArrayLike) -> Reference:
+        # the kernel broadcasts: a column of times gives one row per time
+        return smooth_sine_kernel(np.asarray(t, dtype=float)[:, None], self.amplitude, self.omega, self.c, self.offset)
 
     def describe(self) -> dict[str, Any]:
         return {

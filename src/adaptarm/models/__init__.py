@@ -1,6 +1,7 @@
 """Manipulator models: an immutable model object over pure, numba-compatible kernels."""
 
 from .base import KernelModel, Manipulator, ModelKernels, forward_dynamics_kernel, inverse_dynamics_kernel
+from .qarm import qarm, qarm_shoulder_elbow
 from .two_link import TWO_LINK_KERNELS, two_link_imi
 
 __all__ = [
@@ -10,5 +11,7 @@ __all__ = [
     "TWO_LINK_KERNELS",
     "forward_dynamics_kernel",
     "inverse_dynamics_kernel",
+    "qarm",
+    "qarm_shoulder_elbow",
     "two_link_imi",
 ]

@@ -94,6 +94,9 @@ class KernelModel:
     theta: FloatArray
     parameter_names: tuple[str, ...]
     kernels: ModelKernels = field(repr=False)
+    # theta entries that the regressor does not cover (friction, load, rotor inertia): the identity
+    # Y phi = M ddq + C dq + G + F is exact when they are zero (see ``rigid_body``).
+    regressor_excludes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         theta = as_vector("theta", self.theta, len(self.theta_names))
@@ -153,6 +156,10 @@ class KernelModel:
     def regressor(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray:
         """Regressor Y(q, dq, ddq) (n x p), with Y @ parameters = inverse_dynamics."""
         return self.kernels.regressor(self.theta, self._q("q", q), self._q("dq", dq), self._q("ddq", ddq))
+
+    def rigid_body(self) -> KernelModel:
+        """A copy with the entries the regressor does not cover set to zero (``regressor_excludes``)."""
+        return self.with_theta(**{k: 0.0 for k in self.regressor_excludes}) if self.regressor_excludes else self
 
     def with_theta(self, **changes: float) -> KernelModel:
         """A copy with some physical parameters changed (unknown names are rejected)."""

@@ -47,6 +47,7 @@ def _random_states(model: KernelModel, rng: np.random.Generator, count: int) -> 
 def model_checks(model: KernelModel, rng: np.random.Generator, count: int = 100) -> list[Check]:
     """SPD inertia, skew symmetry of dM/dt - 2C, regressor identity, forward/inverse dynamics."""
     states = _random_states(model, rng, count)
+    rigid = model.rigid_body()  # the regressor is exact without the entries it does not cover
     min_eig, asym, skew, reg, inv = np.inf, 0.0, 0.0, 0.0, 0.0
     h = 1e-6
     for q, dq, ddq in states:
@@ -57,14 +58,17 @@ def model_checks(model: KernelModel, rng: np.random.Generator, count: int = 100)
         m_dot = (model.inertia(q + h * dq) - model.inertia(q - h * dq)) / (2 * h)
         s = m_dot - 2 * model.coriolis(q, dq)
         skew = max(skew, float(np.max(np.abs(s + s.T))) / max(1.0, float(np.max(np.abs(m_dot)))))
-        tau = model.inertia(q) @ ddq + model.coriolis(q, dq) @ dq + model.gravity(q) + model.friction(dq)
-        reg = max(reg, float(np.max(np.abs(model.regressor(q, dq, ddq) @ model.parameters - tau))) / max(1.0, float(np.max(np.abs(tau)))))
+        tau = rigid.inertia(q) @ ddq + rigid.coriolis(q, dq) @ dq + rigid.gravity(q) + rigid.friction(dq)
+        y_phi = rigid.regressor(q, dq, ddq) @ rigid.parameters
+        reg = max(reg, float(np.max(np.abs(y_phi - tau))) / max(1.0, float(np.max(np.abs(tau)))))
         inv = max(inv, float(np.max(np.abs(model.forward_dynamics(q, dq, model.inverse_dynamics(q, dq, ddq)) - ddq))))
     return [
         Check("inertia_symmetric", asym <= 1e-12, asym, 1e-12, "max |M - M^T|"),
         Check("inertia_positive_definite", min_eig > 0, min_eig, 0.0, "min eigenvalue of M(q) over random q (> 0)"),
         Check("skew_symmetry", skew <= 1e-6, skew, 1e-6, "max |S + S^T|, S = dM/dt (finite diff.) - 2C, relative"),
-        Check("regressor_identity", reg <= 1e-12, reg, 1e-12, "max |Y phi - (M ddq + C dq + G + F)|, relative"),
+        Check("regressor_identity", reg <= 1e-12, reg, 1e-12,
+              "max |Y phi - (M ddq + C dq + G + F)|, relative"
+              + (f" (with {', '.join(model.regressor_excludes)} = 0)" if model.regressor_excludes else "")),
         Check("forward_inverse_dynamics", inv <= 1e-9, inv, 1e-9, "max |FD(ID(ddq)) - ddq|"),
     ]
 

@@ -1,4 +1,4 @@
-"""Command line: ``adaptarm run | verify | reproduce | scenarios``.
+"""Command line: ``adaptarm run | verify | reproduce | campaign | scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed, 2 bad input, 3 the simulation diverged.
 """
@@ -44,10 +44,20 @@ def _parser() -> argparse.ArgumentParser:
     ver.add_argument("--seed", type=int, default=0, help="seed of the random test points (default 0)")
     ver.add_argument("--horizon", type=float, default=5.0, help="length of the run-based checks [s] (default 5)")
 
-    rep = sub.add_parser("reproduce", help="reproduce the thesis's chapter 4 study and write a report")
+    rep = sub.add_parser("reproduce", help="reproduce thesis chapters 4 and 5 (in simulation) and write one report")
     rep.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
     rep.add_argument("--no-resume", action="store_true", help="recompute runs already present in the output folder")
     rep.add_argument("--skip-sensitivity", action="store_true", help="only the three default runs")
+
+    camp = sub.add_parser("campaign", help="run a campaign (thesis-ch5: 5 cases x SAC/BAC/PAC on the QArm)")
+    camp.add_argument("campaign", help="campaign name: thesis-ch5")
+    camp.add_argument("--fidelity", default="motor", help="ideal, friction, motor (default), sensing or limits")
+    camp.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
+    camp.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a setting of every run (repeatable)")
+    camp.add_argument("--json", action="store_true", help="print one JSON object with a 'cases' list")
+    camp.add_argument("--no-resume", action="store_true", help="recompute runs already present")
+    camp.add_argument("--skip-sensitivity", action="store_true", help="only the 15 case x controller runs")
 
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
@@ -116,6 +126,38 @@ def _reproduce(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _campaign(args: argparse.Namespace, out: Console) -> int:
+    from .reports.ch5 import campaign_report, campaign_summary
+    from .scenarios import parse_assignments
+
+    if args.campaign != "thesis-ch5":
+        raise ParameterError("campaign", f"unknown campaign {args.campaign!r}; available: thesis-ch5")
+    overrides = parse_assignments(args.assignments)
+    overrides.pop("fidelity", None)
+    outcomes, paths, _ = campaign_report(
+        args.out, fidelity=args.fidelity, overrides=overrides, resume=not args.no_resume,
+        sensitivity=not args.skip_sensitivity, console=out,
+    )
+    summary = campaign_summary(outcomes, args.fidelity)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        table = Table(title=f"thesis-ch5, fidelity {args.fidelity}")
+        for col in ("case", "controller", "int e1^2", "int e2^2", "avg error [deg]", "saturated [%]"):
+            table.add_column(col)
+        for entry in summary["cases"]:
+            if entry.get("diverged"):
+                table.add_row(entry["case"], entry["controller"], "diverged", "", "", "")
+                continue
+            m = entry["metrics"]
+            table.add_row(entry["case"], entry["controller"], f"{m['ise'][0]:.4g}", f"{m['ise'][1]:.4g}",
+                          f"{m['average_error_deg']:.3g}", ", ".join(f"{100 * v:.1f}" for v in entry["saturation_fraction"]))
+        out.print(table)
+        out.print(f"average error (deg): {summary['average_error_deg']} (thesis: BAC 2.816, PAC 1.012)")
+        out.print(f"report: {paths['markdown']} and {paths['html']}")
+    return EXIT_OK
+
+
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import SCENARIOS
 
@@ -133,7 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (see module docstring)."""
     args = _parser().parse_args(argv)
     out = Console(stderr=bool(getattr(args, "json", False)))  # keep stdout pure JSON with --json
-    handlers: dict[str, Any] = {"run": _run, "verify": _verify, "reproduce": _reproduce, "scenarios": _scenarios}
+    handlers: dict[str, Any] = {
+        "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)
         warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {msg}")  # type: ignore[assignment]

@@ -1,5 +1,13 @@
-"""Actuator stages; for now the control effectiveness Lambda = I + delta."""
+"""Actuator stages: control effectiveness Lambda = I + delta and the QArm PWM chain."""
 
+from .chain import (
+    Actuation, IdealActuation, LinearTorqueToPWM, Motor, PolynomialTorqueToPWM, PWMActuation, RateLimiter,
+    Saturation, TableTorqueToPWM, TorqueToPWM,
+)
 from .effectiveness import ConstantEffectiveness, Effectiveness, StepFault, TimeVaryingEffectiveness
 
-__all__ = ["ConstantEffectiveness", "Effectiveness", "StepFault", "TimeVaryingEffectiveness"]
+__all__ = [
+    "Actuation", "ConstantEffectiveness", "Effectiveness", "IdealActuation", "LinearTorqueToPWM", "Motor",
+    "PWMActuation", "PolynomialTorqueToPWM", "RateLimiter", "Saturation", "StepFault", "TableTorqueToPWM",
+    "TimeVaryingEffectiveness", "TorqueToPWM",
+]

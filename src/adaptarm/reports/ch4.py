@@ -43,8 +43,11 @@ class RunOutcome:
     loaded: bool = False
 
 
-def _run_or_load(root: Path, label: str, controller: str, overrides: dict[str, Any], resume: bool) -> RunOutcome:
-    scenario = get_scenario("thesis-ch4")
+def run_or_load(
+    root: Path, label: str, scenario_name: str, controller: str, overrides: dict[str, Any], resume: bool
+) -> RunOutcome:
+    """Run one scenario (saving it under ``root/runs/label``), or load it if already there with the same settings."""
+    scenario = get_scenario(scenario_name)
     settings = scenario.settings(overrides)
     folder = root / "runs" / label
     digest = settings_hash(settings)
@@ -117,9 +120,11 @@ SENSITIVITY: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
 
 
 def reproduce_ch4(
-    out: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None
+    out: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
+    chapter5: bool = True,
 ) -> dict[str, Path]:
-    """Run the chapter 4 study and write ``report.md``, ``report.html`` and figures under ``out``."""
+    """Run the chapter 4 study (and the chapter 5 campaign) and write ``report.md``, ``report.html``
+    and figures under ``out``."""
     console = console or Console()
     root = Path(out)
     ch4 = root / "ch4"
@@ -136,7 +141,7 @@ def reproduce_ch4(
         task = progress.add_task("chapter 4 runs", total=len(jobs))
         for label, ctrl, overrides in jobs:
             progress.update(task, description=f"run {label}")
-            outcomes[label] = _run_or_load(ch4, label, ctrl, overrides, resume)
+            outcomes[label] = run_or_load(ch4, label, "thesis-ch4", ctrl, overrides, resume)
             progress.advance(task)
     defaults = {c: outcomes[f"default-{c}"].result for c in CONTROLLERS}
     if any(v is None for v in defaults.values()):
@@ -152,8 +157,13 @@ def reproduce_ch4(
             figures.append((f"Figure {fig_no} ({kind}), {c.upper()}", path.relative_to(root).as_posix()))
 
     md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started)
+    if chapter5:
+        from .ch5 import campaign_report
+
+        _, _, md5 = campaign_report(root, resume=resume, sensitivity=sensitivity, console=console)
+        md = md + "\n" + md5.replace("# adaptarm: thesis chapter 5", "# Thesis chapter 5", 1)
     paths = {"markdown": root / "report.md", "html": root / "report.html"}
-    write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapter 4 reproduced")
+    write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapters 4 and 5 reproduced")
     return paths
 
 

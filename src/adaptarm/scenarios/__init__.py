@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from ..errors import ParameterError
 from .base import Scenario, Setup, parse_assignments, settings_hash
+from .qarm_ch5 import CASES, FIDELITY_LEVELS, QArmScenario, QArmSettings
 from .thesis_ch4 import ThesisCh4, ThesisCh4Settings
 
-SCENARIOS: dict[str, Scenario] = {s.name: s for s in (ThesisCh4(),)}
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (ThesisCh4(), *(QArmScenario(c) for c in CASES))}
 
 
 def get_scenario(name: str) -> Scenario:
@@ -18,6 +19,6 @@ def get_scenario(name: str) -> Scenario:
 
 
 __all__ = [
-    "SCENARIOS", "Scenario", "Setup", "ThesisCh4", "ThesisCh4Settings", "get_scenario", "parse_assignments",
+    "CASES", "FIDELITY_LEVELS", "QArmScenario", "QArmSettings", "SCENARIOS", "Scenario", "Setup", "ThesisCh4", "ThesisCh4Settings", "get_scenario", "parse_assignments",
     "settings_hash",
 ]

@@ -10,11 +10,13 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ValidationError
 
+from ..actuators.chain import Actuation
 from ..actuators.effectiveness import Effectiveness
 from ..errors import ParameterError
 from ..laws.controllers import Controller
 from ..models.base import KernelModel
 from ..simulation.options import SimulationOptions
+from ..simulation.plant import JointLimits, Sensor
 from ..simulation.result import SimulationResult
 from ..simulation.simulator import simulate
 from ..trajectories.trajectories import Trajectory
@@ -27,10 +29,12 @@ class Setup:
     model: KernelModel
     controller: Controller
     trajectory: Trajectory
-    effectiveness: Effectiveness
+    effectiveness: Effectiveness | Actuation
     q0: Any
     dq0: Any
     options: SimulationOptions
+    sensor: Sensor | None = None
+    limits: JointLimits | None = None
 
 
 def parse_value(text: str) -> Any:
@@ -96,7 +100,7 @@ class Scenario(ABC):
         meta = {"scenario": self.name, "settings": settings.model_dump(mode="json"), "settings_hash": settings_hash(settings)}
         return simulate(
             setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
-            setup.options, meta=meta,
+            setup.options, meta=meta, sensor=setup.sensor, limits=setup.limits,
         )
 
 

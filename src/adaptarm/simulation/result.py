@@ -58,6 +58,15 @@ class SimulationResult:
     meta: dict[str, Any] = field(default_factory=dict)
     parameter_names: tuple[str, ...] = ()
     dense: Any = field(default=None, repr=False)  # continuous mode: callable t -> ODE state
+    # per actuator stage ("saturation", "rate_limit", "joint_limit"): (N, n), 1 where it acted
+    stage_flags: dict[str, FloatArray] = field(default_factory=dict)
+
+    def stage_fraction(self, stage: str) -> list[float]:
+        """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
+        flags = self.stage_flags.get(stage)
+        if flags is None or flags.size == 0:
+            return [0.0] * self.n_joints
+        return [float(v) for v in flags.mean(axis=0)]
 
     @property
     def n_joints(self) -> int:
@@ -86,7 +95,8 @@ class SimulationResult:
         meta["truncated_at"] = float(t_end)
         return SimulationResult(
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
-            parameter_names=self.parameter_names, **arrays,
+            parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
+            **arrays,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -99,6 +109,11 @@ class SimulationResult:
             "parameter_names": list(self.parameter_names),
         }
         out["bound_enforcements"] = self.bound_enforcements
+        out["saturation_fraction"] = self.stage_fraction("saturation")
+        out["rate_limit_fraction"] = self.stage_fraction("rate_limit")
+        out["joint_limit_fraction"] = self.stage_fraction("joint_limit")
+        if any(v > 0 for v in out["joint_limit_fraction"]):
+            out["hit_joint_limit"] = True
         return out
 
     # -- tables -------------------------------------------------------------------------------
@@ -118,6 +133,9 @@ class SimulationResult:
                 cols[label] = arr[:, j]
         if self.lyapunov is not None:
             cols["V"] = self.lyapunov
+        for stage, flags in self.stage_flags.items():
+            for j in range(flags.shape[1]):
+                cols[f"{stage}{j + 1}"] = flags[:, j]
         return pd.DataFrame(cols)
 
     # -- persistence --------------------------------------------------------------------------
@@ -134,6 +152,7 @@ class SimulationResult:
         meta = {
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
+            "stages": list(self.stage_flags),
         }
         table = table.replace_schema_metadata({b"adaptarm": json.dumps(meta).encode()})
         buf = io.BytesIO()
@@ -162,9 +181,13 @@ class SimulationResult:
                 for j in range(sizes[name])
             ]
             arrays[name] = df[labels].to_numpy(dtype=float).reshape(len(df), sizes[name])
+        stages = {
+            stage: df[[f"{stage}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
+            for stage in info.get("stages", [])
+        }
         return cls(
             t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
-            meta=info["meta"], parameter_names=names, **arrays,
+            meta=info["meta"], parameter_names=names, stage_flags=stages, **arrays,
         )
 
     # -- figures ------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._validation import FloatArray, as_vector
+from ..actuators.chain import Actuation, IdealActuation
 from ..actuators.effectiveness import Effectiveness
 from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import AdaptiveController, Controller
@@ -26,6 +27,7 @@ from ..models.base import KernelModel, forward_dynamics_kernel
 from ..trajectories.trajectories import Trajectory
 from .integrators import rk4_step
 from .options import SimulationOptions
+from .plant import JointLimits, Sensor
 from .result import SimulationResult
 
 
@@ -38,10 +40,10 @@ def _check_finite_bounded(t: float, name: str, value: FloatArray, bound: float) 
         raise SimulationDiverged(t, name, peak, bound)
 
 
-def _plant_rhs(t: float, z: FloatArray, tau: FloatArray, model: KernelModel, lam: Effectiveness) -> FloatArray:
+def _plant_rhs(t: float, z: FloatArray, held: FloatArray, model: KernelModel, act: Actuation) -> FloatArray:
     n = model.n_joints
     q, dq = z[:n], z[n:]
-    ddq = forward_dynamics_kernel(model.kernels, model.theta, q, dq, lam.apply(t, tau))
+    ddq = forward_dynamics_kernel(model.kernels, model.theta, q, dq, act.torque(t, held, dq))
     return np.concatenate((dq, ddq))
 
 
@@ -49,11 +51,14 @@ def simulate(
     model: KernelModel,
     controller: Controller,
     trajectory: Trajectory,
-    effectiveness: Effectiveness,
+    effectiveness: Effectiveness | Actuation,
     q0: Any,
     dq0: Any = None,
     options: SimulationOptions | None = None,
     meta: dict[str, Any] | None = None,
+    *,
+    sensor: Sensor | None = None,
+    limits: JointLimits | None = None,
 ) -> SimulationResult:
     """Simulate the closed loop ``M q'' + C q' + G + F = Lambda(t) tau``.
 
@@ -62,10 +67,13 @@ def simulate(
     model : the plant (its true parameters are used for the plant and for the Lyapunov function).
     controller : any :class:`~adaptarm.laws.controllers.Controller` for the same number of joints.
     trajectory : desired trajectory.
-    effectiveness : Lambda(t) = I + delta(t).
+    effectiveness : Lambda(t) = I + delta(t) (applied exactly: the ideal actuator), or an
+        :class:`~adaptarm.actuators.chain.Actuation` such as the QArm PWM chain.
     q0, dq0 : initial joint positions and velocities (dq0 defaults to rest).
     options : :class:`SimulationOptions` (defaults: sampled-data, 1 kHz, 20 s).
     meta : extra entries stored in ``result.meta``.
+    sensor : what the controller measures (default: exact q, dq); sampled mode only.
+    limits : mechanical joint stops; sampled mode only.
 
     Raises
     ------
@@ -86,37 +94,48 @@ def simulate(
     """
     opts = options or SimulationOptions()
     n = model.n_joints
-    for name, obj in (("controller", controller), ("trajectory", trajectory), ("effectiveness", effectiveness)):
+    act = effectiveness if isinstance(effectiveness, Actuation) else IdealActuation(effectiveness)
+    for name, obj in (("controller", controller), ("trajectory", trajectory), ("effectiveness", act)):
         if obj.n_joints != n:
             raise ParameterError(name, f"has {obj.n_joints} joints, the model has {n}")
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
     engine = "python"
+    if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
+        raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     if opts.mode == "sampled":
         from . import compiled
 
-        reason = compiled.supports(controller, trajectory, effectiveness)
+        reason = compiled.supports(controller, trajectory, act, sensor, limits)
         if opts.engine == "compiled" and reason is not None:
             raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
         if opts.engine != "python" and reason is None:
             engine = "compiled"
-            t, z, x, tau, hits = compiled.run_sampled_compiled(
-                model, controller, trajectory, effectiveness, q_init, dq_init, opts  # type: ignore[arg-type]
+            t, z, x, tau, held, flags, stops, hits = compiled.run_sampled_compiled(
+                model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
             )
         else:
-            t, z, x, tau, hits = _run_sampled(model, controller, trajectory, effectiveness, q_init, dq_init, opts)
+            t, z, x, tau, held, flags, stops, hits = _run_sampled(
+                model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits
+            )
         dense = None
     else:
-        t, z, x, dense = _run_continuous(model, controller, trajectory, effectiveness, q_init, dq_init, opts)
+        t, z, x, dense = _run_continuous(model, controller, trajectory, act.effectiveness, q_init, dq_init, opts)
         tau, hits = None, np.zeros((t.shape[0], controller.n_delta))
+        held, flags, stops = None, np.zeros((t.shape[0], 0, n)), np.zeros((t.shape[0], n))
     wall = _time.perf_counter() - started
-    info = {"mode": opts.mode, "engine": engine, "options": opts.model_dump(mode="json"), "wall_time_s": wall}
+    info = {"mode": opts.mode, "engine": engine, "options": opts.model_dump(mode="json"), "wall_time_s": wall,
+            "actuation": act.describe(), "sensor": sensor.describe() if sensor else None,
+            "joint_limits": limits.describe() if limits else None}
     info.update(meta or {})
-    return _assemble(model, controller, trajectory, effectiveness, t, z, x, tau, hits, info, dense)
+    res = _assemble(model, controller, trajectory, act, t, z, x, tau, held, hits, info, dense)
+    res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
+    res.stage_flags["joint_limit"] = stops
+    return res
 
 
-def _run_sampled(model, controller, trajectory, lam, q0, dq0, opts):
+def _run_sampled(model, controller, trajectory, act, q0, dq0, opts, sensor, limits):
     n = model.n_joints
     h = opts.period
     n_samples = opts.n_samples
@@ -125,30 +144,44 @@ def _run_sampled(model, controller, trajectory, lam, q0, dq0, opts):
     z_rec = np.empty((n_samples + 1, 2 * n))
     x_rec = np.empty((n_samples + 1, controller.n_state))
     tau_rec = np.empty((n_samples + 1, n))
+    held_rec = np.empty((n_samples + 1, n))
+    flag_rec = np.zeros((n_samples + 1, len(act.stage_names), n))
+    stop_rec = np.zeros((n_samples + 1, n))
     hits = np.zeros((n_samples + 1, controller.n_delta))
     z = np.concatenate((q0, dq0))
     x = controller.init()
+    act_state = act.init()
+    sens_state = sensor.init(q0) if sensor else None
     bound = opts.state_bound
     for k in range(n_samples + 1):
         tk = t[k]
         z_rec[k] = z
         x_rec[k] = x
+        if sensor is None:
+            q_m, dq_m = z[:n], z[n:]
+        else:
+            q_m, dq_m, sens_state = sensor.measure(sens_state, z[:n], z[n:], h)
         qd, dqd, ddqd = trajectory.evaluate(tk)
-        tau, dx = controller.evaluate(x, tk, z[:n], z[n:], qd, dqd, ddqd)
+        tau, dx = controller.evaluate(x, tk, q_m, dq_m, qd, dqd, ddqd)
         _check_finite_bounded(tk, "tau", tau, np.inf)
         tau_rec[k] = tau
+        held, act_state, flag_rec[k] = act.sample(act_state, tk, tau, h)
+        held_rec[k] = held
         if k == n_samples:
             break
         x, hits[k + 1] = controller.advance(x, dx, h)
         for j in range(opts.substeps):
-            z = rk4_step(_plant_rhs, tk + j * hs, z, hs, tau, model, lam)
+            z = rk4_step(_plant_rhs, tk + j * hs, z, hs, held, model, act)
+            if limits is not None:
+                z, on_stop = limits.apply(z)
+                stop_rec[k + 1] = np.maximum(stop_rec[k + 1], on_stop)
         # One cheap test per step (NaN fails it too); name the signal only when it fails.
         if not (np.max(np.abs(z)) <= bound and (x.size == 0 or np.max(np.abs(x)) <= bound)):
             t_next = t[k + 1]
             _check_finite_bounded(t_next, "q", z[:n], bound)
             _check_finite_bounded(t_next, "dq", z[n:], bound)
             _check_finite_bounded(t_next, "controller state", x, bound)
-    return t, z_rec, x_rec, tau_rec, hits
+    return t, z_rec, x_rec, tau_rec, held_rec, flag_rec, stop_rec, hits
 
 
 def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
@@ -213,7 +246,7 @@ def _name_of(index: int, n: int) -> str:
     return f"controller state[{index - 2 * n}]"
 
 
-def _assemble(model, controller, trajectory, lam, t, z, x, tau_rec, hits, info, dense) -> SimulationResult:
+def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, info, dense) -> SimulationResult:
     n = model.n_joints
     size = t.shape[0]
     q, dq = z[:, :n], z[:, n:]
@@ -224,8 +257,11 @@ def _assemble(model, controller, trajectory, lam, t, z, x, tau_rec, hits, info, 
             tau[k], _ = controller.evaluate(x[k], t[k], q[k], dq[k], qd[k], dqd[k], ddqd[k])
     else:
         tau = tau_rec
-    delta = lam.delta_many(t)
-    tau_applied = (1.0 + delta) * tau
+    delta = act.effectiveness.delta_many(t)
+    if isinstance(act, IdealActuation):
+        tau_applied = (1.0 + delta) * tau
+    else:  # torque delivered at the sample instants
+        tau_applied = np.array([act.torque(t[k], held[k], dq[k]) for k in range(size)]).reshape(size, n)
     e = qd - q
     r = controller.filtered_error(e, dqd - dq)
     lyap = None
@@ -237,7 +273,7 @@ def _assemble(model, controller, trajectory, lam, t, z, x, tau_rec, hits, info, 
     meta = {
         "model": model.name, "true_parameters": model.parameter_dict(), "controller": controller.name,
         "controller_settings": controller.settings(), "trajectory": trajectory.describe(),
-        "effectiveness": lam.describe(),
+        "effectiveness": act.effectiveness.describe(),
     }
     meta.update(info)
     return SimulationResult(

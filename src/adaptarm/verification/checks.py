@@ -6,12 +6,13 @@ properties (and more) directly.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .._validation import FloatArray
+from ..actuators.chain import Actuation
 from ..analysis.lyapunov import expected_residual, lyapunov_rate_closed_form
 from ..errors import SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
@@ -151,6 +152,7 @@ def lyapunov_check(setup: Setup, horizon: float, points: int = 150) -> Check:
             worst = max(worst, abs(v_num - closed - resid))
     rel = worst / max(scale, 1e-300)
     kind = "inequality (3.47)" if isinstance(ctrl, PAC) else "identity (3.42)"
+    kind += ", ideal actuator"
     ok = rel <= 1e-5 and used >= 10
     return Check(
         f"lyapunov_{ctrl.name}", ok, rel, 1e-5,
@@ -163,7 +165,8 @@ def bounds_check(setup: Setup, horizon: float) -> Check:
     ctrl = setup.controller
     assert isinstance(ctrl, _EffectivenessEstimating)
     res = simulate(setup.model, ctrl, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
-                   setup.options.model_copy(update={"t_final": horizon, "mode": "sampled"}))
+                   setup.options.model_copy(update={"t_final": horizon, "mode": "sampled"}),
+                   sensor=setup.sensor, limits=setup.limits)
     below = float(np.max(ctrl.lower - res.delta_hat))
     above = float(np.max(res.delta_hat - ctrl.upper))
     worst = max(below, above)
@@ -173,20 +176,28 @@ def bounds_check(setup: Setup, horizon: float) -> Check:
                  f"max excursion beyond [delta_min, delta_max] (sampled run, {sum(res.bound_enforcements)} bound enforcements)")
 
 
-def sampled_continuous_check(setup: Setup, horizon: float) -> Check:
-    """Sampled-data runs at 1 and 4 times the scenario rate approach the continuous run."""
+def ideal_plant(setup: Setup) -> Setup:
+    """The same setup with the ideal actuator (Lambda tau exactly), exact sensing and no joint limits."""
+    lam = setup.effectiveness.effectiveness if isinstance(setup.effectiveness, Actuation) else setup.effectiveness
+    return replace(setup, effectiveness=lam, sensor=None, limits=None)
+
+
+def sampled_continuous_check(setup: Setup, horizon: float, factors: tuple[int, int] = (2, 8)) -> Check:
+    """Sampled-data runs at 2 and 8 times the scenario rate approach the continuous run (ideal actuator)."""
+    setup = ideal_plant(setup)
     base = setup.options.model_copy(update={"t_final": horizon})
     args = (setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0)
-    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "rtol": 1e-10, "atol": 1e-12}))
+    grid = 1.0 / (base.rate_hz * factors[0])
+    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "rtol": 1e-10, "atol": 1e-12, "record_dt": grid}))
     errs = []
-    for factor in (1, 4):
+    for factor in factors:
         samp = simulate(*args, base.model_copy(update={"mode": "sampled", "rate_hz": base.rate_hz * factor}))
-        # compare on the continuous grid (rate_hz spacing); sampled grid is a refinement of it
-        step = factor
+        step = factor // factors[0]  # the faster grid refines the continuous run's grid
         errs.append(float(np.max(np.abs(samp.q[::step] - cont.q))))
     ratio = errs[0] / max(errs[1], 1e-300)
-    return Check("sampled_converges_to_continuous", ratio > 2.0, ratio, 2.0,
-                 f"max |q_sampled - q_continuous| at 1x / 4x rate = {errs[0]:.3g} / {errs[1]:.3g} (ratio > 2)")
+    want = 0.5 * factors[1] / factors[0]  # first order in the period: ideally factors[1] / factors[0]
+    return Check("sampled_converges_to_continuous", ratio > want, ratio, want,
+                 f"max |q_sampled - q_continuous| at {factors[0]}x / {factors[1]}x the rate = {errs[0]:.3g} / {errs[1]:.3g}, ideal actuator")
 
 
 def run_verification(
@@ -205,7 +216,7 @@ def run_verification(
         if isinstance(ctrl, _EffectivenessEstimating):
             checks.append(projection_check(ctrl, rng))
             run_based.append(("estimate_within_bounds", lambda: bounds_check(setup, horizon)))
-        run_based.append((f"lyapunov_{ctrl.name}", lambda: lyapunov_check(setup, horizon)))
+        run_based.append((f"lyapunov_{ctrl.name}", lambda: lyapunov_check(ideal_plant(setup), horizon)))
     run_based.append(("sampled_converges_to_continuous", lambda: sampled_continuous_check(setup, horizon)))
     for name, make in run_based:
         try:

@@ -1,0 +1,247 @@
+"""``adaptarm campaign thesis-ch5``: the chapter 5 cases on the simulated QArm, Tables 5.1-5.5 beside
+the thesis, the abstract's average errors, time spent saturated, figures, and sensitivity.
+
+Runs are saved under ``<out>/ch5/runs/<label>/`` as they finish and reused on a rerun with the same
+settings (resume).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from rich.console import Console
+from rich.progress import Progress
+
+from ..errors import ParameterError
+from ..scenarios import CASES, FIDELITY_LEVELS
+from ..scenarios.qarm_ch5 import FIDELITY_DOC
+from ..simulation.result import SimulationResult
+from .ch4 import ROWS, RunOutcome, run_or_load
+from .render import save_figure, table_md, write_report
+
+CONTROLLERS = ("sac", "bac", "pac")
+CASE_TITLES = {
+    "overdrive40": ("5.1", "40 % overdrive"), "deficiency20": ("5.2", "20 % deficiency"),
+    "deficiency40": ("5.3", "40 % deficiency"), "deficiency60": ("5.4", "60 % deficiency"),
+    "deficiency80": ("5.5", "80 % deficiency"),
+}
+# Tables 5.1-5.5: rows e1, e2, tau1, tau2 (shoulder, elbow) for SAC, BAC, PAC.
+THESIS_TABLES: dict[str, dict[str, list[float]]] = {
+    "overdrive40": {"sac": [0.2398, 0.6679, 1.755e5, 5.847e5], "bac": [0.1800, 1.1833, 7.237e4, 4.357e5],
+                    "pac": [0.2921, 0.9496, 1.311e5, 2.278e5]},
+    "deficiency20": {"sac": [0.3160, 1.2379, 5.794e4, 1.736e5], "bac": [0.2602, 1.4588, 8.567e4, 2.816e5],
+                     "pac": [0.4554, 0.5494, 5.257e6, 1.997e7]},
+    "deficiency40": {"sac": [0.6854, 2.0288, 4.719e4, 8.757e4], "bac": [0.1944, 1.3446, 7.005e4, 1.607e5],
+                     "pac": [0.4127, 0.6510, 2.938e6, 1.222e7]},
+    "deficiency60": {"sac": [2.0778, 4.4453, 3.817e4, 5.094e4], "bac": [0.2179, 1.6447, 5.673e4, 1.271e5],
+                     "pac": [0.3513, 0.5764, 1.181e6, 4.889e6]},
+    "deficiency80": {"sac": [11.2912, 15.7847, 3.102e4, 2.773e4], "bac": [0.9543, 6.6455, 3.633e4, 4.383e4],
+                     "pac": [0.2374, 0.5831, 2.623e5, 1.195e6]},
+}
+THESIS_AVERAGE_ERROR_DEG = {"bac": 2.816, "pac": 1.012}
+
+SENSITIVITY_CASE = "deficiency60"
+SENSITIVITY: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("initial pose q0 = [5, -5] deg", {"q0_deg": [5.0, -5.0]}),
+    ("phi_hat0 = zero", {"phi_hat0": "zero"}),
+    ("rho = 0", {"rho": 0.0}),
+    ("rho = 3", {"rho": 3.0}),
+    ("torque-to-PWM scale [1.5, 0.5] (Quanser model)", {"pwm_scale": [1.5, 0.5]}),
+    ("regressor as printed (3.7)-(3.11)", {"regressor": "as_printed"}),
+    ("update_sign = as_printed", {"update_sign": "as_printed"}),
+    ("fidelity ideal", {"fidelity": "ideal"}),
+    ("fidelity ideal, continuous", {"fidelity": "ideal", "mode": "continuous", "t_final": 20.0}),
+    ("fidelity friction", {"fidelity": "friction"}),
+    ("fidelity sensing", {"fidelity": "sensing"}),
+    ("fidelity limits", {"fidelity": "limits"}),
+)
+
+
+def _slug(text: str) -> str:
+    keep = "".join(ch if ch.isalnum() else "-" for ch in text.lower())
+    return "-".join(part for part in keep.split("-") if part)
+
+
+def run_campaign(
+    out: Path, *, fidelity: str = "motor", overrides: dict[str, Any] | None = None, resume: bool = True,
+    sensitivity: bool = True, console: Console | None = None,
+) -> dict[str, RunOutcome]:
+    """All case x controller runs (and, optionally, the sensitivity runs); returns them by label."""
+    if fidelity not in FIDELITY_LEVELS:
+        raise ParameterError("fidelity", f"must be one of {', '.join(FIDELITY_LEVELS)}, got {fidelity!r}")
+    console = console or Console()
+    base = {"fidelity": fidelity, **(overrides or {})}
+    jobs = [(f"{case}-{c}", f"qarm-{case}", c, base) for case in CASES for c in CONTROLLERS]
+    if sensitivity:
+        for label, ov in SENSITIVITY:
+            merged = {**base, **ov}
+            jobs += [(f"sens-{_slug(label)}-{c}", f"qarm-{SENSITIVITY_CASE}", c, merged) for c in ("bac", "pac")]
+    outcomes: dict[str, RunOutcome] = {}
+    with Progress(console=console) as progress:
+        task = progress.add_task("chapter 5 runs", total=len(jobs))
+        for label, scenario, ctrl, ov in jobs:
+            progress.update(task, description=f"run {label}")
+            outcomes[label] = run_or_load(Path(out) / "ch5", label, scenario, ctrl, ov, resume)
+            progress.advance(task)
+    return outcomes
+
+
+def campaign_summary(outcomes: dict[str, RunOutcome], fidelity: str) -> dict[str, Any]:
+    """The ``--json`` object: one entry per case and controller, and the average errors."""
+    cases = []
+    for case in CASES:
+        for c in CONTROLLERS:
+            o = outcomes[f"{case}-{c}"]
+            entry: dict[str, Any] = {"case": case, "controller": c}
+            if o.result is None:
+                entry.update(diverged=True, message=o.diverged)
+            else:
+                entry.update(metrics=o.result.metrics.to_dict(), saturation_fraction=o.result.stage_fraction("saturation"),
+                             rate_limit_fraction=o.result.stage_fraction("rate_limit"),
+                             final={"delta_hat": o.result.delta_hat[-1].tolist(), "phi_hat": o.result.phi_hat[-1].tolist()})
+            cases.append(entry)
+    return {"campaign": "thesis-ch5", "fidelity": fidelity, "cases": cases, "average_error_deg": _average_errors(outcomes),
+            "thesis_average_error_deg": THESIS_AVERAGE_ERROR_DEG}
+
+
+def _average_errors(outcomes: dict[str, RunOutcome]) -> dict[str, float]:
+    out = {}
+    for c in CONTROLLERS:
+        values = [outcomes[f"{case}-{c}"].result.metrics.average_error_deg for case in CASES
+                  if outcomes[f"{case}-{c}"].result is not None]
+        out[c] = float(np.mean(values)) if len(values) == len(CASES) else float("nan")
+    return out
+
+
+def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
+    rows = []
+    for i, name in enumerate(ROWS):
+        row: dict[str, Any] = {"metric": name}
+        for c in CONTROLLERS:
+            res = outcomes[f"{case}-{c}"].result
+            row[f"{c.upper()} ours"] = np.nan if res is None else (res.metrics.ise + res.metrics.ist)[i]
+            row[f"{c.upper()} thesis"] = THESIS_TABLES[case][c][i]
+        rows.append(row)
+    for stage in ("saturation", "rate_limit"):
+        for j, joint in enumerate(("shoulder", "elbow")):
+            row = {"metric": f"time {'saturated' if stage == 'saturation' else 'rate-limited'}, {joint} [%]"}
+            for c in CONTROLLERS:
+                res = outcomes[f"{case}-{c}"].result
+                row[f"{c.upper()} ours"] = np.nan if res is None else 100 * res.stage_fraction(stage)[j]
+                row[f"{c.upper()} thesis"] = np.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def]
+    """The six figure families of section 5.1 for one run: angles, velocities, errors, torques,
+    estimated deficiency, estimated parameters."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 9), layout="constrained")
+    ax = fig.subplots(3, 2, sharex=True)
+    names = ("shoulder", "elbow")
+    for j in range(2):
+        line = ax[0, 0].plot(res.t, np.degrees(res.q[:, j]), lw=0.9, label=f"{names[j]}")[0]
+        ax[0, 0].plot(res.t, np.degrees(res.qd[:, j]), "--", color=line.get_color(), lw=0.8)
+        ax[0, 1].plot(res.t, res.dq[:, j], lw=0.7, label=names[j])
+        ax[1, 0].plot(res.t, np.degrees(res.e[:, j]), lw=0.7, label=names[j])
+        ax[1, 1].plot(res.t, res.tau[:, j], lw=0.6, label=f"{names[j]} commanded")
+        line = ax[2, 0].plot(res.t, res.delta_hat[:, j], lw=0.9, label=rf"$\hat\delta$ {names[j]}")[0]
+        ax[2, 0].plot(res.t, res.delta[:, j], ":", color=line.get_color(), lw=0.8)
+    for k in range(res.phi_hat.shape[1]):
+        ax[2, 1].plot(res.t, res.phi_hat[:, k], lw=0.8, label=res.parameter_names[k] if res.parameter_names else str(k))
+    labels = ("joint angle [deg] (dashed: desired)", "joint velocity [rad/s]", "joint error [deg]",
+              "commanded torque [N m]", r"$\hat\delta$ (dotted: true)", r"$\hat\phi$")
+    for a, lab in zip(ax.flat, labels, strict=True):
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="upper right")
+    for a in ax[-1]:
+        a.set_xlabel("t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str, wall: float, figures: bool = True) -> str:
+    root = Path(out)
+    fig_dir = root / "ch5" / "figures"
+    lines = [
+        "# adaptarm: thesis chapter 5 replicated in simulation (QArm shoulder/elbow)",
+        "",
+        f"Fidelity `{fidelity}`: {FIDELITY_DOC[fidelity]} (levels are cumulative: "
+        + ", ".join(f"`{lv}`" for lv in FIDELITY_LEVELS) + "). 500 Hz sampled-data control, 100 s per run; "
+        "settings the thesis omits are listed in the README (*QArm campaign defaults*).",
+        "",
+        "## Average error (abstract)",
+        "",
+    ]
+    avg = _average_errors(outcomes)
+    lines += [table_md(pd.DataFrame([
+        {"controller": c.upper(), "ours [deg]": avg[c], "thesis [deg]": THESIS_AVERAGE_ERROR_DEG.get(c, np.nan)}
+        for c in CONTROLLERS
+    ])), "", "Average error = mean over the five cases of (1/T) integral ||e(t)|| dt (README, *Metrics*).", ""]
+    for case in CASES:
+        number, title = CASE_TITLES[case]
+        lines += [f"## Table {number}: {title}", "", table_md(_case_table(case, outcomes)), ""]
+        diverged = [f"- {c.upper()}: {outcomes[f'{case}-{c}'].diverged}" for c in CONTROLLERS if outcomes[f"{case}-{c}"].diverged]
+        lines += diverged + ([""] if diverged else [])
+    sens = [(k, o) for k, o in outcomes.items() if k.startswith("sens-")]
+    if sens:
+        rows = []
+        for c in ("bac", "pac"):
+            rows.append(_sens_row("default", outcomes[f"{SENSITIVITY_CASE}-{c}"]))
+        for label, ov in SENSITIVITY:
+            for c in ("bac", "pac"):
+                o = outcomes.get(f"sens-{_slug(label)}-{c}")
+                if o is not None:
+                    rows.append(_sens_row(label, o))
+        lines += [f"## Sensitivity ({CASE_TITLES[SENSITIVITY_CASE][1]}, BAC and PAC)", "", table_md(pd.DataFrame(rows)), ""]
+        for k, o in sens:
+            if o.diverged:
+                lines.append(f"- `{k}`: {o.diverged}")
+        lines.append("")
+    if figures:
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        lines += ["## Figures (angles, velocities, errors, torques, estimated deficiency, estimated parameters)", ""]
+        for case in CASES:
+            for c in CONTROLLERS:
+                res = outcomes[f"{case}-{c}"].result
+                if res is None:
+                    continue
+                path = fig_dir / f"{case}_{c}.png"
+                save_figure(plot_case(res, f"{CASE_TITLES[case][1]}, {c.upper()}"), path)
+                lines += [f"### {CASE_TITLES[case][1]}, {c.upper()}", "", f"![{case} {c}]({path.relative_to(root).as_posix()})", ""]
+    lines += [f"_Campaign wall time {wall:.1f} s (runs loaded from a previous call count as zero)._", ""]
+    return "\n".join(lines)
+
+
+def _sens_row(label: str, o: RunOutcome) -> dict[str, Any]:
+    row: dict[str, Any] = {"variant": label, "controller": o.controller.upper()}
+    if o.result is None:
+        row.update({k: np.nan for k in ROWS})
+        row["average error [deg]"] = np.nan
+        row["saturated [%]"] = "diverged"
+        return row
+    m = o.result.metrics
+    row.update(dict(zip(ROWS, m.ise + m.ist, strict=True)))
+    row["average error [deg]"] = m.average_error_deg
+    row["saturated [%]"] = ", ".join(f"{100 * v:.1f}" for v in o.result.stage_fraction("saturation"))
+    return row
+
+
+def campaign_report(
+    out: Path, *, fidelity: str = "motor", resume: bool = True, sensitivity: bool = True,
+    overrides: dict[str, Any] | None = None, console: Console | None = None,
+) -> tuple[dict[str, RunOutcome], dict[str, Path], str]:
+    """Run the campaign and write ``<out>/campaign-ch5.md`` and ``.html``; returns (outcomes, paths, markdown)."""
+    started = time.perf_counter()
+    outcomes = run_campaign(out, fidelity=fidelity, overrides=overrides, resume=resume, sensitivity=sensitivity, console=console)
+    md = campaign_markdown(outcomes, out, fidelity, time.perf_counter() - started)
+    paths = {"markdown": Path(out) / "campaign-ch5.md", "html": Path(out) / "campaign-ch5.html"}
+    write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapter 5 in simulation")
+    return outcomes, paths, md

@@ -260,8 +260,8 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, 
     delta = act.effectiveness.delta_many(t)
     if isinstance(act, IdealActuation):
         tau_applied = (1.0 + delta) * tau
-    else:  # torque delivered at the sample instants
-        tau_applied = np.array([act.torque(t[k], held[k], dq[k]) for k in range(size)]).reshape(size, n)
+    else:  # torque delivered at the sample instants (the PWM chain's torque law broadcasts over samples)
+        tau_applied = np.asarray(act.torque(float(t[0]), held, dq)).reshape(size, n)
     e = qd - q
     r = controller.filtered_error(e, dqd - dq)
     lyap = None

@@ -47,3 +47,10 @@ def test_printed_equations_discrepancies(sym2):
     assert {k.split("]")[0] for k in d if k.startswith("Y")} == {"Y[1, m3", "Y[1, m4", "Y[2, m3", "Y[2, m4"}
     g = pr["g"]
     assert sp.simplify(d["Y[2, m3] (3.7)-(3.11)"] - g * pr["lc3"] * (sp.sin(t3) - sp.sin(sym2.theta[0] + t3))) == 0
+
+
+def test_generated_file_is_up_to_date():
+    """``_qarm_generated.py`` is exactly what the derivation generates (nobody edited it by hand)."""
+    from adaptarm.models.qarm_derivation import GENERATED, generate
+
+    assert generate() == GENERATED.read_text()

@@ -23,7 +23,7 @@ from .._validation import FloatArray
 from ..errors import ParameterError
 from . import _qarm_generated as gen
 from .base import KernelModel, ModelKernels
-from .qarm_derivation import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
+from .qarm_parameters import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
 
 L1, L2, L3, L4, L5 = 0.14, 0.35, 0.05, 0.25, 0.15
 

@@ -23,16 +23,7 @@ import sympy as sp
 
 from .symbolic import christoffel_coriolis
 
-# Symbol order of the 4-joint physical parameter vector (shared with adaptarm.models.qarm).
-PARAM_NAMES_4 = (
-    "m1", "m2", "m3", "m4", "lc1", "lc2", "lc3", "lc4",
-    "I1A", "I2A", "I2L", "I3A", "I3L", "I4A", "I4L", "m_L",
-    "lambda1", "lambda2", "lambda3", "g",
-)
-# The thesis's adapted parameters (3.6), for the shoulder/elbow model.
-PHI_NAMES_2 = ("m2", "I2L", "m3", "I3L", "m4", "I4L")
-# Rigid-body parameters the 4-joint dynamics are linear in (lengths and COM distances known).
-PHI_NAMES_4 = ("I1A", "m2", "I2A", "I2L", "m3", "I3A", "I3L", "m4", "I4A", "I4L", "m_L")
+from .qarm_parameters import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
 
 
 @dataclass(frozen=True)
@@ -150,8 +141,8 @@ def printed_torques() -> tuple[sp.Expr, sp.Expr, QArmSymbolic]:
     t2, t3 = s.theta
     d2, d3 = s.dtheta
     dd2, dd3 = s.ddtheta
-    s2, c2, s3, c3 = sp.sin(t2), sp.cos(t2), sp.sin(t3), sp.cos(t3)
-    s23, c23 = sp.sin(t2 + t3), sp.cos(t2 + t3)
+    c2, s3, c3 = sp.cos(t2), sp.sin(t3), sp.cos(t3)
+    s23 = sp.sin(t2 + t3)
     m22 = (m2 * (l2 - lc2) ** 2 + i2l + m3 * l2**2 + m3 * lc3**2 - 2 * m3 * l2 * lc3 * s3 + i3l
            + m4 * (l2 + l3 - lc4) ** 2 + i4l + ml * l2**2 + ml * l3**2 - 2 * ml * l2 * l3 * s3)
     m23 = (m3 * lc3**2 - m3 * lc3 * l2 * s3 + i3l + m4 * (l3 - lc4 - l2 * s3) * (l3 - lc4) + i4l
@@ -240,29 +231,25 @@ def generate() -> str:
     ]
     for joints in (2, 4):
         s = qarm_symbolic(joints)
-        subs = {sym: f"p[{i}]" for i, sym in enumerate(s.params.values())}
-        n = len(s.theta)
+        params = {sym: f"p[{i}]" for i, sym in enumerate(s.params.values())}
         angle = {v: f"th[{i}]" for i, v in enumerate(s.theta)}
         rate = {v: f"dth[{i}]" for i, v in enumerate(s.dtheta)}
         acc = {v: f"ddth[{i}]" for i, v in enumerate(s.ddtheta)}
-
-        def used(expr: sp.Matrix, *maps: dict[sp.Symbol, str]) -> dict[sp.Symbol, str]:
-            free = set().union(*(e.free_symbols for e in expr))
-            out: dict[sp.Symbol, str] = {}
-            for mp in (subs, *maps):
-                out.update({k: v for k, v in mp.items() if k in free})
-            return out
-
         tag = f"qarm{joints}"
         for name, args, expr, maps in (
-            (f"{tag}_inertia", "p, th", s.inertia, (angle,)),
-            (f"{tag}_coriolis", "p, th, dth", s.coriolis, (angle, rate)),
-            (f"{tag}_gravity", "p, th", s.gravity, (angle,)),
-            (f"{tag}_regressor", "p, th, dth, ddth", s.regressor, (angle, rate, acc)),
+            (f"{tag}_inertia", "p, th", s.inertia, (params, angle)),
+            (f"{tag}_coriolis", "p, th, dth", s.coriolis, (params, angle, rate)),
+            (f"{tag}_gravity", "p, th", s.gravity, (params, angle)),
+            (f"{tag}_regressor", "p, th, dth, ddth", s.regressor, (params, angle, rate, acc)),
         ):
-            parts += ["", "@kernel", _kernel_source(name, args, expr, used(expr, *maps)), ""]
-        del n
+            parts += ["", "@kernel", _kernel_source(name, args, expr, _used_symbols(expr, maps)), ""]
     return "\n".join(parts).rstrip() + "\n"
+
+
+def _used_symbols(expr: sp.Matrix, maps: tuple[dict[sp.Symbol, str], ...]) -> dict[sp.Symbol, str]:
+    """The symbol-to-source assignments an expression needs (unused parameters are not unpacked)."""
+    free = set().union(*(e.free_symbols for e in expr))
+    return {k: v for mp in maps for k, v in mp.items() if k in free}
 
 
 if __name__ == "__main__":

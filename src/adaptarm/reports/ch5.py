@@ -195,7 +195,7 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
         rows = []
         for c in ("bac", "pac"):
             rows.append(_sens_row("default", outcomes[f"{SENSITIVITY_CASE}-{c}"]))
-        for label, ov in SENSITIVITY:
+        for label, _ in SENSITIVITY:
             for c in ("bac", "pac"):
                 o = outcomes.get(f"sens-{_slug(label)}-{c}")
                 if o is not None:

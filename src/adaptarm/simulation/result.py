@@ -8,8 +8,6 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from .._io import atomic_write_bytes, atomic_write_text
 from .._validation import FloatArray
 

@@ -80,3 +80,14 @@ def test_argparse_usage_error_exits_2_without_traceback():
     proc = subprocess.run([sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--set", "x=1"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_reproduce_writes_both_chapters(tmp_path, capsys):
+    code = main(["reproduce", "--out", str(tmp_path), "--skip-sensitivity", "--set", "t_final=0.5"])
+    assert code == 0
+    report = (tmp_path / "report.md").read_text()
+    assert "Table 4.1 beside the thesis" in report and "Table 5.5: 80 % deficiency" in report
+    assert (tmp_path / "report.html").read_text().startswith("<!DOCTYPE html>")
+    assert len(list((tmp_path / "ch4" / "figures").glob("*.png"))) == 9
+    assert len(list((tmp_path / "ch5" / "figures").glob("*.png"))) == 15
+    assert main(["reproduce", "--out", str(tmp_path), "--set", "colour=red"]) == 2

@@ -47,7 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="reproduce thesis chapters 4 and 5 (in simulation) and write one report")
     rep.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
     rep.add_argument("--no-resume", action="store_true", help="recompute runs already present in the output folder")
-    rep.add_argument("--skip-sensitivity", action="store_true", help="only the three default runs")
+    rep.add_argument("--skip-sensitivity", action="store_true", help="only the default runs of each chapter")
+    rep.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a setting of every run that has it, e.g. t_final=5 (repeatable)")
 
     camp = sub.add_parser("campaign", help="run a campaign (thesis-ch5: 5 cases x SAC/BAC/PAC on the QArm)")
     camp.add_argument("campaign", help="campaign name: thesis-ch5")
@@ -119,9 +121,11 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
 
 
 def _reproduce(args: argparse.Namespace, out: Console) -> int:
-    from .reports.ch4 import reproduce_ch4
+    from .reports.ch4 import reproduce_thesis
+    from .scenarios import parse_assignments
 
-    paths = reproduce_ch4(args.out, resume=not args.no_resume, sensitivity=not args.skip_sensitivity, console=out)
+    paths = reproduce_thesis(args.out, resume=not args.no_resume, sensitivity=not args.skip_sensitivity, console=out,
+                             overrides=parse_assignments(args.assignments))
     out.print(f"report: {paths['markdown']} and {paths['html']}")
     return EXIT_OK
 

@@ -18,7 +18,7 @@ import pandas as pd
 from rich.console import Console
 from rich.progress import Progress
 
-from ..errors import SimulationDiverged
+from ..errors import ParameterError, SimulationDiverged
 from ..scenarios import get_scenario, settings_hash
 from ..simulation.result import SimulationResult
 from .render import save_figure, table_md, write_report
@@ -119,23 +119,39 @@ SENSITIVITY: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
 )
 
 
-def reproduce_ch4(
+def _slug(label: str) -> str:
+    """Folder name of a sensitivity variant."""
+    return label.replace(" ", "").replace("=", "-").replace(",", "-").replace("(", "").replace(")", "")
+
+
+def reproduce_thesis(
     out: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
-    chapter5: bool = True,
+    chapter5: bool = True, overrides: dict[str, Any] | None = None,
 ) -> dict[str, Path]:
     """Run the chapter 4 study (and the chapter 5 campaign) and write ``report.md``, ``report.html``
-    and figures under ``out``."""
+    and figures under ``out``.
+
+    ``overrides`` apply to every run of the chapter(s) whose settings have that key (``t_final``,
+    say); a key neither chapter knows is an error.
+    """
+    from ..scenarios import QArmSettings, ThesisCh4Settings
+
+    overrides = dict(overrides or {})
+    for key in overrides:
+        if key not in ThesisCh4Settings.model_fields and key not in QArmSettings.model_fields:
+            raise ParameterError(key, "unknown setting for reproduce: not a thesis-ch4 or qarm-<case> setting")
+    ch4_overrides = {k: v for k, v in overrides.items() if k in ThesisCh4Settings.model_fields}
+    ch5_overrides = {k: v for k, v in overrides.items() if k in QArmSettings.model_fields and k != "case"}
     console = console or Console()
     root = Path(out)
     ch4 = root / "ch4"
     fig_dir = ch4 / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    jobs: list[tuple[str, str, dict[str, Any]]] = [(f"default-{c}", c, {}) for c in CONTROLLERS]
+    jobs: list[tuple[str, str, dict[str, Any]]] = [(f"default-{c}", c, dict(ch4_overrides)) for c in CONTROLLERS]
     if sensitivity:
-        for label, overrides, ctrls in SENSITIVITY:
-            slug = label.replace(" ", "").replace("=", "-").replace(",", "-").replace("(", "").replace(")", "")
-            jobs += [(f"{slug}-{c}", c, overrides) for c in ctrls]
+        for label, variant, ctrls in SENSITIVITY:
+            jobs += [(f"{_slug(label)}-{c}", c, {**ch4_overrides, **variant}) for c in ctrls]
     outcomes: dict[str, RunOutcome] = {}
     with Progress(console=console, transient=False) as progress:
         task = progress.add_task("chapter 4 runs", total=len(jobs))
@@ -144,8 +160,9 @@ def reproduce_ch4(
             outcomes[label] = run_or_load(ch4, label, "thesis-ch4", ctrl, overrides, resume)
             progress.advance(task)
     defaults = {c: outcomes[f"default-{c}"].result for c in CONTROLLERS}
-    if any(v is None for v in defaults.values()):
-        raise SimulationDiverged(0.0, "default chapter 4 run", float("nan"), float("nan"))
+    for c, res in defaults.items():
+        if res is None:
+            raise SimulationDiverged(0.0, f"default chapter 4 {c.upper()} run ({outcomes[f'default-{c}'].diverged})", float("nan"), float("nan"))
     results: dict[str, SimulationResult] = {c: r for c, r in defaults.items() if r is not None}
 
     figures: list[tuple[str, str]] = []
@@ -160,7 +177,7 @@ def reproduce_ch4(
     if chapter5:
         from .ch5 import campaign_report
 
-        _, _, md5 = campaign_report(root, resume=resume, sensitivity=sensitivity, console=console)
+        _, _, md5 = campaign_report(root, resume=resume, sensitivity=sensitivity, console=console, overrides=ch5_overrides)
         md = md + "\n" + md5.replace("# adaptarm: thesis chapter 5", "# Thesis chapter 5", 1)
     paths = {"markdown": root / "report.md", "html": root / "report.html"}
     write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapters 4 and 5 reproduced")
@@ -204,7 +221,8 @@ def _markdown(
     lines += [table_md(pd.DataFrame(rows)), ""]
     # t_final sensitivity from truncations of the default runs (exact: runs are causal)
     trunc_rows = []
-    for t_end in (10.0, 20.0, 30.0, float(settings["t_final"])):
+    t_run = float(settings["t_final"])
+    for t_end in [t for t in (10.0, 20.0, 30.0) if t < t_run] + [t_run]:
         for c in CONTROLLERS:
             r = results[c].truncate(t_end)
             trunc_rows.append({"t_final [s]": t_end, "controller": c.upper(),
@@ -212,10 +230,11 @@ def _markdown(
     lines += ["## Sensitivity to the final time", "", table_md(pd.DataFrame(trunc_rows)), ""]
     if sensitivity:
         sens_rows = [_metrics_row("default", outcomes[f"default-{c}"]) for c in CONTROLLERS]
-        for label, outcome in outcomes.items():
-            if not label.startswith("default-"):
-                variant = next(lbl for lbl, ov, _ in SENSITIVITY if ov == outcome.overrides)
-                sens_rows.append(_metrics_row(variant, outcome))
+        for variant, _, ctrls in SENSITIVITY:
+            for c in ctrls:
+                outcome = outcomes.get(f"{_slug(variant)}-{c}")
+                if outcome is not None:
+                    sens_rows.append(_metrics_row(variant, outcome))
         lines += [
             "## Sensitivity to the settings the thesis omits, and to the update-law sign",
             "",

@@ -77,16 +77,25 @@ class Scenario(ABC):
     def settings(self, overrides: dict[str, Any] | None = None) -> BaseModel:
         """Default settings with ``overrides`` applied; unknown keys list the valid ones."""
         overrides = overrides or {}
-        valid = list(self.settings_model.model_fields)
+        fixed = self.fixed_settings()
+        valid = [k for k in self.settings_model.model_fields if k not in fixed]
         unknown = [k for k in overrides if k not in valid]
         if unknown:
             raise ParameterError(
                 unknown[0], f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
             )
         try:
-            return self.settings_model(**overrides)
+            return self.settings_model(**{**fixed, **self.default_settings(), **overrides})
         except ValidationError as exc:
             raise validation_message(exc) from None
+
+    def fixed_settings(self) -> dict[str, Any]:
+        """Settings the scenario itself determines (not overridable)."""
+        return {}
+
+    def default_settings(self) -> dict[str, Any]:
+        """Scenario-specific defaults on top of the settings model's own."""
+        return {}
 
     @abstractmethod
     def build(self, settings: BaseModel, controller: str) -> Setup: ...

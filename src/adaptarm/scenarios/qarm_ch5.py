@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from ..actuators.chain import LinearTorqueToPWM, Motor, PWMActuation, RateLimiter, Saturation
 from ..actuators.effectiveness import ConstantEffectiveness
@@ -28,7 +28,7 @@ from ..models.qarm import qarm_shoulder_elbow
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, validation_message
+from .base import Scenario, Setup
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
 FIDELITY_DOC = {
@@ -116,16 +116,11 @@ class QArmScenario(Scenario):
         self.case = case
         self.name = f"qarm-{case}"  # type: ignore[misc]
 
-    def settings(self, overrides: dict[str, Any] | None = None) -> BaseModel:
-        overrides = dict(overrides or {})
-        valid = [k for k in QArmSettings.model_fields if k != "case"]
-        unknown = [k for k in overrides if k not in valid]
-        if unknown:
-            raise ParameterError(unknown[0], f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}")
-        try:
-            return QArmSettings(case=self.case, **{**CASES[self.case], **overrides})
-        except ValidationError as exc:
-            raise validation_message(exc) from None
+    def fixed_settings(self) -> dict[str, Any]:
+        return {"case": self.case}
+
+    def default_settings(self) -> dict[str, Any]:
+        return dict(CASES[self.case])
 
     def build(self, settings: BaseModel, controller: str) -> Setup:
         s = settings if isinstance(settings, QArmSettings) else QArmSettings(**settings.model_dump())

@@ -35,6 +35,8 @@ class SimulationResult:
     phi_hat : (N, p) parameter estimate (p = 0 for PD/CT)
     delta_hat : (N, n) effectiveness estimate (zeros for controllers that do not estimate it)
     bound_hits : (N, n) 1 where the sampled-data update had to enforce a bound on delta_hat
+    duty : (N, n) PWM duty held over each sample after the saturation and rate limiter (PWM chain
+        only; None for the ideal actuator and in continuous mode)
     lyapunov : (N,) Lyapunov function with the true parameters, or None
     meta : scenario, controller, settings, mode, ...
     """
@@ -58,6 +60,7 @@ class SimulationResult:
     dense: Any = field(default=None, repr=False)  # continuous mode: callable t -> ODE state
     # per actuator stage ("saturation", "rate_limit", "joint_limit"): (N, n), 1 where it acted
     stage_flags: dict[str, FloatArray] = field(default_factory=dict)
+    duty: FloatArray | None = None
 
     def stage_fraction(self, stage: str) -> list[float]:
         """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
@@ -94,7 +97,7 @@ class SimulationResult:
         return SimulationResult(
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
             parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
-            **arrays,
+            duty=None if self.duty is None else self.duty[keep], **arrays,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -131,6 +134,9 @@ class SimulationResult:
                 cols[label] = arr[:, j]
         if self.lyapunov is not None:
             cols["V"] = self.lyapunov
+        if self.duty is not None:
+            for j in range(self.duty.shape[1]):
+                cols[f"duty{j + 1}"] = self.duty[:, j]
         for stage, flags in self.stage_flags.items():
             for j in range(flags.shape[1]):
                 cols[f"{stage}{j + 1}"] = flags[:, j]
@@ -183,9 +189,11 @@ class SimulationResult:
             stage: df[[f"{stage}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
             for stage in info.get("stages", [])
         }
+        duty_cols = [f"duty{j + 1}" for j in range(info["n_joints"])]
+        duty = df[duty_cols].to_numpy(dtype=float) if all(c in df for c in duty_cols) else None
         return cls(
             t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
-            meta=info["meta"], parameter_names=names, stage_flags=stages, **arrays,
+            meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, **arrays,
         )
 
     # -- figures ------------------------------------------------------------------------------

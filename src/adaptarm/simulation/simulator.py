@@ -132,6 +132,8 @@ def simulate(
     res = _assemble(model, controller, trajectory, act, t, z, x, tau, held, hits, info, dense)
     res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
     res.stage_flags["joint_limit"] = stops
+    if held is not None and not isinstance(act, IdealActuation):
+        res.duty = held  # what the chain held over each sample (the PWM duty after its limiters)
     return res
 
 
@@ -271,7 +273,8 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, 
     phi_hat = x[:, : controller.n_phi]
     delta_hat = x[:, controller.n_phi :] if controller.n_delta else np.zeros((size, n))
     meta = {
-        "model": model.name, "true_parameters": model.parameter_dict(), "controller": controller.name,
+        "model": model.name, "true_parameters": model.parameter_dict(),
+        "parameter_units": list(getattr(model, "parameter_units", ()) or ()), "controller": controller.name,
         "controller_settings": controller.settings(), "trajectory": trajectory.describe(),
         "effectiveness": act.effectiveness.describe(),
     }

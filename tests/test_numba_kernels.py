@@ -46,13 +46,19 @@ def test_adaptive_law_compiles_and_agrees(rng, estimator, sign):
 
 def test_bounded_steps_and_trajectory_compile_and_agree(rng):
     lo, hi = np.array([-0.77]), np.array([-0.5])
-    for fn in (K.clipped_euler_step, K.logistic_euler_step):
+    lo2, hi2 = np.array([-0.77, 0.2]), np.array([-0.5, 0.6])
+    for fn in (K.clipped_euler_step,):
         c = njit(fn)
         for _ in range(50):
             x = np.array([0.3, rng.uniform(-0.77, -0.5)])
             dx = np.array([1.0, rng.normal(0, 100)])
             for a, b in zip(c(x, dx, 0.01, 1, lo, hi), fn(x, dx, 0.01, 1, lo, hi), strict=True):
                 np.testing.assert_allclose(a, b, rtol=1e-14)
+    for fn in (K.bounded_from_log_odds, K.log_odds_of_bounded):
+        c = njit(fn)
+        for _ in range(20):
+            v = rng.uniform(-40, 40, 2) if fn is K.bounded_from_log_odds else rng.uniform(-0.77, -0.5, 2)
+            np.testing.assert_allclose(c(v, lo2, hi2), fn(v, lo2, hi2), rtol=1e-14)
     c = njit(smooth_sine_kernel)
     args = (np.array([0.7, 1.2]), np.array([1.0, 1.0]), np.array([0.3, 0.3]), np.zeros(2))
     for t in rng.uniform(0, 30, 20):

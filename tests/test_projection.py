@@ -48,22 +48,6 @@ def test_clipped_step_counts_and_keeps_bounds():
     assert out[1] == -0.77 and hits[0] == 1.0 and out[0] == 1.0
 
 
-@given(s0=st.floats(1e-6, 1 - 1e-6), k=st.floats(-1e4, 1e4), h=st.floats(1e-4, 10.0))
-@settings(max_examples=200, deadline=None)
-def test_logistic_step_stays_strictly_inside_and_matches_exact_solution(s0, k, h):
-    lo, hi = np.array([-0.77]), np.array([-0.5])
-    width = 0.27
-    d0 = lo + s0 * width
-    dx = np.array([k * (d0 - lo)[0] * (hi - d0)[0] / width])  # ds/dt = k s (1 - s)
-    out, hits = K.logistic_euler_step(d0, dx, h, 0, lo, hi)
-    assert lo[0] < out[0] < hi[0]
-    if hits[0]:  # replaced by the exact logistic solution
-        exact = s0 * np.exp(k * h) / (1 - s0 + s0 * np.exp(k * h)) if k * h < 700 else 1.0
-        assert (out[0] - lo[0]) / width == pytest.approx(exact, abs=1e-12)
-    else:  # plain Euler
-        assert out[0] == pytest.approx(d0[0] + h * dx[0], rel=1e-15)
-
-
 @pytest.mark.parametrize("rate_hz", [20.0, 100.0, 1000.0])
 @pytest.mark.parametrize("cls", [BAC, PAC])
 @pytest.mark.parametrize("update_sign", ["proof", "as_printed"])
@@ -73,9 +57,9 @@ def test_sampled_estimates_never_leave_bounds_for_any_step(arm, cls, rate_hz, up
     res = simulate(arm, ctrl, thesis_ch4_trajectory(), ConstantEffectiveness([-0.75, -0.75]), [0.5, 0.5],
                    options=SimulationOptions(t_final=3.0, rate_hz=rate_hz, state_bound=1e9))
     lo, hi = np.array(CH4_BOUNDS["delta_min"]), np.array(CH4_BOUNDS["delta_max"])
-    if cls is BAC:
-        assert np.all(res.delta_hat > lo) and np.all(res.delta_hat < hi)
+    assert np.all(res.delta_hat >= lo) and np.all(res.delta_hat <= hi)
+    if cls is BAC:  # the exact log-odds update needs no enforcement; its state stays finite (interior)
+        assert sum(res.bound_enforcements) == 0 and np.all(np.isfinite(res.states["delta_log_odds"]))
     else:
-        assert np.all(res.delta_hat >= lo) and np.all(res.delta_hat <= hi)
-    assert sum(res.bound_enforcements) > 0  # the large gain really did need the bounded update
+        assert sum(res.bound_enforcements) > 0  # the large gain really did need the clipped update
     assert res.bound_hits.shape == res.delta_hat.shape

@@ -8,9 +8,12 @@ Definitions, for a run over ``[0, T]`` with joint errors ``e_i(t)`` and commande
   ``ist_applied`` is the same for the delivered torque ``Lambda tau``;
 - ``rms_error_deg[i]`` = sqrt(mean of e_i^2), ``max_error_deg[i]`` = max |e_i|, in degrees;
 - ``average_error_deg`` = (1/T) integral of ||e(t)||_2 dt in degrees: the time average of the norm of
-  the joint error vector.  The thesis's abstract describes its figure as "the norm of the square of
-  the total error is averaged" without a formula; this is our reading.  ``rms_norm_error_deg``
-  = sqrt((1/T) integral ||e||^2 dt) is reported beside it for readers who take the other reading.
+  the joint error vector, our own figure; ``rms_norm_error_deg`` = sqrt((1/T) integral ||e||^2 dt).
+
+The thesis's abstract quotes "average errors" of 2.816 (BAC) and 1.012 (PAC) "degrees"; they are the
+mean over its five chapter 5 cases of ``ise[0] + ise[1]`` from Tables 5.1-5.5 (2.8167 and 1.0117),
+i.e. rad^2 s, not degrees.  :func:`mean_summed_ise` computes that figure, for the thesis's tables and
+for our runs alike.
 """
 
 from __future__ import annotations
@@ -19,9 +22,11 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.integrate import trapezoid
 
 from .._validation import FloatArray
+from ..errors import ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..simulation.result import SimulationResult
@@ -45,6 +50,30 @@ class Metrics:
 def held_integral(t: FloatArray, values: FloatArray) -> FloatArray:
     """Integral of a zero-order-held signal: sum of ``values[k] (t[k+1] - t[k])`` (column-wise)."""
     return np.sum(values[:-1] * np.diff(t)[:, None], axis=0)
+
+
+def mean_summed_ise(ise_per_case: ArrayLike) -> float:
+    """The thesis abstract's "average error": mean over cases of the summed joint error integrals.
+
+    Parameters
+    ----------
+    ise_per_case : array_like, shape (cases, n)
+        ``int e_i^2 dt`` [rad^2 s] per case (rows) and joint (columns).
+
+    Returns
+    -------
+    float
+        ``mean_k sum_i ise[k, i]`` [rad^2 s].
+
+    Examples
+    --------
+    >>> mean_summed_ise([[0.1, 0.2], [0.3, 0.4]])
+    0.5
+    """
+    values = np.asarray(ise_per_case, dtype=float)
+    if values.ndim != 2 or values.size == 0:
+        raise ParameterError("ise_per_case", f"must be a non-empty (cases, joints) array, got shape {values.shape}")
+    return float(np.mean(np.sum(values, axis=1)))
 
 
 def compute_metrics(result: SimulationResult) -> Metrics:

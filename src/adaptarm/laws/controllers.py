@@ -63,12 +63,19 @@ class Controller(ABC):
         return np.zeros(self.n_state)
 
     def phi_hat(self, x: FloatArray) -> FloatArray:
-        return np.asarray(x[: self.n_phi])
+        """Parameter estimate from a state (or a batch of states, leading sample axes)."""
+        return np.asarray(x)[..., : self.n_phi]
 
     def delta_hat(self, x: FloatArray) -> FloatArray:
+        """Effectiveness estimate from a state (or a batch of states); zeros where not estimated."""
+        x = np.asarray(x)
         if self.n_delta == 0:
-            return np.zeros(self.n_joints)
-        return np.asarray(x[self.n_phi : self.n_phi + self.n_delta])
+            return np.zeros(x.shape[:-1] + (self.n_joints,))
+        return x[..., self.n_phi : self.n_phi + self.n_delta]
+
+    def state_signals(self, x: FloatArray) -> dict[str, FloatArray]:
+        """Named state groups recorded beside ``phi_hat`` and ``delta_hat`` (batch of states in, arrays out)."""
+        return {}
 
     # -- laws ---------------------------------------------------------------------------------
     @abstractmethod
@@ -192,15 +199,15 @@ class AdaptiveController(Controller):
         """
         x = np.asarray(x)
         phi_tilde = phi_true - x[..., : self.n_phi]
-        delta_hat = x[..., self.n_phi : self.n_phi + self.n_delta] if self.n_delta else np.zeros_like(e)
         v = (
             0.5 * np.einsum("...i,...ij,...j->...", r, inertia, r) + 0.5 * np.sum(e * e, axis=-1)
             + 0.5 * np.sum(phi_tilde * phi_tilde / self.gamma_phi, axis=-1)
-            + self._delta_lyapunov(delta_hat, delta_true)
+            + self._delta_lyapunov(x[..., self.n_phi : self.n_phi + self.n_delta], delta_true)
         )
         return float(v) if np.ndim(v) == 0 else v
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
+    def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
+        """The effectiveness part of V from the raw effectiveness state (delta_hat, or its log-odds for BAC)."""
         return 0.0
 
     def settings(self) -> dict[str, Any]:
@@ -278,9 +285,13 @@ class BAC(_EffectivenessEstimating):
     """Bound-based adaptive controller (3.31)-(3.33).
 
     The estimate must start strictly inside ``(delta_min, delta_max)``: the bounds are equilibria of
-    (3.33) and the log terms of V1 are infinite there.  The sampled-data update is forward Euler,
-    replaced by the exact solution of (3.33) over the sample wherever Euler would leave the interval
-    (:func:`adaptarm.laws.kernels.logistic_euler_step`), so the bounds hold for any step size.
+    (3.33) and the log terms of V1 are infinite there.  The controller's state holds the *log-odds*
+    of the estimate, ``l = log((delta_hat - delta_min) / (delta_max - delta_hat))``, in which (3.33)
+    reads ``dl/dt = -s gamma (delta_max - delta_min) r tau`` (:func:`adaptarm.laws.kernels.bac_log_odds_rate`).
+    With ``r tau`` held over a sample, the sampled-data update ``l + h dl/dt`` is the exact solution of
+    (3.33) over the sample for any step size, and no update can stall next to a bound (in the
+    estimate's own coordinates the rate there rounds to zero).  The continuous mode integrates ``l``
+    too.  ``delta_hat(x)`` converts back; the log-odds are recorded as ``delta_log_odds``.
     """
 
     name = "bac"
@@ -289,17 +300,23 @@ class BAC(_EffectivenessEstimating):
     def _check_initial_estimate(self, d0: FloatArray) -> None:
         check_within("delta_hat0", d0, self.lower, self.upper, strict=True)
 
-    def advance(self, x, dx, h):  # type: ignore[override]
-        return K.logistic_euler_step(x, dx, h, self.n_phi, self.lower, self.upper)
+    def init(self) -> FloatArray:
+        return np.concatenate([self.phi_hat0, K.log_odds_of_bounded(self.delta_hat0, self.lower, self.upper)])
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
+    def delta_hat(self, x: FloatArray) -> FloatArray:
+        return K.bounded_from_log_odds(np.asarray(x)[..., self.n_phi : self.n_phi + self.n_delta], self.lower, self.upper)
+
+    def state_signals(self, x: FloatArray) -> dict[str, FloatArray]:
+        return {"delta_log_odds": np.asarray(x)[..., self.n_phi : self.n_phi + self.n_delta]}
+
+    def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
+        # V1's log terms in the log-odds l: log((dmax - dh)/W) = -log(1 + e^l), log((dh - dmin)/W)
+        # = -log(1 + e^-l); finite for every finite l, however close the estimate is to a bound.
         width = self.upper - self.lower
         sigma = (delta_true - self.upper) / width
-        inside = (delta_hat > self.lower) & (delta_hat < self.upper)
-        # outside the open interval V1 is undefined (reachable only through solver round-off): NaN
-        a = np.where(inside, (self.upper - delta_hat) / width, np.nan)
-        b = np.where(inside, (delta_hat - self.lower) / width, np.nan)
-        terms = sigma / self.gamma_delta * np.log(a) - (sigma + 1.0) / self.gamma_delta * np.log(b)
+        log_a = -np.logaddexp(0.0, x_delta)
+        log_b = -np.logaddexp(0.0, -x_delta)
+        terms = sigma / self.gamma_delta * log_a - (sigma + 1.0) / self.gamma_delta * log_b
         return np.sum(terms, axis=-1)
 
 
@@ -326,8 +343,8 @@ class PAC(_EffectivenessEstimating):
     def advance(self, x, dx, h):  # type: ignore[override]
         return K.clipped_euler_step(x, dx, h, self.n_phi, self.lower, self.upper)
 
-    def _delta_lyapunov(self, delta_hat: FloatArray, delta_true: FloatArray) -> Any:
-        dt = delta_true - delta_hat
+    def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
+        dt = delta_true - x_delta
         return np.sum(dt * dt / (2.0 * self.gamma_delta), axis=-1)
 
     def settings(self) -> dict[str, Any]:

@@ -17,6 +17,12 @@ The effectiveness update laws, with ``s = +1`` (default, consistent with the pro
     BAC: ddelta_hat_i = s gamma_i (dh_i - dmax_i)(dh_i - dmin_i) r_i tau_i
     PAC: ddelta_hat_i = s gamma_i Proj(dh_i, -s tau_i r_i)
 
+BAC's state is the log-odds of its estimate, ``l_i = log((dh_i - dmin_i) / (dmax_i - dh_i))``.  With
+``W_i = dmax_i - dmin_i`` and ``dh = dmin + W sigmoid(l)``, (3.33) becomes ``dl_i/dt = -s gamma_i W_i r_i
+tau_i``: no factor that vanishes at a bound, so neither an ODE solver nor a sampled update can stall
+on one, and with ``r tau`` held over a sample the forward-Euler step of ``l`` *is* the exact solution
+of (3.33) over that sample, for any step size.
+
 Why ``s = +1``: differentiating V1 (3.38) gives (3.41), whose last term equals
 ``sum_i dtilde_i r_i tau_i`` only if ``ddelta_hat_i = +gamma_i (dh_i - dmax_i)(dh_i - dmin_i) r_i tau_i``;
 that cancels the ``-r^T dtilde tau`` of (3.36).  The printed minus sign doubles the term instead.
@@ -81,6 +87,30 @@ def bac_rate(
 
 
 @kernel
+def bounded_from_log_odds(l: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """``lower + (upper - lower) sigmoid(l)`` (any leading sample axes), evaluated from the nearer
+    bound so that an estimate close to a bound keeps its full relative precision: its distance to
+    that bound is ``W e^-|l| / (1 + e^-|l|)``."""
+    g = np.exp(-np.abs(l))
+    near = (upper - lower) * g / (1.0 + g)
+    return np.where(l >= 0.0, upper - near, lower + near)
+
+
+@kernel
+def log_odds_of_bounded(x: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """``log((x - lower) / (upper - x))``: the inverse of :func:`bounded_from_log_odds` on the open interval."""
+    return np.log(x - lower) - np.log(upper - x)
+
+
+@kernel
+def bac_log_odds_rate(
+    lower: FloatArray, upper: FloatArray, gamma: FloatArray, r: FloatArray, tau: FloatArray, sign: float,
+) -> FloatArray:
+    """(3.33) in log-odds coordinates: ``dl/dt = -s gamma (dmax - dmin) r tau``."""
+    return -sign * gamma * (upper - lower) * r * tau
+
+
+@kernel
 def pac_rate(
     delta_hat: FloatArray, lower: FloatArray, upper: FloatArray, eps: float, gamma: FloatArray,
     r: FloatArray, tau: FloatArray, sign: float,
@@ -110,8 +140,8 @@ def adaptive_law(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Desired-compensation adaptive law: torque, state derivative and filtered error.
 
-    ``x = [phi_hat (p), delta_hat (n, absent for SAC)]``; ``yd`` is the regressor at the desired
-    trajectory.  Returns ``(tau, dx, r)``.
+    ``x = [phi_hat (p), d (n, absent for SAC)]`` with ``d = delta_hat`` (PAC) or its log-odds (BAC);
+    ``yd`` is the regressor at the desired trajectory.  Returns ``(tau, dx, r)``.
     """
     p = yd.shape[1]
     n = e.shape[0]
@@ -123,12 +153,12 @@ def adaptive_law(
     dx[:p] = gamma_phi * (yd.T @ r)
     if estimator == ESTIMATOR_NONE:
         return u, dx, r
-    delta_hat = x[p : p + n]
-    tau = u / (1.0 + delta_hat)
     if estimator == ESTIMATOR_BOUND:
-        dx[p : p + n] = bac_rate(delta_hat, lower, upper, gamma_delta, r, tau, sign)
+        tau = u / (1.0 + bounded_from_log_odds(x[p : p + n], lower, upper))
+        dx[p : p + n] = bac_log_odds_rate(lower, upper, gamma_delta, r, tau, sign)
     else:
-        dx[p : p + n] = pac_rate(delta_hat, lower, upper, eps, gamma_delta, r, tau, sign)
+        tau = u / (1.0 + x[p : p + n])
+        dx[p : p + n] = pac_rate(x[p : p + n], lower, upper, eps, gamma_delta, r, tau, sign)
     return tau, dx, r
 
 
@@ -154,46 +184,4 @@ def clipped_euler_step(
         elif v > upper[i]:
             out[start + i] = upper[i]
             hits[i] = 1.0
-    return out, hits
-
-
-@kernel
-def logistic_euler_step(
-    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Forward-Euler step for the BAC law that stays strictly inside ``(lower, upper)`` (BAC).
-
-    In ``s = (dh - lower) / (upper - lower)`` the BAC law (3.33) is the logistic equation
-    ``ds/dt = k s (1 - s)`` with ``k = ddelta_hat (upper - lower) / ((dh - lower)(upper - dh))``
-    (recovered from ``dx`` alone).  Where the Euler step would leave the open interval, the step is
-    replaced by the exact logistic solution with ``k`` held over the sample (the same zero-order hold
-    as the torque), which stays inside for any step size; that replacement is reported as a hit.
-    An estimate that rounding has put on a bound is moved back to the nearest interior float.
-    """
-    out = x + h * dx
-    n = lower.shape[0]
-    hits = np.zeros(n)
-    for i in range(n):
-        v = out[start + i]
-        if lower[i] < v < upper[i]:
-            continue
-        hits[i] = 1.0
-        width = upper[i] - lower[i]
-        d0 = x[start + i]
-        s0 = (d0 - lower[i]) / width
-        if not 0.0 < s0 < 1.0:
-            s = 0.5 if not np.isfinite(s0) else min(max(s0, 1e-12), 1.0 - 1e-12)
-        else:
-            kh = h * dx[start + i] * width / ((d0 - lower[i]) * (upper[i] - d0))
-            if kh >= 0.0:
-                s = s0 / (s0 + (1.0 - s0) * np.exp(-kh))
-            else:
-                g = np.exp(kh)
-                s = s0 * g / (1.0 - s0 + s0 * g)
-        v = lower[i] + s * width
-        if v <= lower[i]:
-            v = np.nextafter(lower[i], upper[i])
-        elif v >= upper[i]:
-            v = np.nextafter(upper[i], lower[i])
-        out[start + i] = v
     return out, hits

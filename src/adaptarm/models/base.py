@@ -97,11 +97,20 @@ class KernelModel:
     # theta entries that the regressor does not cover (friction, load, rotor inertia): the identity
     # Y phi = M ddq + C dq + G + F is exact when they are zero (see ``rigid_body``).
     regressor_excludes: tuple[str, ...] = ()
+    # units of the regressor parameters, one per entry of ``parameter_names`` ("kg", "kg m^2",
+    # "N m s"); empty when unknown, and figures then show no unit
+    parameter_units: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         theta = as_vector("theta", self.theta, len(self.theta_names))
         theta.setflags(write=False)
         object.__setattr__(self, "theta", theta)
+        units = tuple(str(u) for u in self.parameter_units)
+        if units and len(units) != len(self.parameter_names):
+            raise ParameterError(
+                "parameter_units", f"needs one unit per parameter ({len(self.parameter_names)}), got {len(units)}"
+            )
+        object.__setattr__(self, "parameter_units", units)
 
     # -- parameters -------------------------------------------------------------------------
     @property
@@ -112,6 +121,10 @@ class KernelModel:
     @property
     def n_parameters(self) -> int:
         return len(self.parameter_names)
+
+    def parameter_unit_dict(self) -> dict[str, str]:
+        """The units of the regressor parameters by name (empty when unknown)."""
+        return dict(zip(self.parameter_names, self.parameter_units, strict=False)) if self.parameter_units else {}
 
     def parameter_dict(self) -> dict[str, float]:
         """The true regressor parameters by name."""

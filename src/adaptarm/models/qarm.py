@@ -44,6 +44,15 @@ EXTRA_NAMES_2 = ("beta", "bv2", "bv3", "bc2", "bc3", "friction_width", "jr2", "j
 THETA_NAMES_4 = PARAM_NAMES_4 + EXTRA_NAMES_4
 THETA_NAMES_2 = PARAM_NAMES_4 + EXTRA_NAMES_2
 _P = len(PARAM_NAMES_4)
+
+
+def _units(names: tuple[str, ...]) -> tuple[str, ...]:
+    """Units of regressor parameters: masses ``m*`` in kg, inertias ``I*`` in kg m^2."""
+    return tuple("kg" if name.startswith("m") else "kg m^2" for name in names)
+
+
+PHI_UNITS_2 = _units(PHI_NAMES_2)
+PHI_UNITS_4 = _units(PHI_NAMES_4)
 _PHI2_INDEX = np.array([PARAM_NAMES_4.index(k) for k in PHI_NAMES_2])
 _PHI4_INDEX = np.array([PARAM_NAMES_4.index(k) for k in PHI_NAMES_4])
 
@@ -240,6 +249,7 @@ def qarm_shoulder_elbow(
         parameter_names=PHI_NAMES_2,
         kernels=QARM2_PRINTED_KERNELS if regressor == "as_printed" else QARM2_KERNELS,
         regressor_excludes=REGRESSOR_EXCLUDES_2,
+        parameter_units=PHI_UNITS_2,
     )
 
 
@@ -261,4 +271,5 @@ def qarm(*, friction: bool = True, rotor_inertia: bool = False, **overrides: flo
         parameter_names=PHI_NAMES_4,
         kernels=QARM4_KERNELS,
         regressor_excludes=REGRESSOR_EXCLUDES_4,
+        parameter_units=PHI_UNITS_4,
     )

@@ -25,6 +25,7 @@ from ..errors import ParameterError
 from .base import KernelModel, ModelKernels
 
 THETA_NAMES = ("p1", "p2", "p3", "fd1", "fd2")
+THETA_UNITS = ("kg m^2", "kg m^2", "kg m^2", "N m s", "N m s")
 THESIS_VALUES = {"p1": 3.473, "p2": 0.193, "p3": 0.242, "fd1": 5.3, "fd2": 1.1}
 
 
@@ -116,6 +117,8 @@ def two_link_imi(
     [[3.957, 0.435], [0.435, 0.193]]
     >>> arm.parameter_names
     ('p1', 'p2', 'p3', 'fd1', 'fd2')
+    >>> arm.parameter_units
+    ('kg m^2', 'kg m^2', 'kg m^2', 'N m s', 'N m s')
     """
     values = {
         "p1": as_positive_scalar("p1", p1),
@@ -134,4 +137,5 @@ def two_link_imi(
         theta=np.array([values[k] for k in THETA_NAMES]),
         parameter_names=THETA_NAMES,
         kernels=TWO_LINK_KERNELS,
+        parameter_units=THETA_UNITS,
     )

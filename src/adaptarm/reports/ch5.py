@@ -137,32 +137,69 @@ def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _case_mosaic(with_delta: bool, n_groups: int) -> list[list[str]]:
+    """Panel layout of :func:`plot_case`: two columns; a panel alone on its row spans both."""
+    rows = [["angle", "velocity"], ["error", "delta"] if with_delta else ["error", "error"], ["tau0", "tau1"]]
+    groups = [f"phi{g}" for g in range(n_groups)]
+    for k in range(0, len(groups), 2):
+        pair = groups[k : k + 2]
+        rows.append(pair if len(pair) == 2 else pair * 2)
+    return rows
+
+
 def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def]
-    """The six figure families of section 5.1 for one run: angles, velocities, errors, torques,
-    estimated deficiency, estimated parameters."""
+    """The figure families of section 5.1 for one run, one figure.
+
+    Panels: joint angles with the desired trajectories, velocities, errors, the estimated deficiency
+    (only for controllers that estimate it: BAC, PAC), per joint the commanded torque, the delivered
+    torque and the PWM duty after the limiters (second y-axis; PWM chain only), and the parameter
+    estimates, one panel per unit.
+
+    Parameters
+    ----------
+    res : SimulationResult
+        A two-joint (shoulder, elbow) run.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(12, 9), layout="constrained")
-    ax = fig.subplots(3, 2, sharex=True)
+    from ..analysis.plots import estimates_delta, parameter_groups, plot_parameter_group, plot_torque_panel
+
+    with_delta = estimates_delta(res)
+    groups = parameter_groups(res)
+    mosaic = _case_mosaic(with_delta, len(groups))
+    fig = Figure(figsize=(12, 2.6 * len(mosaic)), layout="constrained")
+    ax = fig.subplot_mosaic(mosaic, sharex=True)
     names = ("shoulder", "elbow")
     for j in range(2):
-        line = ax[0, 0].plot(res.t, np.degrees(res.q[:, j]), lw=0.9, label=f"{names[j]}")[0]
-        ax[0, 0].plot(res.t, np.degrees(res.qd[:, j]), "--", color=line.get_color(), lw=0.8)
-        ax[0, 1].plot(res.t, res.dq[:, j], lw=0.7, label=names[j])
-        ax[1, 0].plot(res.t, np.degrees(res.e[:, j]), lw=0.7, label=names[j])
-        ax[1, 1].plot(res.t, res.tau[:, j], lw=0.6, label=f"{names[j]} commanded")
-        line = ax[2, 0].plot(res.t, res.delta_hat[:, j], lw=0.9, label=rf"$\hat\delta$ {names[j]}")[0]
-        ax[2, 0].plot(res.t, res.delta[:, j], ":", color=line.get_color(), lw=0.8)
-    for k in range(res.phi_hat.shape[1]):
-        ax[2, 1].plot(res.t, res.phi_hat[:, k], lw=0.8, label=res.parameter_names[k] if res.parameter_names else str(k))
-    labels = ("joint angle [deg] (dashed: desired)", "joint velocity [rad/s]", "joint error [deg]",
-              "commanded torque [N m]", r"$\hat\delta$ (dotted: true)", r"$\hat\phi$")
-    for a, lab in zip(ax.flat, labels, strict=True):
-        a.set_ylabel(lab)
-        a.grid(alpha=0.3)
-        a.legend(fontsize=7, loc="upper right")
-    for a in ax[-1]:
-        a.set_xlabel("t [s]")
+        line = ax["angle"].plot(res.t, np.degrees(res.q[:, j]), lw=0.9, label=f"{names[j]}")[0]
+        ax["angle"].plot(res.t, np.degrees(res.qd[:, j]), "--", color=line.get_color(), lw=0.8,
+                         label=f"{names[j]} desired")
+        ax["velocity"].plot(res.t, res.dq[:, j], lw=0.7, label=names[j])
+        ax["error"].plot(res.t, np.degrees(res.e[:, j]), lw=0.7, label=names[j])
+        if with_delta:
+            line = ax["delta"].plot(res.t, res.delta_hat[:, j], lw=0.9, label=rf"$\hat\delta$ {names[j]}")[0]
+            ax["delta"].plot(res.t, res.delta[:, j], ":", color=line.get_color(), lw=0.8, label=rf"$\delta$ {names[j]} (true)")
+        plot_torque_panel(ax[f"tau{j}"], res, j, names[j])
+    for g, (unit, indices) in enumerate(groups):
+        plot_parameter_group(ax[f"phi{g}"], res, unit, indices)
+    labels = {"angle": "joint angle [deg]", "velocity": "joint velocity [rad/s]", "error": "joint error [deg]",
+              "delta": r"$\hat\delta$"}
+    for key, lab in labels.items():
+        if key in ax:
+            ax[key].set_ylabel(lab)
+            ax[key].grid(alpha=0.3)
+            ax[key].legend(fontsize=7, loc="upper right", ncol=2)
+    for key in mosaic[-1]:
+        ax[key].set_xlabel("t [s]")
+    for row in mosaic[:-1]:
+        if row[0] == row[1]:  # a panel spanning both columns has its own time scale: label it
+            ax[row[0]].tick_params(labelbottom=True)
     fig.suptitle(title)
     return fig
 

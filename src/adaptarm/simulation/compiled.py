@@ -114,9 +114,7 @@ def _compile(kernels: ModelKernels, regressor: Any) -> Any:
             held_rec[k] = held
             if k == n_samples:
                 break
-            if estimator == K.ESTIMATOR_BOUND:
-                x, hits[k + 1] = K.logistic_euler_step(x, dx, h, nx - n, lower, upper)
-            elif estimator == K.ESTIMATOR_PROJECTION:
+            if estimator == K.ESTIMATOR_PROJECTION:
                 x, hits[k + 1] = K.clipped_euler_step(x, dx, h, nx - n, lower, upper)
             else:
                 x = x + h * dx

@@ -35,6 +35,8 @@ class SimulationResult:
     phi_hat : (N, p) parameter estimate (p = 0 for PD/CT)
     delta_hat : (N, n) effectiveness estimate (zeros for controllers that do not estimate it)
     bound_hits : (N, n) 1 where the sampled-data update had to enforce a bound on delta_hat
+    states : named controller state groups beyond phi_hat and delta_hat, each (N, k) (BAC:
+        ``delta_log_odds``, the log-odds its estimate is integrated in)
     duty : (N, n) PWM duty held over each sample after the saturation and rate limiter (PWM chain
         only; None for the ideal actuator and in continuous mode)
     lyapunov : (N,) Lyapunov function with the true parameters, or None
@@ -61,6 +63,7 @@ class SimulationResult:
     # per actuator stage ("saturation", "rate_limit", "joint_limit"): (N, n), 1 where it acted
     stage_flags: dict[str, FloatArray] = field(default_factory=dict)
     duty: FloatArray | None = None
+    states: dict[str, FloatArray] = field(default_factory=dict)
 
     def stage_fraction(self, stage: str) -> list[float]:
         """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
@@ -97,7 +100,8 @@ class SimulationResult:
         return SimulationResult(
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
             parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
-            duty=None if self.duty is None else self.duty[keep], **arrays,
+            duty=None if self.duty is None else self.duty[keep], states={k: v[keep] for k, v in self.states.items()},
+            **arrays,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -137,6 +141,9 @@ class SimulationResult:
         if self.duty is not None:
             for j in range(self.duty.shape[1]):
                 cols[f"duty{j + 1}"] = self.duty[:, j]
+        for group, values in self.states.items():
+            for j in range(values.shape[1]):
+                cols[f"{group}{j + 1}"] = values[:, j]
         for stage, flags in self.stage_flags.items():
             for j in range(flags.shape[1]):
                 cols[f"{stage}{j + 1}"] = flags[:, j]
@@ -156,7 +163,7 @@ class SimulationResult:
         meta = {
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
-            "stages": list(self.stage_flags),
+            "stages": list(self.stage_flags), "states": {k: int(v.shape[1]) for k, v in self.states.items()},
         }
         table = table.replace_schema_metadata({b"adaptarm": json.dumps(meta).encode()})
         buf = io.BytesIO()
@@ -191,9 +198,13 @@ class SimulationResult:
         }
         duty_cols = [f"duty{j + 1}" for j in range(info["n_joints"])]
         duty = df[duty_cols].to_numpy(dtype=float) if all(c in df for c in duty_cols) else None
+        states = {
+            group: df[[f"{group}{j + 1}" for j in range(width)]].to_numpy(dtype=float)
+            for group, width in info.get("states", {}).items()
+        }
         return cls(
             t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
-            meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, **arrays,
+            meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, states=states, **arrays,
         )
 
     # -- figures ------------------------------------------------------------------------------

@@ -270,8 +270,8 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, 
     if isinstance(controller, AdaptiveController):
         inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
         lyap = controller.lyapunov(x, inertia, e, r, model.parameters, delta)
-    phi_hat = x[:, : controller.n_phi]
-    delta_hat = x[:, controller.n_phi :] if controller.n_delta else np.zeros((size, n))
+    phi_hat = controller.phi_hat(x)
+    delta_hat = controller.delta_hat(x)
     meta = {
         "model": model.name, "true_parameters": model.parameter_dict(),
         "parameter_units": list(getattr(model, "parameter_units", ()) or ()), "controller": controller.name,
@@ -283,4 +283,5 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, 
         t=t, q=q, dq=dq, qd=qd, dqd=dqd, e=e, r=r, tau=tau, tau_applied=tau_applied, delta=delta,
         phi_hat=phi_hat, delta_hat=delta_hat, bound_hits=hits if controller.n_delta else np.zeros((size, n)),
         lyapunov=lyap, meta=meta, parameter_names=model.parameter_names if controller.n_phi else (), dense=dense,
+        states=controller.state_signals(x),
     )

@@ -70,7 +70,8 @@ def test_verify_json(capsys):
     obj = json.loads(out)
     assert code == 0 and obj["passed"] is True
     names = {c["name"] for c in obj["checks"]}
-    assert {"skew_symmetry", "regressor_identity", "projection_property", "lyapunov_pac", "gain_condition"} <= names
+    assert {"skew_symmetry", "regressor_identity", "projection_property", "lyapunov_identity_pac", "lyapunov_proof_pac",
+            "gain_condition", "effectiveness_within_proof_bounds", "update_paths"} <= names
     assert all(set(c) >= {"name", "passed", "value", "tolerance"} for c in obj["checks"])
 
 

@@ -57,7 +57,7 @@ def test_bounded_steps_and_trajectory_compile_and_agree(rng):
     for fn in (K.bounded_from_log_odds, K.log_odds_of_bounded):
         c = njit(fn)
         for _ in range(20):
-            v = rng.uniform(-40, 40, 2) if fn is K.bounded_from_log_odds else rng.uniform(-0.77, -0.5, 2)
+            v = rng.uniform(-40, 40, 2) if fn is K.bounded_from_log_odds else rng.uniform(lo2, hi2)
             np.testing.assert_allclose(c(v, lo2, hi2), fn(v, lo2, hi2), rtol=1e-14)
     c = njit(smooth_sine_kernel)
     args = (np.array([0.7, 1.2]), np.array([1.0, 1.0]), np.array([0.3, 0.3]), np.zeros(2))

@@ -10,7 +10,7 @@ from adaptarm.errors import ParameterError
 from adaptarm.scenarios import CASES, SCENARIOS, get_scenario
 from adaptarm.simulation import simulate
 from adaptarm.simulation.plant import JointLimits
-from adaptarm.verification.checks import ideal_plant, lyapunov_check
+from adaptarm.verification.checks import ideal_plant, lyapunov_checks
 
 
 def test_every_case_is_registered():
@@ -67,8 +67,9 @@ def test_joint_limits_are_reported():
 
 def test_lyapunov_identity_bac_on_the_two_joint_qarm_ideal_plant():
     sc = get_scenario("qarm-deficiency60")
-    check = lyapunov_check(ideal_plant(sc.build(sc.settings(), "bac")), horizon=2.0)
-    assert check.passed and check.value < 1e-5, check
+    identity, proof = lyapunov_checks(ideal_plant(sc.build(sc.settings(), "bac")), horizon=2.0)
+    assert identity.passed and identity.value < 1e-5, identity
+    assert proof.passed and proof.value < 1e-5, proof
 
 
 def test_ideal_plant_at_500_hz_diverges_and_says_so():

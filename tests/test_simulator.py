@@ -121,7 +121,7 @@ def test_result_signals_save_load_and_table(arm, tmp_path):
     for key, value in res.metrics.to_dict().items():
         np.testing.assert_allclose(back.metrics.to_dict()[key], value, rtol=1e-14)
     fig = res.plot("estimates")
-    assert len(fig.axes) == 2
+    assert len(fig.axes) == 3  # phi_hat in kg m^2 (p1-p3), in N m s (fd1, fd2), and delta_hat
     with pytest.raises(ParameterError, match="kind"):
         res.plot("nonsense")
 

@@ -157,7 +157,15 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
             table.add_row(entry["case"], entry["controller"], f"{m['ise'][0]:.4g}", f"{m['ise'][1]:.4g}",
                           f"{m['average_error_deg']:.3g}", ", ".join(f"{100 * v:.1f}" for v in entry["saturation_fraction"]))
         out.print(table)
-        out.print(f"average error (deg): {summary['average_error_deg']} (thesis: BAC 2.816, PAC 1.012)")
+        abstract = summary["abstract_error_rad2s"]
+        for c in ("sac", "bac", "pac"):
+            thesis = abstract["thesis_abstract"].get(c)
+            out.print(
+                f"{c.upper()}: mean over the cases of int e1^2 + int e2^2 = {abstract['ours'][c]:.4g} rad^2 s "
+                f"(thesis tables {abstract['thesis_tables'][c]:.4g}" + (f", abstract {thesis:g}" if thesis else "") + "); "
+                f"time-averaged error norm (ours) {summary['average_error_deg'][c]:.3g} deg",
+                markup=False,
+            )
         out.print(f"report: {paths['markdown']} and {paths['html']}")
     return EXIT_OK
 

@@ -6,9 +6,9 @@ Along any closed-loop trajectory the proofs of Theorems 1 and 2 give::
     X     = M(q)(ddqd + mu de) + C(q, dq)(dqd + mu e) + G(q) + F(dq) - Yd(qd, dqd, ddqd) phi  (3.28)
 
 with ``residual = 0`` for BAC with the proof-consistent update (V1 of (3.38)), ``residual <= 0`` for PAC
-(V2 of (3.45), by the projection property (3.35)), ``residual = -2 sum dtilde_i r_i tau_i`` for BAC
-with the printed sign of (3.33), and ``residual = -sum delta_i r_i tau_i`` for SAC (which ignores
-Lambda).  These closed forms use the true model and are independent of the simulator's code path
+(V2 of (3.45), by the projection property (3.35); :func:`residual_terms` gives it exactly),
+``residual = -2 sum dtilde_i r_i tau_i`` for BAC with the printed sign of (3.33), and ``residual =
+-sum delta_i r_i tau_i`` for SAC (which ignores Lambda).  These closed forms use the true model and are independent of the simulator's code path
 (they never call the controller's update law).
 """
 
@@ -47,14 +47,42 @@ def lyapunov_rate_closed_form(
     return float(r @ x_aux - r @ (ctrl.kr * r) - ctrl.kn * rho**2 * (r @ r) - e @ (ctrl.mu * e))
 
 
+def residual_terms(
+    ctrl: AdaptiveController, r: FloatArray, tau: FloatArray, delta_hat: FloatArray, delta: FloatArray
+) -> dict[str, float]:
+    """The terms by which the analysis says ``dV/dt`` differs from the closed form (3.42), by name.
+
+    Derived from V (SAC), V1 (3.38) or V2 (3.45) and the configured update law, with ``dtilde = delta
+    - delta_hat``; none of them calls the controller's code:
+
+    - SAC: ``-sum delta r tau``, the effectiveness that SAC ignores (its standard proof assumes Lambda = I);
+    - BAC: ``-(1 - s) sum dtilde r tau``: zero with the proof's sign ``s = +1``, ``-2 sum dtilde r tau``
+      with the printed sign of (3.33), which doubles the term the update should cancel;
+    - PAC: ``-sum dtilde (r tau + s Proj(delta_hat, -s tau r))``.  With ``s = +1`` it is the projection
+      remainder ``(delta_hat - delta)^T (Proj(y) - y) <= 0`` (3.35), ``y = -tau r``; with the printed
+      sign it is ``-(delta_hat - delta)^T (Proj(z) - z) >= 0``, ``z = tau r``, wherever the projection acts.
+
+    The proof's conclusion needs their sum to be zero (BAC, SAC) or non-positive (PAC).
+    """
+    from ..laws.kernels import projection
+
+    if isinstance(ctrl, PAC):
+        y = -ctrl.sign * tau * r
+        term = -np.sum((delta - delta_hat) * (r * tau + ctrl.sign * projection(delta_hat, y, ctrl.lower, ctrl.upper, ctrl.eps)))
+        name = ("projection remainder (delta_hat - delta)^T (Proj(delta_hat, -tau r) + tau r)" if ctrl.update_sign == "proof"
+                else "projection remainder of the printed (3.34), -(delta_hat - delta)^T (Proj(delta_hat, tau r) - tau r)")
+        return {name: float(term)}
+    if isinstance(ctrl, BAC):
+        if ctrl.update_sign == "proof":
+            return {}
+        return {"-2 sum (delta - delta_hat) r tau (printed sign of (3.33))": float(-2.0 * np.sum((delta - delta_hat) * r * tau))}
+    if isinstance(ctrl, SAC):
+        return {"-sum delta r tau (the effectiveness SAC ignores)": float(-np.sum(delta * r * tau))}
+    raise TypeError(f"no Lyapunov analysis for {type(ctrl).__name__}")
+
+
 def expected_residual(
     ctrl: AdaptiveController, r: FloatArray, tau: FloatArray, delta_hat: FloatArray, delta: FloatArray
-) -> float | None:
-    """The exact residual ``dV/dt - closed form`` predicted by the analysis, or None for PAC (<= 0)."""
-    if isinstance(ctrl, PAC):
-        return None
-    if isinstance(ctrl, BAC):
-        return 0.0 if ctrl.update_sign == "proof" else float(-2.0 * np.sum((delta - delta_hat) * r * tau))
-    if isinstance(ctrl, SAC):
-        return float(-np.sum(delta * r * tau))
-    raise TypeError(f"no Lyapunov analysis for {type(ctrl).__name__}")
+) -> float:
+    """The exact residual ``dV/dt - closed form`` predicted by the analysis (sum of :func:`residual_terms`)."""
+    return float(sum(residual_terms(ctrl, r, tau, delta_hat, delta).values()))

@@ -18,6 +18,12 @@ import pandas as pd
 from rich.console import Console
 from rich.progress import Progress
 
+from ..analysis.perfect_tracking import (
+    TorqueIntegrals,
+    perfect_tracking_cumulative,
+    perfect_tracking_integrals,
+    time_to_reach,
+)
 from ..errors import ParameterError, SimulationDiverged
 from ..scenarios import get_scenario, settings_hash
 from ..simulation.result import SimulationResult
@@ -71,23 +77,107 @@ def run_or_load(
     return RunOutcome(label, controller, overrides, result)
 
 
-def _table_4_1(results: dict[str, SimulationResult]) -> pd.DataFrame:
+_PERFECT_CACHE: dict[str, TorqueIntegrals] = {}
+
+
+def perfect_tracking_for(
+    scenario_name: str, overrides: dict[str, Any], controller: str, t_final: float | None = None
+) -> TorqueIntegrals:
+    """Perfect-tracking torque integrals of one scenario's true plant, trajectory and effectiveness.
+
+    Parameters
+    ----------
+    scenario_name : str
+        Registered scenario (``thesis-ch4``, ``qarm-<case>``).
+    overrides : dict
+        The run's ``--set`` overrides (plant, trajectory, effectiveness and horizon come from them).
+    controller : str
+        The run's controller, to build its setup.  The integrals do not depend on it, and results are
+        cached per scenario, overrides and horizon, so the three controllers of a case share them.
+    t_final : float, optional
+        Horizon [s]; default: the settings' ``t_final``.
+
+    Returns
+    -------
+    TorqueIntegrals
+        See :func:`adaptarm.analysis.perfect_tracking.perfect_tracking_integrals`.
+    """
+    scenario = get_scenario(scenario_name)
+    settings = scenario.settings(overrides)
+    horizon = float(settings.t_final) if t_final is None else float(t_final)  # type: ignore[attr-defined]
+    key = json.dumps([scenario_name, settings_hash(settings), horizon])
+    if key not in _PERFECT_CACHE:
+        setup = scenario.build(settings, controller)
+        _PERFECT_CACHE[key] = perfect_tracking_integrals(setup.model, setup.trajectory, setup.effectiveness, horizon)
+    return _PERFECT_CACHE[key]
+
+
+def perfect_tracking_rows(perfect: TorqueIntegrals, columns: list[str], joints: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Table rows of the perfect-tracking integrals, applied then commanded, one per joint.
+
+    Parameters
+    ----------
+    perfect : TorqueIntegrals
+        The integrals over the run length.
+    columns : list of str
+        The table's value columns; those ending in ``ours`` get the integral (the same in each: it
+        depends on plant, trajectory and effectiveness only), the thesis's get NaN (it has none).
+    joints : tuple of str
+        Joint names for the row labels.
+
+    Returns
+    -------
+    list of dict
+        Rows with a ``metric`` label and one entry per column.
+    """
     rows = []
-    for i, name in enumerate(ROWS):
+    for kind in ("applied", "commanded"):
+        values = getattr(perfect, kind)
+        for j, joint in enumerate(joints):
+            row: dict[str, Any] = {"metric": f"perfect tracking: int tau{j + 1}^2 dt, {kind} ({joint})"}
+            for col in columns:
+                row[col] = float(values[j]) if col.endswith("ours") else np.nan
+            rows.append(row)
+    return rows
+
+
+TABLE_4_1_ROWS = (
+    "int e1^2 dt [rad^2 s]", "int e2^2 dt [rad^2 s]",
+    "int tau1^2 dt [N^2 m^2 s] (ours: commanded; thesis: the value printed under this heading)",
+    "int tau2^2 dt [N^2 m^2 s] (ours: commanded; thesis: the value printed under this heading)",
+)
+
+
+def _table_4_1(results: dict[str, SimulationResult], perfect: TorqueIntegrals) -> pd.DataFrame:
+    rows = []
+    for i, name in enumerate(TABLE_4_1_ROWS):
         row: dict[str, Any] = {"metric": name}
         for c in CONTROLLERS:
             m = results[c].metrics
-            ours = (m.ise + m.ist)[i]
-            row[f"{c.upper()} ours"] = ours
+            row[f"{c.upper()} ours"] = (m.ise + m.ist)[i]
             row[f"{c.upper()} thesis"] = THESIS_TABLE_4_1[c][i]
         rows.append(row)
-    for j in range(2):  # the thesis's torque rows match the RMS torque in magnitude, not the integral
-        row = {"metric": f"RMS tau{j + 1} [N m]"}
-        for c in CONTROLLERS:
-            r = results[c]
-            row[f"{c.upper()} ours"] = float(np.sqrt(r.metrics.ist[j] / r.metrics.duration))
-            row[f"{c.upper()} thesis"] = THESIS_TABLE_4_1[c][2 + j]
-        rows.append(row)
+    columns = [f"{c.upper()} {w}" for c in CONTROLLERS for w in ("ours", "thesis")]
+    rows += perfect_tracking_rows(perfect, columns, ("joint 1", "joint 2"))
+    return pd.DataFrame(rows)
+
+
+def _torque_rows_check(
+    results: dict[str, SimulationResult], perfect: TorqueIntegrals, running: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> pd.DataFrame:
+    """The thesis's printed torque values against the commanded perfect-tracking integral."""
+    t, _, commanded = running
+    rows = []
+    for c in CONTROLLERS:
+        for j in range(2):
+            printed = THESIS_TABLE_4_1[c][2 + j]
+            rows.append({
+                "controller": c.upper(), "joint": j + 1, "thesis, printed": printed,
+                "perfect tracking, commanded": float(perfect.commanded[j]),
+                "factor (perfect tracking / printed)": float(perfect.commanded[j]) / printed,
+                "perfect tracking reaches the printed value by [s]": time_to_reach(t, commanded[:, j], printed),
+                "ours commanded / perfect tracking": results[c].metrics.ist[j] / float(perfect.commanded[j]),
+            })
     return pd.DataFrame(rows)
 
 
@@ -173,7 +263,7 @@ def reproduce_thesis(
             save_figure(results[c].plot(kind), path)
             figures.append((f"Figure {fig_no} ({kind}), {c.upper()}", path.relative_to(root).as_posix()))
 
-    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started)
+    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides)
     if chapter5:
         from .ch5 import campaign_report
 
@@ -186,9 +276,20 @@ def reproduce_thesis(
 
 def _markdown(
     results: dict[str, SimulationResult], outcomes: dict[str, RunOutcome], figures: list[tuple[str, str]],
-    sensitivity: bool, wall: float,
+    sensitivity: bool, wall: float, overrides: dict[str, Any] | None = None,
 ) -> str:
     settings = results["pac"].meta["settings"]
+    t_run = results["pac"].metrics.duration
+    scenario = get_scenario("thesis-ch4")
+    setup = scenario.build(scenario.settings(dict(overrides or {})), "pac")
+    perfect = perfect_tracking_integrals(setup.model, setup.trajectory, setup.effectiveness, t_run)
+    running = perfect_tracking_cumulative(setup.model, setup.trajectory, setup.effectiveness, t_run)
+    check = _torque_rows_check(results, perfect, running)
+    factor = check["factor (perfect tracking / printed)"]
+    reach = check["perfect tracking reaches the printed value by [s]"]
+    ours_ratio = check["ours commanded / perfect tracking"]
+    rms = {c: [float(np.sqrt(v / results[c].metrics.duration)) for v in results[c].metrics.ist] for c in CONTROLLERS}
+    effectiveness = ", ".join(f"{100 * (1.0 + d):.0f} %" for d in np.unique(setup.effectiveness.delta(0.0)))
     lines = [
         "# adaptarm: thesis chapter 4 reproduced",
         "",
@@ -198,11 +299,30 @@ def _markdown(
         "",
         "## Table 4.1 beside the thesis",
         "",
-        table_md(_table_4_1(results)),
+        table_md(_table_4_1(results, perfect)),
         "",
-        "Our torque integrals are about two orders of magnitude above the thesis's torque rows, whose "
-        "magnitudes are instead close to our RMS torques (last two rows): we read the thesis's torque "
-        "rows as RMS values or integrals over a different normalisation, and report both.",
+        "Ours: error integrals of e = qd - q and torque integrals of the *commanded* torque over the run "
+        f"({t_run:g} s). Thesis: the values printed in Table 4.1 under int ||tau_i||^2 dt. The last four rows "
+        "are the torque that perfect tracking needs, the inverse dynamics of the desired trajectory of the "
+        "true plant: applied tau* = M(qd) qd'' + C(qd, qd') qd' + F(qd'), commanded tau* / (1 + delta) "
+        "(README, *Metrics*).",
+        "",
+        "### The thesis's torque rows against perfect tracking",
+        "",
+        table_md(check),
+        "",
+        f"Following the trajectory exactly over {t_run:g} s takes int tau1^2 dt = {perfect.applied[0]:.4g} and "
+        f"int tau2^2 dt = {perfect.applied[1]:.4g} N^2 m^2 s of delivered torque, i.e. {perfect.commanded[0]:.4g} and "
+        f"{perfect.commanded[1]:.4g} commanded at {effectiveness} effectiveness. Our runs command "
+        f"{ours_ratio.min():.2f} to {ours_ratio.max():.2f} times that (perfect tracking is not a strict lower "
+        "bound: a run that lags the trajectory can use less). The values the thesis prints under "
+        f"int tau^2 dt are {factor.min():.0f} to {factor.max():.0f} times smaller than the commanded perfect-tracking "
+        f"integrals, and perfect tracking reaches each of them within the first {np.nanmax(reach):.2g} s. Whatever the "
+        "thesis's final time, they cannot be torque-squared integrals of this run at the errors it reports; what "
+        "they are is not recoverable from the thesis. Nor are they RMS torques: our RMS commanded torques are "
+        f"{rms['sac'][0]:.4g} (SAC), {rms['bac'][0]:.4g} (BAC) and {rms['pac'][0]:.4g} (PAC) N m on joint 1 against "
+        f"printed values of {THESIS_TABLE_4_1['sac'][2]:.4g}, {THESIS_TABLE_4_1['bac'][2]:.4g} and "
+        f"{THESIS_TABLE_4_1['pac'][2]:.4g}.",
         "",
         "## Other metrics (our runs)",
         "",
@@ -221,12 +341,15 @@ def _markdown(
     lines += [table_md(pd.DataFrame(rows)), ""]
     # t_final sensitivity from truncations of the default runs (exact: runs are causal)
     trunc_rows = []
-    t_run = float(settings["t_final"])
+    t_grid, _, running_cmd = running
     for t_end in [t for t in (10.0, 20.0, 30.0) if t < t_run] + [t_run]:
+        at_end = [float(np.interp(t_end, t_grid, running_cmd[:, j])) for j in range(2)]
         for c in CONTROLLERS:
             r = results[c].truncate(t_end)
             trunc_rows.append({"t_final [s]": t_end, "controller": c.upper(),
-                               **dict(zip(ROWS, r.metrics.ise + r.metrics.ist, strict=True))})
+                               **dict(zip(ROWS, r.metrics.ise + r.metrics.ist, strict=True)),
+                               "perfect tracking int tau1^2 dt, commanded": at_end[0],
+                               "perfect tracking int tau2^2 dt, commanded": at_end[1]})
     lines += ["## Sensitivity to the final time", "", table_md(pd.DataFrame(trunc_rows)), ""]
     if sensitivity:
         sens_rows = [_metrics_row("default", outcomes[f"default-{c}"]) for c in CONTROLLERS]

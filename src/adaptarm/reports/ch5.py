@@ -16,11 +16,13 @@ import pandas as pd
 from rich.console import Console
 from rich.progress import Progress
 
+from ..analysis.metrics import mean_summed_ise
+from ..analysis.perfect_tracking import TorqueIntegrals
 from ..errors import ParameterError
 from ..scenarios import CASES, FIDELITY_LEVELS
 from ..scenarios.qarm_ch5 import FIDELITY_DOC
 from ..simulation.result import SimulationResult
-from .ch4 import ROWS, RunOutcome, run_or_load
+from .ch4 import ROWS, RunOutcome, perfect_tracking_for, perfect_tracking_rows, run_or_load
 from .render import save_figure, table_md, write_report
 
 CONTROLLERS = ("sac", "bac", "pac")
@@ -42,7 +44,9 @@ THESIS_TABLES: dict[str, dict[str, list[float]]] = {
     "deficiency80": {"sac": [11.2912, 15.7847, 3.102e4, 2.773e4], "bac": [0.9543, 6.6455, 3.633e4, 4.383e4],
                      "pac": [0.2374, 0.5831, 2.623e5, 1.195e6]},
 }
-THESIS_AVERAGE_ERROR_DEG = {"bac": 2.816, "pac": 1.012}
+# The abstract's "average error" per controller, printed as degrees; it is the mean over the five cases
+# of int e1^2 dt + int e2^2 dt from Tables 5.1-5.5 (rad^2 s), see mean_summed_ise.
+THESIS_ABSTRACT_AVERAGE_ERROR = {"bac": 2.816, "pac": 1.012}
 
 SENSITIVITY_CASE = "deficiency60"
 SENSITIVITY: tuple[tuple[str, dict[str, Any]], ...] = (
@@ -91,9 +95,17 @@ def run_campaign(
 
 
 def campaign_summary(outcomes: dict[str, RunOutcome], fidelity: str) -> dict[str, Any]:
-    """The ``--json`` object: one entry per case and controller, and the average errors."""
+    """The ``--json`` object: one entry per case and controller, and the abstract's error metric.
+
+    ``abstract_error_rad2s`` holds the like-for-like abstract figure, the mean over the five cases of
+    ``int e1^2 dt + int e2^2 dt`` [rad^2 s]: ``ours``, ``thesis_tables`` (computed from Tables 5.1-5.5)
+    and ``thesis_abstract`` (as printed, 2.816 and 1.012).  ``average_error_deg`` is our own figure, the
+    mean over the cases of the time-averaged error norm (1/T) int ||e|| dt [deg]; the thesis has none.
+    Each case entry carries the perfect-tracking torque integrals of its plant (``perfect_tracking``).
+    """
     cases = []
     for case in CASES:
+        perfect = _perfect(case, outcomes)
         for c in CONTROLLERS:
             o = outcomes[f"{case}-{c}"]
             entry: dict[str, Any] = {"case": case, "controller": c}
@@ -103,12 +115,35 @@ def campaign_summary(outcomes: dict[str, RunOutcome], fidelity: str) -> dict[str
                 entry.update(metrics=o.result.metrics.to_dict(), saturation_fraction=o.result.stage_fraction("saturation"),
                              rate_limit_fraction=o.result.stage_fraction("rate_limit"),
                              final={"delta_hat": o.result.delta_hat[-1].tolist(), "phi_hat": o.result.phi_hat[-1].tolist()})
+            entry["perfect_tracking"] = {"t_final": perfect.t_final, "applied": perfect.applied.tolist(),
+                                         "commanded": perfect.commanded.tolist()}
             cases.append(entry)
-    return {"campaign": "thesis-ch5", "fidelity": fidelity, "cases": cases, "average_error_deg": _average_errors(outcomes),
-            "thesis_average_error_deg": THESIS_AVERAGE_ERROR_DEG}
+    return {"campaign": "thesis-ch5", "fidelity": fidelity, "cases": cases,
+            "abstract_error_rad2s": {
+                "definition": "mean over the five cases of int e1^2 dt + int e2^2 dt [rad^2 s]",
+                "ours": _abstract_errors(outcomes), "thesis_tables": thesis_abstract_errors(),
+                "thesis_abstract": dict(THESIS_ABSTRACT_AVERAGE_ERROR),
+            },
+            "average_error_deg": _average_errors(outcomes)}
+
+
+def thesis_abstract_errors() -> dict[str, float]:
+    """The abstract's error metric computed from Tables 5.1-5.5: mean over the cases of the summed
+    error integrals [rad^2 s], per controller."""
+    return {c: mean_summed_ise([THESIS_TABLES[case][c][:2] for case in CASES]) for c in CONTROLLERS}
+
+
+def _abstract_errors(outcomes: dict[str, RunOutcome]) -> dict[str, float]:
+    """Ours: mean over the cases of int e1^2 dt + int e2^2 dt [rad^2 s] (nan if a run diverged)."""
+    out = {}
+    for c in CONTROLLERS:
+        runs = [outcomes[f"{case}-{c}"].result for case in CASES]
+        out[c] = mean_summed_ise([r.metrics.ise for r in runs if r is not None]) if all(runs) else float("nan")
+    return out
 
 
 def _average_errors(outcomes: dict[str, RunOutcome]) -> dict[str, float]:
+    """Ours: mean over the cases of (1/T) int ||e|| dt [deg] (nan if a run diverged)."""
     out = {}
     for c in CONTROLLERS:
         values = [outcomes[f"{case}-{c}"].result.metrics.average_error_deg for case in CASES
@@ -117,15 +152,43 @@ def _average_errors(outcomes: dict[str, RunOutcome]) -> dict[str, float]:
     return out
 
 
+def _run_length(outcomes: dict[str, RunOutcome]) -> str:
+    """Controller rate, mode and length of the campaign's runs, as text (``"500 Hz sampled-data control,
+    100 s per run"``)."""
+    done = [o.result for k, o in outcomes.items() if o.result is not None and not k.startswith("sens-")]
+    if not done:
+        return "no completed run"
+    rates = sorted({float(r.meta["settings"]["rate_hz"]) for r in done})
+    modes = sorted({"sampled-data" if r.mode == "sampled" else "continuous-time" for r in done})
+    lengths = sorted({round(r.metrics.duration, 6) for r in done})
+    return (" / ".join(f"{v:g} Hz" for v in rates) + " " + " / ".join(modes) + " control, "
+            + " / ".join(f"{v:g} s" for v in lengths) + " per run")
+
+
+def _perfect(case: str, outcomes: dict[str, RunOutcome]) -> TorqueIntegrals:
+    """Perfect-tracking integrals of a case's plant over its run length (shared by its controllers)."""
+    runs = [outcomes[f"{case}-{c}"] for c in CONTROLLERS]
+    done = [o for o in runs if o.result is not None]
+    first = done[0] if done else runs[0]
+    t_final = first.result.metrics.duration if first.result is not None else None
+    return perfect_tracking_for(f"qarm-{case}", first.overrides, first.controller, t_final)
+
+
+CASE_ROWS = ("int e1^2 dt [rad^2 s]", "int e2^2 dt [rad^2 s]", "int tau1^2 dt, commanded [N^2 m^2 s]",
+             "int tau2^2 dt, commanded [N^2 m^2 s]")
+
+
 def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
     rows = []
-    for i, name in enumerate(ROWS):
+    for i, name in enumerate(CASE_ROWS):
         row: dict[str, Any] = {"metric": name}
         for c in CONTROLLERS:
             res = outcomes[f"{case}-{c}"].result
             row[f"{c.upper()} ours"] = np.nan if res is None else (res.metrics.ise + res.metrics.ist)[i]
             row[f"{c.upper()} thesis"] = THESIS_TABLES[case][c][i]
         rows.append(row)
+    columns = [f"{c.upper()} {w}" for c in CONTROLLERS for w in ("ours", "thesis")]
+    rows += perfect_tracking_rows(_perfect(case, outcomes), columns, ("shoulder", "elbow"))
     for stage in ("saturation", "rate_limit"):
         for j, joint in enumerate(("shoulder", "elbow")):
             row = {"metric": f"time {'saturated' if stage == 'saturation' else 'rate-limited'}, {joint} [%]"}
@@ -211,17 +274,39 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
         "# adaptarm: thesis chapter 5 replicated in simulation (QArm shoulder/elbow)",
         "",
         f"Fidelity `{fidelity}`: {FIDELITY_DOC[fidelity]} (levels are cumulative: "
-        + ", ".join(f"`{lv}`" for lv in FIDELITY_LEVELS) + "). 500 Hz sampled-data control, 100 s per run; "
+        + ", ".join(f"`{lv}`" for lv in FIDELITY_LEVELS) + f"). {_run_length(outcomes)}; "
         "settings the thesis omits are listed in the README (*QArm campaign defaults*).",
         "",
-        "## Average error (abstract)",
+        "## The abstract's average error",
+        "",
+    ]
+    ours = _abstract_errors(outcomes)
+    thesis = thesis_abstract_errors()
+    lines += [table_md(pd.DataFrame([
+        {"controller": c.upper(), "ours [rad^2 s]": ours[c], "thesis, from Tables 5.1-5.5 [rad^2 s]": thesis[c],
+         "thesis abstract (printed as deg)": THESIS_ABSTRACT_AVERAGE_ERROR.get(c, np.nan)}
+        for c in CONTROLLERS
+    ]), floatfmt=".5g"), "",
+        "Metric: the mean over the five cases of int e1^2 dt + int e2^2 dt (the first two rows of Tables "
+        "5.1-5.5). Computed from the thesis's tables it gives "
+        + ", ".join(f"{thesis[c]:.4f} ({c.upper()})" for c in THESIS_ABSTRACT_AVERAGE_ERROR)
+        + f"; they differ from the abstract's "
+        + ", ".join(f"{v:.3f}" for v in THESIS_ABSTRACT_AVERAGE_ERROR.values())
+        + f" by at most {max(abs(thesis[c] - v) for c, v in THESIS_ABSTRACT_AVERAGE_ERROR.items()):.2g}, less than "
+        "one unit of the abstract's last digit: its figures, printed as degrees, are these error integrals in rad^2 s.",
+        "",
+        "Our own figure (no thesis counterpart): the time-averaged error norm (1/T) int ||e(t)|| dt, mean over "
+        "the five cases.",
         "",
     ]
     avg = _average_errors(outcomes)
     lines += [table_md(pd.DataFrame([
-        {"controller": c.upper(), "ours [deg]": avg[c], "thesis [deg]": THESIS_AVERAGE_ERROR_DEG.get(c, np.nan)}
-        for c in CONTROLLERS
-    ])), "", "Average error = mean over the five cases of (1/T) integral ||e(t)|| dt (README, *Metrics*).", ""]
+        {"controller": c.upper(), "time-averaged error norm, ours [deg]": avg[c]} for c in CONTROLLERS
+    ])), "",
+        "In Tables 5.1-5.5 the perfect-tracking rows are the torque integrals of following the trajectory exactly "
+        "(inverse dynamics of the simulated plant at the case's effectiveness; README, *Metrics*).",
+        "",
+    ]
     for case in CASES:
         number, title = CASE_TITLES[case]
         lines += [f"## Table {number}: {title}", "", table_md(_case_table(case, outcomes)), ""]

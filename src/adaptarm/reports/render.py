@@ -20,8 +20,9 @@ code { background: #f4f4f4; padding: 0 0.2em; }
 
 
 def table_md(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
-    """A pandas table as GitHub Markdown (via tabulate)."""
-    return df.to_markdown(index=False, floatfmt=floatfmt)
+    """A pandas table as GitHub Markdown (via tabulate); missing values (NaN) show as a dash."""
+    cells = df.astype(object).where(df.notna(), None)  # tabulate prints None as ``missingval``
+    return cells.to_markdown(index=False, floatfmt=floatfmt, missingval="–")
 
 
 def write_report(markdown_text: str, md_path: Path, html_path: Path, title: str) -> None:

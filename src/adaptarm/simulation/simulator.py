@@ -225,7 +225,8 @@ def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
             y_ev = sol.y_events[0][0]
             raise SimulationDiverged(t_ev, _name_of(int(np.argmax(np.abs(y_ev))), n), float(np.max(np.abs(y_ev))), bound)
         if sol.status != 0:
-            reached = float(sol.t[-1]) if sol.t.size else a
+            # the last accepted step is where the solver gave up (sol.t holds only the recording grid)
+            reached = float(sol.sol.t_max) if sol.sol is not None else (float(sol.t[-1]) if sol.t.size else a)
             raise SimulationDiverged(reached, f"ODE solver state (solver stopped: {sol.message})", np.nan, bound)
         ys[mask] = sol.y.T
         pieces.append((a, b, sol.sol))

@@ -13,7 +13,9 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..actuators.chain import Actuation
-from ..analysis.lyapunov import expected_residual, lyapunov_rate_closed_form
+from scipy.integrate import solve_ivp
+
+from ..analysis.lyapunov import lyapunov_rate_closed_form, residual_terms
 from ..errors import SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
 from ..laws.kernels import projection
@@ -103,39 +105,60 @@ def gain_check(ctrl: AdaptiveController) -> Check:
     return Check("gain_condition", ctrl.gain_margin > 0, ctrl.gain_margin, 0.0, "min(lmin(Kr), lmin(mu)) - 1/(4 kn) (> 0)")
 
 
-def lyapunov_check(setup: Setup, horizon: float, points: int = 150) -> Check:
-    """Numerical dV/dt along a tight continuous run against the closed form of the proofs.
+@dataclass
+class _LyapunovSamples:
+    """dV/dt by central differences and the analysis's closed forms at instants of a tight run."""
 
-    BAC: identity (3.42) up to the predicted residual; PAC: inequality (3.47); SAC: identity with the
-    residual ``-sum delta r tau`` of the ignored effectiveness.
-    """
+    t: FloatArray
+    v_num: FloatArray
+    closed: FloatArray
+    terms: dict[str, FloatArray]
+    active: FloatArray  # PAC: 1 where the projection acts at that instant
+    horizon: float
+    diverged: str | None
+    points: int
+    left_bounds_at: float | None  # first recorded time the estimate is outside [delta_min, delta_max]
+
+
+def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSamples:
     model, ctrl, traj, lam = setup.model, setup.controller, setup.trajectory, setup.effectiveness
     assert isinstance(ctrl, AdaptiveController)
-    opts = SimulationOptions(t_final=horizon, mode="continuous", method="DOP853", rtol=1e-11, atol=1e-12, record_dt=horizon / 100)
-    res = simulate(model, ctrl, traj, lam, setup.q0, setup.dq0, opts)
+    diverged = None
+
+    def tight(t_end: float) -> Any:
+        opts = SimulationOptions(t_final=t_end, mode="continuous", method="DOP853", rtol=1e-11, atol=1e-12,
+                                 record_dt=t_end / 100)
+        return simulate(model, ctrl, traj, lam, setup.q0, setup.dq0, opts)
+
+    try:
+        res = tight(horizon)
+    except SimulationDiverged as exc:  # judge the law on the part of the run before it diverged
+        diverged = str(exc)
+        if not exc.time > 0.0:
+            raise
+        horizon = 0.9 * exc.time
+        res = tight(horizon)
     n = model.n_joints
     phi = model.parameters
+    left_at = None
+    if isinstance(ctrl, _EffectivenessEstimating):
+        # slack for the solver's own error (~1e-10 here); a law that guards the wrong side goes far past it
+        slack = 1e-6 * (ctrl.upper - ctrl.lower)
+        outside = np.any((res.delta_hat < ctrl.lower - slack) | (res.delta_hat > ctrl.upper + slack), axis=1)
+        left_at = float(res.t[np.argmax(outside)]) if outside.any() else None
 
     def lyap(t: float) -> float:
         y = res.dense(t)
         q, dq, x = y[:n], y[n : 2 * n], y[2 * n :]
         qd, dqd, _ = traj.evaluate(t)
         e = qd - q
-        r = ctrl.filtered_error(e, dqd - dq)
-        return ctrl.lyapunov(x, model.inertia(q), e, r, phi, lam.delta(t))
+        return ctrl.lyapunov(x, model.inertia(q), e, ctrl.filtered_error(e, dqd - dq), phi, lam.delta(t))
 
-    h = 1e-4
-    worst, scale, used = 0.0, 0.0, 0
-    width = getattr(ctrl, "upper", np.ones(n)) - getattr(ctrl, "lower", np.zeros(n))
+    h = 2e-5  # V' is continuous but not smooth where the projection switches: keep the difference step short
+    rows: list[tuple[float, float, float, dict[str, float], float]] = []
     for t in np.linspace(0.05 * horizon, 0.95 * horizon, points):
         y = res.dense(t)
         q, dq, x = y[:n], y[n : 2 * n], y[2 * n :]
-        if isinstance(ctrl, BAC):
-            # V1's log terms are ill-conditioned next to a bound (the estimate can sit within 1e-12
-            # of it): such instants test the solver's rounding, not the identity.
-            gap = np.minimum(ctrl.delta_hat(x) - ctrl.lower, ctrl.upper - ctrl.delta_hat(x)) / width
-            if np.min(gap) < 1e-3:
-                continue
         qd, dqd, ddqd = traj.evaluate(t)
         v_num = (lyap(t + h) - lyap(t - h)) / (2 * h)
         if not np.isfinite(v_num):
@@ -143,25 +166,200 @@ def lyapunov_check(setup: Setup, horizon: float, points: int = 150) -> Check:
         closed = lyapunov_rate_closed_form(model, ctrl, q, dq, qd, dqd, ddqd)
         tau, _ = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
         r = ctrl.filtered_error(qd - q, dqd - dq)
-        resid = expected_residual(ctrl, r, tau, ctrl.delta_hat(x), lam.delta(t))
-        scale = max(scale, abs(closed), abs(v_num))
-        used += 1
-        if resid is None:  # PAC: dV/dt <= closed form
-            worst = max(worst, v_num - closed)
-        else:
-            worst = max(worst, abs(v_num - closed - resid))
-    rel = worst / max(scale, 1e-300)
-    kind = "inequality (3.47)" if isinstance(ctrl, PAC) else "identity (3.42)"
-    kind += ", ideal actuator"
-    ok = rel <= 1e-5 and used >= 10
-    return Check(
-        f"lyapunov_{ctrl.name}", ok, rel, 1e-5,
-        f"numerical dV/dt vs closed form, {kind}, relative to max |dV/dt|, {used} of {points} instants",
+        dh = ctrl.delta_hat(x)
+        active = 0.0
+        if isinstance(ctrl, PAC):
+            y_dir = -ctrl.sign * tau * r
+            active = float(np.any(projection(dh, y_dir, ctrl.lower, ctrl.upper, ctrl.eps) != y_dir))
+        rows.append((float(t), float(v_num), closed, residual_terms(ctrl, r, tau, dh, lam.delta(t)), active))
+    names = list(rows[0][3]) if rows else []
+    return _LyapunovSamples(
+        t=np.array([r[0] for r in rows]), v_num=np.array([r[1] for r in rows]), closed=np.array([r[2] for r in rows]),
+        terms={k: np.array([r[3][k] for r in rows]) for k in names}, active=np.array([r[4] for r in rows]),
+        horizon=horizon, diverged=diverged, points=points, left_bounds_at=left_at,
     )
 
 
+LYAPUNOV_TOLERANCE = 1e-5  # relative to max |dV/dt|: central differences of a 1e-11-tolerance run
+MIN_INSTANTS = 10
+
+
+def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Check]:
+    """Two questions about the Lyapunov analysis, answered on one tight continuous run (ideal actuator).
+
+    ``lyapunov_identity_<ctrl>``: *does the simulation match the analysis?*  The numerical dV/dt
+    equals the closed form (3.42) plus the residual that the analysis predicts for the configured law
+    (:func:`~adaptarm.analysis.lyapunov.residual_terms`).
+
+    ``lyapunov_proof_<ctrl>``: *does the proof's conclusion hold?*  dV/dt equals (BAC, SAC) or stays
+    below (PAC) the negative-definite closed form (3.42) / (3.47) with no residual.  With the printed
+    update signs, or SAC under a deficiency, this fails and the detail names the term that breaks it.
+    A run too short to judge (fewer than 10 usable instants) fails; for PAC the inequality is only
+    tested where the projection acts, so a run where it never does fails as vacuous.
+    """
+    ctrl = setup.controller
+    assert isinstance(ctrl, AdaptiveController)
+    name = ctrl.name
+    law = "(3.47), ideal actuator" if isinstance(ctrl, PAC) else "(3.42), ideal actuator"
+    data = _lyapunov_samples(setup, horizon, points)
+    used = data.t.size
+    span = f"{used} of {data.points} instants on [0, {data.horizon:.3g}] s"
+    if data.diverged:
+        span += f"; the full run diverged ({data.diverged})"
+    if used < MIN_INSTANTS:
+        msg = f"vacuous: only {span} usable (need {MIN_INSTANTS})"
+        return [Check(f"lyapunov_identity_{name}", False, float("nan"), LYAPUNOV_TOLERANCE, msg),
+                Check(f"lyapunov_proof_{name}", False, float("nan"), LYAPUNOV_TOLERANCE, msg)]
+    scale = max(float(np.max(np.abs(data.closed))), float(np.max(np.abs(data.v_num))), 1e-300)
+    predicted = sum(data.terms.values()) if data.terms else np.zeros(used)
+    identity = float(np.max(np.abs(data.v_num - data.closed - predicted))) / scale
+    checks = [Check(
+        f"lyapunov_identity_{name}", identity <= LYAPUNOV_TOLERANCE, identity, LYAPUNOV_TOLERANCE,
+        f"simulation vs analysis: max |dV/dt - closed form {law} - predicted residual| / max |dV/dt|, {span}",
+    )]
+    gap = (data.v_num - data.closed) / scale
+    if isinstance(ctrl, PAC):
+        worst = float(np.max(gap))
+        ok = worst <= LYAPUNOV_TOLERANCE
+        n_active = int(data.active.sum())
+        detail = f"proof: max (dV/dt - closed form {law}) / max |dV/dt| (<= 0), projection active at {n_active} instants, {span}"
+        if data.left_bounds_at is not None or data.diverged:
+            ok = False
+        elif n_active == 0:
+            ok = False
+            detail = (f"vacuous: the projection never acted in {span}, so the inequality (3.47) was not tested "
+                      "(lengthen --horizon)")
+    else:
+        worst = float(np.max(np.abs(gap)))
+        ok = worst <= LYAPUNOV_TOLERANCE
+        detail = f"proof: max |dV/dt - closed form {law}| / max |dV/dt| (= 0), {span}"
+    if data.left_bounds_at is not None:
+        ok = False
+        detail = (f"proof premise broken: the estimate left [delta_min, delta_max] at t = {data.left_bounds_at:.3g} s, "
+                  "and (3.35), which the proof uses, holds only inside"
+                  + (" (the printed (3.34) projects tau r, the opposite of the update direction -tau r, so the "
+                     "projection guards the wrong side)" if getattr(ctrl, "update_sign", "proof") == "as_printed" else "")
+                  + f"; {span}")
+    if data.diverged:
+        ok = False
+    if not ok and data.terms and worst > LYAPUNOV_TOLERANCE:
+        k = int(np.argmax(gap if isinstance(ctrl, PAC) else np.abs(gap)))
+        term, values = max(data.terms.items(), key=lambda kv: abs(kv[1][k]))
+        match = float(np.max(np.abs(data.v_num - data.closed - values))) / scale
+        detail += (f"; broken by the term {term} = {values[k]:.3g} at t = {data.t[k]:.3g} s "
+                   f"(dV/dt - closed form equals it to {match:.1e} relative)")
+    checks.append(Check(f"lyapunov_proof_{name}", ok, worst, LYAPUNOV_TOLERANCE, detail))
+    return checks
+
+
+def proof_assumption_check(setup: Setup, horizon: float) -> Check:
+    """The true effectiveness satisfies what the proof assumes, over the horizon.
+
+    BAC: ``delta_min < delta(t) < delta_max``; PAC: ``delta(t)`` in the shrunk box ``[delta_min +
+    epsilon, delta_max - epsilon]`` (3.35); SAC: ``delta(t) = 0`` (its standard proof has Lambda = I).
+    The value is the largest violation (<= 0 passes).
+    """
+    ctrl = setup.controller
+    lam = setup.effectiveness.effectiveness if isinstance(setup.effectiveness, Actuation) else setup.effectiveness
+    t = np.linspace(0.0, horizon, 2001)
+    delta = lam.delta_many(t)
+    if isinstance(ctrl, _EffectivenessEstimating):
+        eps = ctrl.eps if isinstance(ctrl, PAC) else 0.0
+        lo, hi = ctrl.lower + eps, ctrl.upper - eps
+        worst = float(np.max(np.maximum(lo - delta, delta - hi)))
+        strict = isinstance(ctrl, BAC)
+        ok = worst < 0 if strict else worst <= 0
+        what = "open interval (delta_min, delta_max)" if strict else "shrunk box [delta_min + epsilon, delta_max - epsilon]"
+        return Check("effectiveness_within_proof_bounds", ok, worst, 0.0,
+                     f"max excursion of the true delta(t) beyond the {what} on [0, {horizon:.3g}] s")
+    worst = float(np.max(np.abs(delta)))
+    return Check("effectiveness_within_proof_bounds", worst == 0.0, worst, 0.0,
+                 f"max |delta(t)| on [0, {horizon:.3g}] s: SAC's standard proof assumes Lambda = I")
+
+
+def _scaled_gamma(settings: Any, factor: float) -> Any:
+    value = np.asarray(settings.gamma_delta, dtype=float) * factor
+    return float(value) if value.ndim == 0 else value.tolist()
+
+
+def update_path_check(scenario: Scenario, settings: Any, controller: str, horizon: float) -> Check:
+    """Every discrete update path the sampled-data controller can take is taken, and each step is right.
+
+    The run uses the scenario's gains with ``gamma_delta`` raised (x1, x10, ..., x1e6, the first
+    that exercises every path within the horizon), the ideal actuator and exact sensing.  Each recorded
+    step is compared with an independent computation from the recorded ``r``, ``tau`` and state:
+
+    - phi_hat: ``phi_hat_{k+1} - phi_hat_k = h Gamma Yd^T r_k`` (3.18);
+    - BAC: the step of delta_hat equals a tight ODE solution of (3.33) *in delta_hat itself* with
+      ``r tau`` held (where the estimate is well inside; next to a bound, in log-odds); the run must
+      bring the estimate within 1e-6 of a bound (where forward Euler in delta_hat stalls);
+    - PAC: ``delta_hat_{k+1} = clip(delta_hat_k + h s gamma Proj(delta_hat_k, -s tau_k r_k))``; the run
+      must have the projection acting and the clip enforcing a bound.
+    """
+    from ..laws.kernels import bac_rate, log_odds_of_bounded
+
+    name = "update_paths"
+    for factor in 10.0 ** np.arange(7):
+        trial = settings.model_copy(update={"gamma_delta": _scaled_gamma(settings, factor)}) if controller in ("bac", "pac") else settings
+        setup = ideal_plant(scenario.build(trial, controller))
+        ctrl = setup.controller
+        assert isinstance(ctrl, AdaptiveController)
+        opts = setup.options.model_copy(update={"t_final": horizon, "mode": "sampled", "state_bound": 1e9})
+        try:
+            res = simulate(setup.model, ctrl, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts)
+        except SimulationDiverged as exc:
+            return Check(name, False, float("nan"), 0.0, f"the update-path run (gamma_delta x{factor:g}) diverged: {exc}")
+        h = float(res.t[1] - res.t[0])
+        yd = np.array([ctrl.model.regressor(a, b, c) for a, b, c in zip(res.qd, res.dqd, *[setup.trajectory.evaluate_many(res.t)[2]], strict=True)])
+        phi_step = np.diff(res.phi_hat, axis=0) - h * ctrl.gamma_phi * np.einsum("kij,ki->kj", yd[:-1], res.r[:-1])
+        errors = {"phi_hat": float(np.max(np.abs(phi_step))) / max(1.0, float(np.max(np.abs(res.phi_hat))))}
+        counts: dict[str, int] = {}
+        if isinstance(ctrl, BAC):
+            l = res.states["delta_log_odds"]
+            width = ctrl.upper - ctrl.lower
+            c = res.r * res.tau
+            near = np.abs(l) > np.log(width / 1e-6)  # within 1e-6 of a bound
+            counts["steps within 1e-6 of a bound"] = int(near[:-1].any(axis=1).sum())
+            inside = np.nonzero(np.all(np.abs(l[:-1]) < 10.0, axis=1))[0]
+            pick = inside[np.linspace(0, inside.size - 1, min(40, inside.size)).astype(int)] if inside.size else inside
+            worst = 0.0
+            for k in pick:  # (3.33) in delta_hat coordinates, r tau held over the sample
+                sol = solve_ivp(lambda _t, d, k=k: bac_rate(d, ctrl.lower, ctrl.upper, ctrl.gamma_delta, res.r[k], res.tau[k], ctrl.sign),
+                                (0.0, h), res.delta_hat[k], method="DOP853", rtol=1e-12, atol=1e-14)
+                worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - res.delta_hat[k + 1]) / width)))
+            far = np.nonzero(near[:-1].any(axis=1))[0]
+            for k in far[:: max(1, far.size // 200)]:  # next to a bound: exact solution in log-odds, kh = -s gamma W r tau h
+                exact = l[k] - ctrl.sign * ctrl.gamma_delta * width * c[k] * h
+                worst = max(worst, float(np.max(np.abs(exact - l[k + 1]) / np.maximum(1.0, np.abs(exact)))))
+            errors["delta_hat (3.33) step"] = worst
+            _ = log_odds_of_bounded  # the inverse map is exercised by BAC.init
+        elif isinstance(ctrl, PAC):
+            dh = res.delta_hat
+            y = -ctrl.sign * res.tau * res.r
+            proj = np.array([projection(a, b, ctrl.lower, ctrl.upper, ctrl.eps) for a, b in zip(dh, y, strict=True)])
+            want = np.clip(dh[:-1] + h * ctrl.sign * ctrl.gamma_delta * proj[:-1], ctrl.lower, ctrl.upper)
+            errors["delta_hat projection step"] = float(np.max(np.abs(want - dh[1:])))
+            counts["samples with the projection acting"] = int(np.any(proj[:-1] != y[:-1], axis=1).sum())
+            counts["bound enforcements (clip)"] = int(sum(res.bound_enforcements))
+        if all(v > 0 for v in counts.values()):
+            break
+    worst = max(errors.values())
+    tol = 1e-9
+    taken = ", ".join(f"{k}: {v}" for k, v in counts.items())
+    detail = (f"max step error vs independent computation ({', '.join(f'{k} {v:.1e}' for k, v in errors.items())}); "
+              f"sampled run at gamma_delta x{factor:g}, {horizon:.3g} s" + (f"; {taken}" if taken else ""))
+    if counts and not all(v > 0 for v in counts.values()):
+        return Check(name, False, worst, tol, "vacuous: a path was never taken even at gamma_delta x1e6; " + detail)
+    return Check(name, worst <= tol, worst, tol, detail)
+
+
 def bounds_check(setup: Setup, horizon: float) -> Check:
-    """The sampled-data estimate stays inside its bounds along a run."""
+    """The sampled-data estimate stays inside its bounds along a run.
+
+    PAC: ``delta_min <= delta_hat <= delta_max``.  BAC: its state, the log-odds of the estimate, stays
+    finite (strictly inside); the float ``delta_hat`` may show a bound only where its true distance
+    ``W e^-|l| / (1 + e^-|l|)`` is below half a unit in the last place of that bound.
+    """
     ctrl = setup.controller
     assert isinstance(ctrl, _EffectivenessEstimating)
     res = simulate(setup.model, ctrl, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
@@ -170,10 +368,19 @@ def bounds_check(setup: Setup, horizon: float) -> Check:
     below = float(np.max(ctrl.lower - res.delta_hat))
     above = float(np.max(res.delta_hat - ctrl.upper))
     worst = max(below, above)
-    strict = isinstance(ctrl, BAC)
-    ok = worst < 0 if strict else worst <= 0
-    return Check("estimate_within_bounds", ok, worst, 0.0,
-                 f"max excursion beyond [delta_min, delta_max] (sampled run, {sum(res.bound_enforcements)} bound enforcements)")
+    ok = worst <= 0
+    detail = f"max excursion beyond [delta_min, delta_max] (sampled run, {sum(res.bound_enforcements)} bound enforcements"
+    if isinstance(ctrl, BAC):
+        l = res.states["delta_log_odds"]
+        width = ctrl.upper - ctrl.lower
+        on_bound = (res.delta_hat == ctrl.lower) | (res.delta_hat == ctrl.upper)
+        ulp = np.spacing(np.maximum(np.abs(ctrl.lower), np.abs(ctrl.upper)))
+        distance = width * np.exp(-np.abs(l)) / (1.0 + np.exp(-np.abs(l)))
+        unresolved = bool(np.any(on_bound & (distance >= ulp)))
+        ok = ok and bool(np.all(np.isfinite(l))) and not unresolved
+        detail += (f"; log-odds state finite: {bool(np.all(np.isfinite(l)))}, max |l| = {float(np.max(np.abs(l))):.3g}, "
+                   f"{int(on_bound.any(axis=1).sum())} samples closer to a bound than float resolution")
+    return Check("estimate_within_bounds", ok, worst, 0.0, detail + ")")
 
 
 def ideal_plant(setup: Setup) -> Setup:
@@ -203,24 +410,34 @@ def sampled_continuous_check(setup: Setup, horizon: float, factors: tuple[int, i
 def run_verification(
     scenario: Scenario, settings: Any, controller: str, *, seed: int = 0, horizon: float = 5.0
 ) -> list[Check]:
-    """All checks that apply to ``controller`` on ``scenario``; run-based checks use ``horizon`` seconds."""
+    """All checks that apply to ``controller`` on ``scenario``; run-based checks use ``horizon`` seconds.
+
+    Two families: checks of the implementation (model identities, trajectory derivatives, the
+    projection property, each update path, the simulation against the Lyapunov analysis, sampled
+    against continuous) and checks of the stability argument itself for these gains and this
+    effectiveness (the gain condition (3.37), the true delta inside the bounds the proof assumes,
+    dV/dt against the closed form with no residual).
+    """
     rng = np.random.default_rng(seed)
     setup = scenario.build(settings, controller)
     horizon = min(horizon, setup.options.t_final)
     checks = model_checks(setup.model, rng)
     checks.append(trajectory_check(setup.trajectory, setup.options.t_final, rng))
     ctrl = setup.controller
-    run_based: list[tuple[str, Any]] = []
+    run_based: list[tuple[tuple[str, ...], Any]] = []
     if isinstance(ctrl, AdaptiveController):
         checks.append(gain_check(ctrl))
+        checks.append(proof_assumption_check(setup, horizon))
         if isinstance(ctrl, _EffectivenessEstimating):
             checks.append(projection_check(ctrl, rng))
-            run_based.append(("estimate_within_bounds", lambda: bounds_check(setup, horizon)))
-        run_based.append((f"lyapunov_{ctrl.name}", lambda: lyapunov_check(ideal_plant(setup), horizon)))
-    run_based.append(("sampled_converges_to_continuous", lambda: sampled_continuous_check(setup, horizon)))
-    for name, make in run_based:
+            run_based.append((("estimate_within_bounds",), lambda: [bounds_check(setup, horizon)]))
+        run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, min(horizon, 2.0))]))
+        run_based.append(((f"lyapunov_identity_{ctrl.name}", f"lyapunov_proof_{ctrl.name}"),
+                          lambda: lyapunov_checks(ideal_plant(setup), horizon)))
+    run_based.append((("sampled_converges_to_continuous",), lambda: [sampled_continuous_check(setup, horizon)]))
+    for names, make in run_based:
         try:
-            checks.append(make())
-        except SimulationDiverged as exc:  # a diverging law fails its check; the others still run
-            checks.append(Check(name, False, float("nan"), float("nan"), str(exc)))
+            checks.extend(make())
+        except SimulationDiverged as exc:  # a diverging law fails its checks; the others still run
+            checks.extend(Check(name, False, float("nan"), float("nan"), str(exc)) for name in names)
     return checks

@@ -304,7 +304,7 @@ def _markdown(
         "Ours: error integrals of e = qd - q and torque integrals of the *commanded* torque over the run "
         f"({t_run:g} s). Thesis: the values printed in Table 4.1 under int ||tau_i||^2 dt. The last four rows "
         "are the torque that perfect tracking needs, the inverse dynamics of the desired trajectory of the "
-        "true plant: applied tau* = M(qd) qd'' + C(qd, qd') qd' + F(qd'), commanded tau* / (1 + delta) "
+        "true plant: applied tau* = M(qd) qd'' + C(qd, qd') qd' + G(qd) + F(qd'), commanded tau* / (1 + delta) "
         "(README, *Metrics*).",
         "",
         "### The thesis's torque rows against perfect tracking",

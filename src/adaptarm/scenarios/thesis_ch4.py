@@ -6,8 +6,8 @@ mu = 1.5 I, rho = 0.35, kn = 0.5, Gamma = 0.55 I5, gamma = 25 I2, delta = -0.75,
 
 Settings the thesis does not state, and our choices (all overridable with ``--set``):
 
-- ``t_final = 40`` s.  The BAC error integrals settle after about 30 s, and 40 s puts our BAC row
-  within 1 % of Table 4.1 (see the sensitivity table of the report).
+- ``t_final = 40`` s.  The error integrals have settled by then (BAC's int e1^2 changes by 0.2 %
+  from 30 to 40 s, PAC's is flat after 10 s; see the final-time table of the report).
 - ``phi_hat0 = "true"``: the estimator starts from the nominal (true) parameters; with zeros the
   errors are several times larger than Table 4.1 (report, sensitivity table).
 - ``delta_hat0`` = midpoint of the bounds, -0.635: the only neutral interior choice (BAC needs a

@@ -33,9 +33,10 @@ def test_engines_agree_to_round_off(arm, make):
     fault = StepFault([-0.2, -0.2], [-0.75, -0.75], t_fault=0.7)
     py, nb = both(arm, ctrl, fault, t_final=1.5, rate_hz=500.0, substeps=2)
     assert nb.meta["engine"] == "compiled" and py.meta["engine"] == "python"
-    for name in ("q", "dq", "tau", "phi_hat", "delta_hat", "lyapunov"):
+    for name in ("q", "dq", "tau", "tau_applied", "phi_hat", "delta_hat", "lyapunov"):
         np.testing.assert_allclose(getattr(nb, name), getattr(py, name), rtol=1e-11, atol=1e-11, err_msg=name)
     assert nb.bound_enforcements == py.bound_enforcements
+    assert nb.meta["engine_reason"] is None and py.meta["engine_reason"] == "engine='python' requested"
 
 
 def test_compiled_engine_reports_unsupported_combinations(arm):

@@ -73,6 +73,9 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     settings = scenario.settings(parse_assignments(args.assignments))
     result = scenario.run(settings, args.controller)
     summary = result.summary()
+    reason = result.meta.get("engine_reason")
+    if reason and getattr(settings, "engine", None) == "auto":  # once, on stderr when --json keeps stdout clean
+        out.print(f"engine: python, because {reason}", markup=False)
     if args.out:
         result.save(args.out)
     if args.json:

@@ -1,6 +1,7 @@
 """Compiled (numba) sampled-data engine.
 
-The loop below is the sampled-data loop of :mod:`adaptarm.simulation.simulator` compiled with numba.
+The loop (:mod:`adaptarm.simulation._sampled_loop`) is the sampled-data loop of
+:mod:`adaptarm.simulation.simulator` compiled with numba, cached on disk (:func:`cache_dir`).
 It calls the *same* kernels: the model's :class:`~adaptarm.models.base.ModelKernels`,
 :func:`~adaptarm.laws.kernels.adaptive_law`, the bounded updates, :func:`smooth_sine_kernel`,
 :func:`rk4_step`, the actuator-stage kernels of :mod:`adaptarm.actuators.chain` and the plant kernels
@@ -12,132 +13,198 @@ the linear torque-to-PWM law, encoder quantisation with the speed channel, joint
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._io import atomic_write_text
 from .._kernel import HAVE_NUMBA
 from ..actuators import chain as CH
 from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
 from ..errors import SimulationDiverged
 from ..laws import kernels as K
-from ..laws.controllers import BAC, PAC, AdaptiveController, Controller
+from ..laws.controllers import BAC, PAC, SAC, AdaptiveController, Controller
 from ..models.base import KernelModel, ModelKernels
 from ..trajectories.trajectories import SmoothSine, Trajectory, smooth_sine_kernel
 from . import plant as PL
-from .integrators import rk4_step
 
 _SIGNALS = ("tau", "q", "dq", "controller state")
+
+
+class NotCompilable(RuntimeError):
+    """numba could not compile the loop for these components (the message says which and why)."""
+
+
+_FAILED: dict[Any, str] = {}  # compilation failures, so a process does not retry them run after run
+COMPILED_FROM: dict[Any, str] = {}  # where each loop of this process came from (disk cache or memory)
+
+
+def _overridden(obj: Any, base: type, methods: tuple[str, ...]) -> str | None:
+    """The first of ``methods`` that ``obj`` replaces (in a subclass or on the instance), else None.
+
+    The compiled loop calls the base class's kernels; a replaced method has no kernel there, so
+    compiling it would silently run the base class's law instead of the user's.
+    """
+    own = vars(obj) if hasattr(obj, "__dict__") else {}
+    for name in methods:
+        if name in own:
+            return f"{type(obj).__name__}.{name} (set on the instance)"
+        if getattr(type(obj), name, None) is not getattr(base, name, None):
+            return f"{type(obj).__name__}.{name}"
+    return None
+
+
+_CONTROLLER_METHODS = ("evaluate", "advance", "init", "filtered_error", "rho", "delta_hat", "phi_hat")
 
 
 def supports(
     controller: Controller, trajectory: Trajectory, actuation: Any, sensor: Any = None, limits: Any = None
 ) -> str | None:
-    """None if the compiled engine can run this combination, else the reason it cannot."""
+    """None if the compiled engine can run exactly this combination, else which component keeps it on Python.
+
+    Every component must be one of the kinds the compiled loop implements, with none of its methods
+    replaced: a subclass that overrides a method (for example ``evaluate``) has no compiled kernel,
+    and running the parent's kernel instead would give the parent's answer without a word.
+    """
     if not HAVE_NUMBA:
         return "numba is not installed (pip install 'adaptarm[fast]')"
-    if not isinstance(controller, AdaptiveController):
-        return f"controller {controller.name!r} is not an adaptive controller"
+    law = next((cls for cls in (BAC, PAC, SAC) if isinstance(controller, cls)), None)
+    if law is None:
+        return f"controller {type(controller).__name__} ({controller.name!r}) has no compiled kernel"
+    hit = _overridden(controller, law, _CONTROLLER_METHODS)
+    if hit:
+        return f"controller {hit} overrides {law.__name__} without a compiled kernel"
     if not isinstance(trajectory, SmoothSine):
-        return "only SmoothSine trajectories are compiled"
-    if not isinstance(actuation.effectiveness, (ConstantEffectiveness, StepFault)):
-        return "only constant or step effectiveness is compiled"
-    if isinstance(actuation, CH.PWMActuation) and not isinstance(actuation.conversion, CH.LinearTorqueToPWM):
-        return "only the linear torque-to-PWM law is compiled"
-    if not isinstance(actuation, (CH.IdealActuation, CH.PWMActuation)):
-        return f"actuation {type(actuation).__name__} is not compiled"
-    if sensor is not None and sensor.velocity != "speed":
-        return "only the speed-channel velocity is compiled"
+        return f"trajectory {type(trajectory).__name__} has no compiled kernel (only SmoothSine)"
+    hit = _overridden(trajectory, SmoothSine, ("evaluate",))
+    if hit:
+        return f"trajectory {hit} overrides SmoothSine without a compiled kernel"
+    lam = actuation.effectiveness
+    kind = next((cls for cls in (ConstantEffectiveness, StepFault) if type(lam) is cls), None)
+    if kind is None:
+        return f"effectiveness {type(lam).__name__} has no compiled kernel (only constant or step)"
+    if type(actuation) not in (CH.IdealActuation, CH.PWMActuation):
+        return f"actuation {type(actuation).__name__} has no compiled kernel"
+    if isinstance(actuation, CH.PWMActuation):
+        if type(actuation.conversion) is not CH.LinearTorqueToPWM:
+            return f"torque-to-PWM {type(actuation.conversion).__name__} has no compiled kernel (only the linear law)"
+        for part, base in ((actuation.saturation, CH.Saturation), (actuation.rate_limiter, CH.RateLimiter),
+                           (actuation.motor, CH.Motor)):
+            if type(part) is not base:
+                return f"actuator stage {type(part).__name__} has no compiled kernel"
+    if sensor is not None:
+        if type(sensor) is not PL.Sensor:
+            return f"sensor {type(sensor).__name__} has no compiled kernel"
+        if sensor.velocity != "speed":
+            return "sensor velocity='difference' has no compiled kernel (only the speed channel)"
+    if limits is not None and type(limits) is not PL.JointLimits:
+        return f"joint limits {type(limits).__name__} have no compiled kernel"
     return None
 
 
+_TEMPLATE = Path(__file__).with_name("_sampled_loop.py")
+_PLACEHOLDER = "inertia = coriolis = gravity = friction = regressor = None  # @kernels: replaced by the generated imports"
+# sources the compiled loop inlines: a change in any of them must not reuse old machine code
+_DEPENDENCIES = (_TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__),
+                 Path(__file__).with_name("integrators.py"), Path(smooth_sine_kernel.__code__.co_filename))
+
+
+def cache_dir() -> Path:
+    """Where compiled loops are kept: ``$ADAPTARM_CACHE_DIR``, else ``$XDG_CACHE_HOME/adaptarm``, else
+    ``~/.cache/adaptarm``."""
+    root = os.environ.get("ADAPTARM_CACHE_DIR")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "adaptarm"
+
+
+def _import_line(fn: Any, alias: str) -> str | None:
+    """``from module import name as alias`` if ``fn`` is importable by its name, else None."""
+    module = sys.modules.get(getattr(fn, "__module__", "") or "")
+    name = getattr(fn, "__qualname__", "")
+    if module is None or "." in name or "<" in name or getattr(module, name, None) is not fn:
+        return None
+    return f"from {module.__name__} import {name} as {alias}"
+
+
+def _source_of(fn: Any) -> str:
+    try:
+        return inspect.getsource(fn)
+    except (OSError, TypeError):
+        return repr(getattr(fn, "__code__", fn))
+
+
 @lru_cache(maxsize=16)
-def _compile(kernels: ModelKernels, regressor: Any) -> Any:
-    """Compile the loop for one plant's kernels and the controller's regressor (once per process;
-    about 15-20 s on one core)."""
+def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
+    """The loop for one plant's kernels and the controller's regressor, and where it came from.
+
+    Importable kernels get a generated module in :func:`cache_dir` with numba's on-disk cache, so only
+    the first process on a machine compiles (about 15-20 s); others load the machine code.  Kernels
+    that cannot be imported by name (closures, lambdas) are compiled in memory, once per process.
+    """
+    named = {"inertia": kernels.inertia, "coriolis": kernels.coriolis, "gravity": kernels.gravity,
+             "friction": kernels.friction, "regressor": regressor}
+    lines = [_import_line(fn, alias) for alias, fn in named.items()]
+    template = _TEMPLATE.read_text()
+    if _PLACEHOLDER not in template:  # pragma: no cover - guards edits of the template
+        raise RuntimeError("the compiled-loop template lost its kernel placeholder line")
+    if all(lines):
+        digest = hashlib.sha256()
+        for part in [*lines, *(path.read_bytes() for path in _DEPENDENCIES),
+                     *(_source_of(fn) for fn in named.values()), numba_version()]:
+            digest.update(part if isinstance(part, bytes) else part.encode())
+        key = digest.hexdigest()[:20]
+        source = template.replace(_PLACEHOLDER, "\n".join(lines)).replace("CACHE = False", "CACHE = True")
+        try:
+            folder = cache_dir()
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"sampled_loop_{key}.py"
+            if not path.exists() or path.read_text() != source:
+                atomic_write_text(path, source)
+            return _load(f"adaptarm_sampled_loop_{key}", path, {}).loop, f"disk cache {path}"
+        except OSError as exc:  # an unwritable cache: compile in memory and say so
+            where = f"in memory (cache folder not writable: {exc})"
+    else:
+        where = "in memory (kernels not importable by name, so not cached on disk)"
+    fd, tmp = tempfile.mkstemp(suffix=".py", prefix="adaptarm_loop_")
+    os.close(fd)
+    try:
+        Path(tmp).write_text(template.replace(_PLACEHOLDER, "pass"))
+        module = _load(f"adaptarm_sampled_loop_mem_{id(kernels)}_{id(regressor)}", Path(tmp), named)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return module.loop, where
+
+
+def _load(name: str, path: Path, preset: dict[str, Any]) -> Any:
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    module.__dict__.update(preset)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def numba_version() -> str:
     import numba
 
-    inertia, coriolis, gravity, friction = kernels.inertia, kernels.coriolis, kernels.gravity, kernels.friction
-
-    @numba.njit
-    def plant_rhs(t, z, held, theta, before, after, t_fault, pwm, motor):
-        n = before.shape[0]
-        q, dq = z[:n], z[n:]
-        if pwm:
-            applied = CH.motor_torque(held, dq, motor[0], motor[1][0], motor[1][1], motor[1][2], motor[1][3])
-        else:
-            applied = (1.0 + (after if t >= t_fault else before)) * held
-        rhs = applied - coriolis(theta, q, dq) @ dq - gravity(theta, q) - friction(theta, dq)
-        out = np.empty(2 * n)
-        out[:n] = dq
-        out[n:] = np.linalg.solve(inertia(theta, q), rhs)
-        return out
-
-    @numba.njit
-    def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offset, before, after, t_fault,
-             mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, eps, estimator, sign, bound,
-             pwm, conv, motor, pwm_limit, pwm_rate, duty0, q_step, has_limits, q_lo, q_hi):
-        n = before.shape[0]
-        nx = x0.shape[0]
-        z_rec = np.empty((n_samples + 1, 2 * n))
-        x_rec = np.empty((n_samples + 1, nx))
-        tau_rec = np.empty((n_samples + 1, n))
-        held_rec = np.empty((n_samples + 1, n))
-        flags = np.zeros((n_samples + 1, 2, n))
-        stops = np.zeros((n_samples + 1, n))
-        hits = np.zeros((n_samples + 1, n))
-        z = z0.copy()
-        x = x0.copy()
-        duty = duty0.copy()
-        hs = h / substeps
-        for k in range(n_samples + 1):
-            tk = k * h
-            z_rec[k] = z
-            x_rec[k] = x
-            q_m = PL.quantise(z[:n], q_step)
-            qd, dqd, ddqd = smooth_sine_kernel(tk, amp, omega, c, offset)
-            yd = regressor(theta_ctrl, qd, dqd, ddqd)  # the controller's model, not the plant's
-            tau, dx, _ = K.adaptive_law(x, qd - q_m, dqd - z[n:], yd, mu, kr, kn, rho0, rho1, gamma_phi,
-                                        gamma_delta, lower, upper, eps, estimator, sign)
-            if not np.all(np.isfinite(tau)):
-                return z_rec, x_rec, tau_rec, held_rec, flags, stops, hits, k, 0, np.nan
-            tau_rec[k] = tau
-            if pwm:
-                lam = 1.0 + (after if tk >= t_fault else before)
-                u = CH.linear_duty(lam * tau, conv[0], conv[1], conv[2][0], conv[2][1], conv[2][2])
-                u, flags[k, 0] = CH.saturate(u, pwm_limit)
-                duty, flags[k, 1] = CH.rate_limit(duty, u, pwm_rate * h)
-                held = duty.copy()
-            else:
-                held = tau
-            held_rec[k] = held
-            if k == n_samples:
-                break
-            if estimator == K.ESTIMATOR_PROJECTION:
-                x, hits[k + 1] = K.clipped_euler_step(x, dx, h, nx - n, lower, upper)
-            else:
-                x = x + h * dx
-            for j in range(substeps):
-                z = rk4_step(plant_rhs, tk + j * hs, z, hs, held, theta, before, after, t_fault, pwm, motor)
-                if has_limits:
-                    z, on = PL.joint_stops(z, q_lo, q_hi)
-                    stops[k + 1] = np.maximum(stops[k + 1], on)
-            for code, part in ((1, z[:n]), (2, z[n:]), (3, x)):
-                if part.shape[0] > 0:
-                    peak = np.max(np.abs(part))
-                    if not peak <= bound:  # NaN fails too
-                        return z_rec, x_rec, tau_rec, held_rec, flags, stops, hits, k + 1, code, peak
-        return z_rec, x_rec, tau_rec, held_rec, flags, stops, hits, -1, -1, 0.0
-
-    return loop
+    return str(numba.__version__)
 
 
 def run_sampled_compiled(
     model: KernelModel, ctrl: AdaptiveController, traj: SmoothSine, act: Any,
     q0: np.ndarray, dq0: np.ndarray, opts: Any, sensor: Any = None, limits: Any = None,
 ) -> tuple[np.ndarray, ...]:
-    """Same outputs as the Python sampled loop: ``t, z, x, tau, held, flags, stops, hits``."""
+    """Same outputs as the Python sampled loop: ``t, z, x, tau, held, applied, flags, stops, hits``."""
     n = model.n_joints
     lam: Effectiveness = act.effectiveness
     if isinstance(lam, StepFault):
@@ -158,10 +225,15 @@ def run_sampled_compiled(
         conv = (ones, ones, np.ones(3))
         motor = (ones, np.array([1.0, 1.0, 1.0, 0.0]))
         pwm_limit, pwm_rate, duty0 = np.inf, np.inf, np.zeros(n)
-    loop = _compile(model.kernels, ctrl.model.kernels.regressor)
+    key = (model.kernels, ctrl.model.kernels.regressor)
+    if key in _FAILED:
+        raise NotCompilable(_FAILED[key])
+    loop, where = _compile(*key)
     lo = limits.lower if limits is not None else np.full(n, -np.inf)
     hi = limits.upper if limits is not None else np.full(n, np.inf)
-    (z_rec, x_rec, tau_rec, held_rec, flags, stops, hits, bad_k, code, peak) = loop(
+    from numba.core.errors import NumbaError
+
+    args = (
         model.theta, ctrl.model.theta, np.concatenate((q0, dq0)), ctrl.init(), opts.n_samples, opts.period, opts.substeps,
         traj.amplitude, traj.omega, traj.c, traj.offset, before, after, float(t_fault),
         ctrl.mu, ctrl.kr, ctrl.kn, ctrl.rho0, ctrl.rho1, ctrl.gamma_phi, ctrl.gamma_delta,
@@ -169,10 +241,18 @@ def run_sampled_compiled(
         pwm, conv, motor, float(pwm_limit), float(pwm_rate), duty0,
         sensor.step if sensor is not None else 0.0, limits is not None, lo, hi,
     )
+    try:
+        (z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, bad_k, code, peak) = loop(*args)
+    except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
+        first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
+        _FAILED[key] = (f"the kernels of model {model.name!r} (or of the controller's model {ctrl.model.name!r}) "
+                        f"cannot be compiled by numba: {first.strip()[:300]}")
+        raise NotCompilable(_FAILED[key]) from None
     t = np.arange(opts.n_samples + 1) * opts.period
     if bad_k >= 0:
         raise SimulationDiverged(float(t[bad_k]), _SIGNALS[code], float(peak), opts.state_bound)
     if not isinstance(ctrl, (BAC, PAC)):
         hits = np.zeros((t.shape[0], 0))
     flags = flags if pwm else np.zeros((t.shape[0], 0, n))
-    return t, z_rec, x_rec, tau_rec, held_rec, flags, stops, hits
+    COMPILED_FROM[key] = where
+    return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits

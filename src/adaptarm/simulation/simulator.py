@@ -101,35 +101,41 @@ def simulate(
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
-    engine = "python"
+    engine, reason = "python", None
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     if opts.mode == "sampled":
         from . import compiled
 
-        reason = compiled.supports(controller, trajectory, act, sensor, limits)
+        reason = "engine='python' requested" if opts.engine == "python" else compiled.supports(controller, trajectory, act, sensor, limits)
         if opts.engine == "compiled" and reason is not None:
             raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
-        if opts.engine != "python" and reason is None:
-            engine = "compiled"
-            t, z, x, tau, held, flags, stops, hits = compiled.run_sampled_compiled(
-                model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
-            )
-        else:
-            t, z, x, tau, held, flags, stops, hits = _run_sampled(
-                model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits
-            )
+        out = None
+        if reason is None:
+            try:
+                out = compiled.run_sampled_compiled(
+                    model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
+                )
+                engine = "compiled"
+            except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python
+                if opts.engine == "compiled":
+                    raise ParameterError("engine", f"'compiled' cannot run this simulation: {exc}") from None
+                reason = str(exc)
+        if out is None:
+            out = _run_sampled(model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits)
+        t, z, x, tau, held, applied, flags, stops, hits = out
         dense = None
     else:
         t, z, x, dense = _run_continuous(model, controller, trajectory, act.effectiveness, q_init, dq_init, opts)
-        tau, hits = None, np.zeros((t.shape[0], controller.n_delta))
+        tau, applied, hits = None, None, np.zeros((t.shape[0], controller.n_delta))
         held, flags, stops = None, np.zeros((t.shape[0], 0, n)), np.zeros((t.shape[0], n))
     wall = _time.perf_counter() - started
-    info = {"mode": opts.mode, "engine": engine, "options": opts.model_dump(mode="json"), "wall_time_s": wall,
+    info = {"mode": opts.mode, "engine": engine, "engine_reason": reason if opts.mode == "sampled" else None,
+            "options": opts.model_dump(mode="json"), "wall_time_s": wall,
             "actuation": act.describe(), "sensor": sensor.describe() if sensor else None,
             "joint_limits": limits.describe() if limits else None}
     info.update(meta or {})
-    res = _assemble(model, controller, trajectory, act, t, z, x, tau, held, hits, info, dense)
+    res = _assemble(model, controller, trajectory, act, t, z, x, tau, applied, hits, info, dense)
     res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
     res.stage_flags["joint_limit"] = stops
     if held is not None and not isinstance(act, IdealActuation):
@@ -147,6 +153,7 @@ def _run_sampled(model, controller, trajectory, act, q0, dq0, opts, sensor, limi
     x_rec = np.empty((n_samples + 1, controller.n_state))
     tau_rec = np.empty((n_samples + 1, n))
     held_rec = np.empty((n_samples + 1, n))
+    applied_rec = np.empty((n_samples + 1, n))
     flag_rec = np.zeros((n_samples + 1, len(act.stage_names), n))
     stop_rec = np.zeros((n_samples + 1, n))
     hits = np.zeros((n_samples + 1, controller.n_delta))
@@ -169,6 +176,7 @@ def _run_sampled(model, controller, trajectory, act, q0, dq0, opts, sensor, limi
         tau_rec[k] = tau
         held, act_state, flag_rec[k] = act.sample(act_state, tk, tau, h)
         held_rec[k] = held
+        applied_rec[k] = act.torque(tk, held, z[n:])  # what the plant receives at the sample instant
         if k == n_samples:
             break
         x, hits[k + 1] = controller.advance(x, dx, h)
@@ -183,7 +191,7 @@ def _run_sampled(model, controller, trajectory, act, q0, dq0, opts, sensor, limi
             _check_finite_bounded(t_next, "q", z[:n], bound)
             _check_finite_bounded(t_next, "dq", z[n:], bound)
             _check_finite_bounded(t_next, "controller state", x, bound)
-    return t, z_rec, x_rec, tau_rec, held_rec, flag_rec, stop_rec, hits
+    return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flag_rec, stop_rec, hits
 
 
 def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
@@ -249,7 +257,7 @@ def _name_of(index: int, n: int) -> str:
     return f"controller state[{index - 2 * n}]"
 
 
-def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, info, dense) -> SimulationResult:
+def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, applied, hits, info, dense) -> SimulationResult:
     n = model.n_joints
     size = t.shape[0]
     q, dq = z[:, :n], z[:, n:]
@@ -261,10 +269,10 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, held, hits, 
     else:
         tau = tau_rec
     delta = act.effectiveness.delta_many(t)
-    if isinstance(act, IdealActuation):
-        tau_applied = (1.0 + delta) * tau
-    else:  # torque delivered at the sample instants (the PWM chain's torque law broadcasts over samples)
-        tau_applied = np.asarray(act.torque(float(t[0]), held, dq)).reshape(size, n)
+    if applied is not None:  # sampled mode: recorded by the loop, sample by sample
+        tau_applied = applied
+    else:  # continuous mode: the ideal actuator's Lambda(t) tau at each recorded instant
+        tau_applied = np.array([act.effectiveness.apply(float(tk), tk_tau) for tk, tk_tau in zip(t, tau, strict=True)])
     e = qd - q
     r = controller.filtered_error(e, dqd - dq)
     lyap = None

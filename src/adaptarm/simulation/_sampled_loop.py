@@ -1,0 +1,102 @@
+"""The compiled sampled-data loop (template of the compiled engine; not imported directly).
+
+:mod:`adaptarm.simulation.compiled` writes this file, with the placeholder line below replaced by
+imports of one plant's model kernels and the controller's regressor, into the on-disk cache as a
+module of its own, so that numba can cache its machine code across processes (``cache=True`` needs
+module-level functions whose globals are importable).  The loop is keyed by the kernels' identity and
+the sources it depends on, never by parameter values, so a change of gains or deficiencies reuses it.
+It calls the same kernels as the Python loop of :mod:`adaptarm.simulation.simulator`, whose results
+it reproduces to round-off (tested).
+"""
+
+import numba
+import numpy as np
+
+from adaptarm.actuators import chain as CH
+from adaptarm.laws import kernels as K
+from adaptarm.simulation import plant as PL
+from adaptarm.simulation.integrators import rk4_step_for
+from adaptarm.trajectories.trajectories import smooth_sine_kernel
+
+CACHE = False
+inertia = coriolis = gravity = friction = regressor = None  # @kernels: replaced by the generated imports
+
+
+@numba.njit(cache=CACHE)
+def plant_rhs(t, z, held, theta, before, after, t_fault, pwm, motor):
+    n = before.shape[0]
+    q, dq = z[:n], z[n:]
+    if pwm:
+        applied = CH.motor_torque(held, dq, motor[0], motor[1][0], motor[1][1], motor[1][2], motor[1][3])
+    else:
+        applied = (1.0 + (after if t >= t_fault else before)) * held
+    rhs = applied - coriolis(theta, q, dq) @ dq - gravity(theta, q) - friction(theta, dq)
+    out = np.empty(2 * n)
+    out[:n] = dq
+    out[n:] = np.linalg.solve(inertia(theta, q), rhs)
+    return out
+
+plant_step = rk4_step_for(plant_rhs)  # RK4 calling plant_rhs directly, so numba can cache the loop
+
+
+@numba.njit(cache=CACHE)
+def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offset, before, after, t_fault,
+         mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, eps, estimator, sign, bound,
+         pwm, conv, motor, pwm_limit, pwm_rate, duty0, q_step, has_limits, q_lo, q_hi):
+    n = before.shape[0]
+    nx = x0.shape[0]
+    z_rec = np.empty((n_samples + 1, 2 * n))
+    x_rec = np.empty((n_samples + 1, nx))
+    tau_rec = np.empty((n_samples + 1, n))
+    held_rec = np.empty((n_samples + 1, n))
+    applied_rec = np.empty((n_samples + 1, n))
+    flags = np.zeros((n_samples + 1, 2, n))
+    stops = np.zeros((n_samples + 1, n))
+    hits = np.zeros((n_samples + 1, n))
+    z = z0.copy()
+    x = x0.copy()
+    duty = duty0.copy()
+    hs = h / substeps
+    for k in range(n_samples + 1):
+        tk = k * h
+        z_rec[k] = z
+        x_rec[k] = x
+        q_m = PL.quantise(z[:n], q_step)
+        qd, dqd, ddqd = smooth_sine_kernel(tk, amp, omega, c, offset)
+        yd = regressor(theta_ctrl, qd, dqd, ddqd)  # the controller's model, not the plant's
+        tau, dx, _ = K.adaptive_law(x, qd - q_m, dqd - z[n:], yd, mu, kr, kn, rho0, rho1, gamma_phi,
+                                    gamma_delta, lower, upper, eps, estimator, sign)
+        if not np.all(np.isfinite(tau)):
+            return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, k, 0, np.nan
+        tau_rec[k] = tau
+        if pwm:
+            lam = 1.0 + (after if tk >= t_fault else before)
+            u = CH.linear_duty(lam * tau, conv[0], conv[1], conv[2][0], conv[2][1], conv[2][2])
+            u, flags[k, 0] = CH.saturate(u, pwm_limit)
+            duty, flags[k, 1] = CH.rate_limit(duty, u, pwm_rate * h)
+            held = duty.copy()
+        else:
+            held = tau
+        held_rec[k] = held
+        # the torque the plant receives at the sample instant, as its right-hand side computes it
+        if pwm:
+            applied_rec[k] = CH.motor_torque(held, z[n:], motor[0], motor[1][0], motor[1][1], motor[1][2], motor[1][3])
+        else:
+            applied_rec[k] = (1.0 + (after if tk >= t_fault else before)) * held
+        if k == n_samples:
+            break
+        if estimator == K.ESTIMATOR_PROJECTION:
+            x, hits[k + 1] = K.clipped_euler_step(x, dx, h, nx - n, lower, upper)
+        else:
+            x = x + h * dx
+        for j in range(substeps):
+            z = plant_step(tk + j * hs, z, hs, held, theta, before, after, t_fault, pwm, motor)
+            if has_limits:
+                z, on = PL.joint_stops(z, q_lo, q_hi)
+                stops[k + 1] = np.maximum(stops[k + 1], on)
+        for code, part in ((1, z[:n]), (2, z[n:]), (3, x)):
+            if part.shape[0] > 0:
+                peak = np.max(np.abs(part))
+                if not peak <= bound:  # NaN fails too
+                    return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, k + 1, code, peak
+    return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, -1, -1, 0.0

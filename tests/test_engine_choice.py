@@ -1,0 +1,169 @@
+"""``engine="auto"`` never substitutes one law for another: it compiles only what has a compiled kernel,
+says which component kept a run on Python, and the loop records the torque it actually delivered."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from adaptarm.actuators import ConstantEffectiveness, StepFault, TimeVaryingEffectiveness
+from adaptarm.actuators.chain import Actuation, IdealActuation
+from adaptarm.errors import ParameterError
+from adaptarm.laws import SAC
+from adaptarm.models.base import KernelModel, ModelKernels
+from adaptarm.simulation import SimulationOptions, simulate
+from adaptarm.trajectories import thesis_ch4_trajectory
+
+from .conftest import CH4_GAINS
+
+LAM = ConstantEffectiveness([-0.5, -0.5])
+
+
+class SigmaSAC(SAC):
+    """SAC with sigma-modification, ``phi_hat' = Gamma (Yd^T r - sigma phi_hat)``, written in Python only."""
+
+    sigma = 5.0
+
+    def evaluate(self, x, t, q, dq, qd, dqd, ddqd):
+        tau, dx = super().evaluate(x, t, q, dq, qd, dqd, ddqd)
+        return tau, dx - self.sigma * self.gamma_phi * x
+
+
+def run(arm, ctrl, engine="auto", lam=LAM, **opts):
+    return simulate(arm, ctrl, thesis_ch4_trajectory(), lam, [0.5, 0.5],
+                    options=SimulationOptions(t_final=1.0, engine=engine, **opts))
+
+
+def test_subclass_overriding_evaluate_runs_on_python_with_its_own_answer(arm):
+    pytest.importorskip("numba")
+    plain = run(arm, SAC(arm, **CH4_GAINS))
+    sigma = run(arm, SigmaSAC(arm, **CH4_GAINS))
+    assert plain.meta["engine"] == "compiled" and sigma.meta["engine"] == "python"
+    assert "SigmaSAC.evaluate" in sigma.meta["engine_reason"]
+    assert np.max(np.abs(sigma.phi_hat - plain.phi_hat)) > 1e-3  # its own law, not SAC's
+    reference = run(arm, SigmaSAC(arm, **CH4_GAINS), engine="python")
+    np.testing.assert_array_equal(sigma.phi_hat, reference.phi_hat)
+    with pytest.raises(ParameterError, match="SigmaSAC.evaluate"):
+        run(arm, SigmaSAC(arm, **CH4_GAINS), engine="compiled")
+
+
+def test_method_replaced_on_the_instance_is_not_compiled(arm):
+    pytest.importorskip("numba")
+    ctrl = SAC(arm, **CH4_GAINS)
+    base = ctrl.evaluate
+    ctrl.evaluate = lambda *a: (0.5 * base(*a)[0], base(*a)[1])  # type: ignore[method-assign]
+    res = run(arm, ctrl)
+    assert res.meta["engine"] == "python" and "set on the instance" in res.meta["engine_reason"]
+
+
+def _python_only(fn):
+    # a plain (unregistered) Python function: numba's nopython mode cannot call it
+    def wrapped(*args):
+        return fn(*args)
+    return wrapped
+
+
+def test_user_model_with_plain_python_kernels_falls_back_without_traceback(arm):
+    pytest.importorskip("numba")
+    kernels = ModelKernels(*[_python_only(k) for k in arm.kernels])
+    user = KernelModel(name="user-arm", n_joints=2, theta=arm.theta, theta_names=arm.theta_names, kernels=kernels,
+                       parameter_names=arm.parameter_names)
+    res = run(user, SAC(user, **CH4_GAINS))
+    assert res.meta["engine"] == "python" and "user-arm" in res.meta["engine_reason"]
+    np.testing.assert_allclose(res.q, run(arm, SAC(arm, **CH4_GAINS), engine="python").q, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ParameterError, match="cannot be compiled by numba"):
+        run(user, SAC(user, **CH4_GAINS), engine="compiled")
+
+
+@dataclass
+class Dropout(Actuation):
+    """Joint 1 delivers nothing between t_off and t_on (a user actuation with time-varying output)."""
+
+    effectiveness: ConstantEffectiveness
+    t_off: float = 0.3
+    t_on: float = 0.6
+
+    def sample(self, state, t, tau, h):
+        return np.asarray(tau, float).copy(), state, np.zeros((0, tau.shape[0]))
+
+    def torque(self, t, held, dq):
+        out = self.effectiveness.apply(t, held)
+        if self.t_off <= t < self.t_on:
+            out = out.copy()
+            out[0] = 0.0
+        return out
+
+    def describe(self):
+        return {"kind": "dropout", "t_off": self.t_off, "t_on": self.t_on}
+
+
+def test_recorded_delivered_torque_is_what_the_actuation_delivered(arm):
+    act = Dropout(LAM)
+    res = run(arm, SAC(arm, **CH4_GAINS), lam=act)
+    assert res.meta["engine"] == "python" and "Dropout" in res.meta["engine_reason"]
+    for k, t in enumerate(res.t):
+        np.testing.assert_array_equal(res.tau_applied[k], act.torque(t, res.tau[k], res.dq[k]))
+    off = (res.t >= 0.3) & (res.t < 0.6)
+    assert np.all(res.tau_applied[off, 0] == 0.0) and np.all(res.tau_applied[~off, 0] != 0.0)
+    # ist_applied integrates what was delivered: the dropout window is missing from it
+    full = np.sum(res.tau_applied[:-1, 0] ** 2) * 1e-3
+    assert res.metrics.ist_applied[0] == pytest.approx(full, rel=1e-12)
+
+
+@pytest.mark.parametrize("lam", [
+    TimeVaryingEffectiveness(lambda t: [-0.5 + 0.3 * np.sin(5 * t), -0.2], 2),
+    StepFault([0.0, 0.0], [-0.6, -0.3], t_fault=0.4),
+])
+def test_delivered_torque_follows_a_time_varying_effectiveness(arm, lam):
+    for mode in ("sampled", "continuous"):
+        res = run(arm, SAC(arm, **CH4_GAINS), lam=lam, mode=mode)
+        want = np.array([lam.apply(t, tau) for t, tau in zip(res.t, res.tau, strict=True)])
+        np.testing.assert_allclose(res.tau_applied, want, rtol=1e-14, atol=0)
+    assert IdealActuation(lam).n_joints == 2
+
+
+CACHE_PROBE = """
+import sys
+from adaptarm.scenarios import get_scenario
+from adaptarm.simulation import compiled
+sc = get_scenario("thesis-ch4")
+res = sc.run(sc.settings({"t_final": 0.2, "engine": "compiled"}), "pac")
+setup = sc.build(sc.settings(), "pac")
+loop, where = compiled._compile(setup.model.kernels, setup.controller.model.kernels.regressor)
+print(sum(loop.stats.cache_hits.values()), sum(loop.stats.cache_misses.values()), where)
+"""
+
+
+def test_a_second_process_loads_the_compiled_loop_from_disk(tmp_path):
+    pytest.importorskip("numba")
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ADAPTARM_CACHE_DIR=str(tmp_path))
+    outs = [subprocess.run([sys.executable, "-c", CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    first, second = (o.stdout.split(maxsplit=2) for o in outs)
+    assert "Cannot cache" not in outs[0].stderr  # numba would otherwise silently compile every time
+    assert first[0] == "0" and int(first[1]) >= 1  # compiled
+    assert int(second[0]) >= 1 and second[1] == "0"  # loaded, nothing compiled
+    assert str(tmp_path) in second[2]
+
+
+def test_parameters_do_not_recompile_and_unnamed_kernels_compile_in_memory(arm):
+    pytest.importorskip("numba")
+    from adaptarm.laws import BAC
+    from adaptarm.simulation import compiled
+
+    for gamma, delta in ((25.0, -0.75), (250.0, -0.3)):
+        res = run(arm, BAC(arm, gamma_delta=gamma, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS),
+                  lam=ConstantEffectiveness([delta, delta]))
+        assert res.meta["engine"] == "compiled"
+    loop, _ = compiled._compile(arm.kernels, arm.kernels.regressor)
+    assert len(loop.signatures) == 1  # one specialisation for both gains and deficiencies
+    # kernels that cannot be imported by name (here: re-registered closures) are compiled in memory
+    from adaptarm._kernel import kernel
+
+    closures = ModelKernels(*[kernel(_python_only(k)) for k in arm.kernels])
+    _, where = compiled._compile(closures, closures.regressor)
+    assert where.startswith("in memory")

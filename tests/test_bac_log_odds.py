@@ -115,3 +115,22 @@ def test_default_bac_leaves_the_neighbourhood_of_its_bound(mode):
     assert np.unique(late).size > 1000  # not a frozen value
     m = res.metrics
     assert m.ise[0] == pytest.approx(0.4465, rel=3e-3) and m.ise[1] == pytest.approx(0.1303, rel=1e-3)
+
+
+def test_sampled_log_odds_converge_to_the_closed_loop_continuous_log_odds(arm):
+    # Independent of the sampled code path: the continuous mode integrates the whole closed loop with
+    # solve_ivp.  The sampled log-odds must approach it at first order in the sample period.
+    ctrl = BAC(arm, gamma_delta=25.0, **CH4_BOUNDS, **CH4_GAINS)
+    args = (arm, ctrl, thesis_ch4_trajectory(), ConstantEffectiveness([-0.75, -0.75]), [0.5, 0.5])
+    t_final = 2.0  # |l| reaches about 36 here: the estimate comes within 1e-16 of its bound
+    grid = 1.0 / 500.0
+    cont = simulate(*args, options=SimulationOptions(t_final=t_final, mode="continuous", rtol=1e-11, atol=1e-12,
+                                                     record_dt=grid, method="DOP853"))
+    errors = []
+    for rate in (500.0, 4000.0):
+        res = simulate(*args, options=SimulationOptions(t_final=t_final, rate_hz=rate, engine="python"))
+        step = int(round(rate * grid))
+        errors.append(float(np.max(np.abs(res.states["delta_log_odds"][::step] - cont.states["delta_log_odds"]))))
+    assert np.max(np.abs(cont.states["delta_log_odds"])) > 5.0  # the estimate did come close to a bound
+    assert errors[1] < 0.25 * errors[0]  # 8x the rate: at least 4x closer (first order gives 8x)
+    assert errors[1] < 0.05

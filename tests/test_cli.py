@@ -66,12 +66,13 @@ def test_diverged_run_exits_3(capsys):
 
 
 def test_verify_json(capsys):
-    code, out, _ = run_cli(capsys, "verify", "thesis-ch4", "--controller", "pac", "--horizon", "0.5", "--json")
+    code, out, _ = run_cli(capsys, "verify", "thesis-ch4", "--controller", "pac", "--horizon", "0.5", "--set", "rho=2.5", "--json")
     obj = json.loads(out)
     assert code == 0 and obj["passed"] is True
     names = {c["name"] for c in obj["checks"]}
     assert {"skew_symmetry", "regressor_identity", "projection_property", "lyapunov_identity_pac", "lyapunov_proof_pac",
-            "gain_condition", "effectiveness_within_proof_bounds", "update_paths"} <= names
+            "gain_condition", "effectiveness_within_proof_bounds", "update_paths", "bounding_function_3_29",
+            "lyapunov_decrease_3_44"} <= names
     assert all(set(c) >= {"name", "passed", "value", "tolerance"} for c in obj["checks"])
 
 

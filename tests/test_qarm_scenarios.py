@@ -67,9 +67,13 @@ def test_joint_limits_are_reported():
 
 def test_lyapunov_identity_bac_on_the_two_joint_qarm_ideal_plant():
     sc = get_scenario("qarm-deficiency60")
-    identity, proof = lyapunov_checks(ideal_plant(sc.build(sc.settings(), "bac")), horizon=2.0)
+    identity, proof, bounding, decrease = lyapunov_checks(ideal_plant(sc.build(sc.settings(), "bac")), horizon=2.0)
     assert identity.passed and identity.value < 1e-5, identity
     assert proof.passed and proof.value < 1e-5, proof
+    # friction and rotor inertia are outside the thesis's regressor: X does not vanish with z, (3.29)
+    # cannot hold and dV/dt goes positive, whatever rho
+    assert not bounding.passed and "outside the controller's regressor" in bounding.detail
+    assert not decrease.passed and "(3.29)" in decrease.detail
 
 
 def test_ideal_plant_at_500_hz_diverges_and_says_so():

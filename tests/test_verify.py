@@ -13,11 +13,14 @@ from adaptarm.verification import run_verification
 from adaptarm.verification.checks import update_path_check
 
 HORIZON = 0.5
+# The thesis's rho = 0.35 does not bound X along its own run ((3.29) fails; see
+# test_thesis_rho_breaks_the_bounding_premise): the baseline that passes every check uses rho = 2.5.
+PASSING = {"rho": 2.5}
 
 
 def checks_for(controller: str, horizon: float = HORIZON, **overrides):
     sc = get_scenario("thesis-ch4")
-    settings = sc.settings({"engine": "python", **overrides})  # mutations patch the Python kernels
+    settings = sc.settings({"engine": "python", **PASSING, **overrides})  # mutations patch the Python kernels
     return {c.name: c for c in run_verification(sc, settings, controller, horizon=horizon)}
 
 
@@ -44,7 +47,7 @@ def test_default_laws_pass_every_check(controller):
 ])
 def test_printed_signs_fail_the_proof_check_and_name_the_term(capsys, controller, broken):
     code = main(["verify", "thesis-ch4", "--controller", controller, "--horizon", str(HORIZON),
-                 "--set", "update_sign=as_printed", "--json"])
+                 "--set", "update_sign=as_printed", "--set", "rho=2.5", "--json"])
     obj = json.loads(capsys.readouterr().out)
     assert code == 1 and obj["passed"] is False
     by_name = {c["name"]: c for c in obj["checks"]}
@@ -52,6 +55,14 @@ def test_printed_signs_fail_the_proof_check_and_name_the_term(capsys, controller
     assert proof["passed"] is False and broken in proof["detail"]
     # the simulation still matches the analysis of the law it runs: only the proof is broken
     assert by_name[f"lyapunov_identity_{controller}"]["passed"] is True
+    assert by_name["bounding_function_3_29"]["passed"] is True  # rho is not what fails here
+
+
+def test_thesis_rho_breaks_the_bounding_premise():
+    checks = checks_for("pac", rho=0.35)
+    assert checks["lyapunov_proof_pac"].passed and checks["lyapunov_identity_pac"].passed  # the law is fine
+    bound = checks["bounding_function_3_29"]
+    assert not bound.passed and bound.value > 1.0 and "(3.29) fails" in bound.detail
 
 
 def test_sac_under_a_deficiency_is_outside_its_proof():

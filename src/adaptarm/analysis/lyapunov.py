@@ -47,6 +47,16 @@ def lyapunov_rate_closed_form(
     return float(r @ x_aux - r @ (ctrl.kr * r) - ctrl.kn * rho**2 * (r @ r) - e @ (ctrl.mu * e))
 
 
+def projection_reference(theta: FloatArray, y: FloatArray, lower: FloatArray, upper: FloatArray, eps: float) -> FloatArray:
+    """The projection operator of section 3.2 written again, vectorised, independently of the
+    controller's kernel (:func:`adaptarm.laws.kernels.projection`), so that the analysis does not share
+    a bug with the code it checks."""
+    theta, y = np.asarray(theta, float), np.asarray(y, float)
+    top = (theta > upper - eps) & (y > 0.0)
+    bottom = (theta < lower + eps) & (y < 0.0)
+    return np.where(top, (upper - theta) * y / eps, np.where(bottom, (theta - lower) * y / eps, y))
+
+
 def residual_terms(
     ctrl: AdaptiveController, r: FloatArray, tau: FloatArray, delta_hat: FloatArray, delta: FloatArray
 ) -> dict[str, float]:
@@ -64,11 +74,10 @@ def residual_terms(
 
     The proof's conclusion needs their sum to be zero (BAC, SAC) or non-positive (PAC).
     """
-    from ..laws.kernels import projection
-
     if isinstance(ctrl, PAC):
         y = -ctrl.sign * tau * r
-        term = -np.sum((delta - delta_hat) * (r * tau + ctrl.sign * projection(delta_hat, y, ctrl.lower, ctrl.upper, ctrl.eps)))
+        proj = projection_reference(delta_hat, y, ctrl.lower, ctrl.upper, ctrl.eps)
+        term = -np.sum((delta - delta_hat) * (r * tau + ctrl.sign * proj))
         name = ("projection remainder (delta_hat - delta)^T (Proj(delta_hat, -tau r) + tau r)" if ctrl.update_sign == "proof"
                 else "projection remainder of the printed (3.34), -(delta_hat - delta)^T (Proj(delta_hat, tau r) - tau r)")
         return {name: float(term)}

@@ -104,9 +104,15 @@ def plot_torque_panel(ax: Axes, res: SimulationResult, j: int, name: str | None 
     twin = None
     if not ideal:
         twin = ax.twinx()
-        # dashed: with the linear torque-to-PWM map the duty often lies on top of the command
         lines += twin.plot(res.t, res.duty[:, j], "--", lw=0.8, color="tab:green", label="PWM duty (right)")
         twin.set_ylabel("PWM duty [-]")
+        # the duty axis spans the saturation band: with the linear torque-to-PWM law an auto-scaled
+        # duty axis would draw the duty exactly on top of the commanded torque
+        limit = (res.meta.get("actuation") or {}).get("pwm_limit")
+        if limit:
+            twin.set_ylim(-1.05 * limit, 1.05 * limit)
+            for v in (-limit, limit):
+                twin.axhline(v, color="tab:green", lw=0.5, ls=":")
     ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=7)
     return twin
 

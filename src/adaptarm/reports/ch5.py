@@ -174,8 +174,8 @@ def _perfect(case: str, outcomes: dict[str, RunOutcome]) -> TorqueIntegrals:
     return perfect_tracking_for(f"qarm-{case}", first.overrides, first.controller, t_final)
 
 
-CASE_ROWS = ("int e1^2 dt [rad^2 s]", "int e2^2 dt [rad^2 s]", "int tau1^2 dt, commanded [N^2 m^2 s]",
-             "int tau2^2 dt, commanded [N^2 m^2 s]")
+CASE_ROWS = ("int e1^2 dt [rad^2 s]", "int e2^2 dt [rad^2 s]", "int tau1^2 dt [N^2 m^2 s] (ours: commanded; thesis: as printed)",
+             "int tau2^2 dt [N^2 m^2 s] (ours: commanded; thesis: as printed)")
 
 
 def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
@@ -260,6 +260,7 @@ def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def
             ax[key].legend(fontsize=7, loc="upper right", ncol=2)
     for key in mosaic[-1]:
         ax[key].set_xlabel("t [s]")
+        ax[key].set_xlim(res.t[0], res.t[-1])  # shared by every panel: no margin before t = 0
     for row in mosaic[:-1]:
         if row[0] == row[1]:  # a panel spanning both columns has its own time scale: label it
             ax[row[0]].tick_params(labelbottom=True)

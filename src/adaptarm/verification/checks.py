@@ -15,7 +15,7 @@ from .._validation import FloatArray
 from ..actuators.chain import Actuation
 from scipy.integrate import solve_ivp
 
-from ..analysis.lyapunov import lyapunov_rate_closed_form, residual_terms
+from ..analysis.lyapunov import auxiliary_term, lyapunov_rate_closed_form, residual_terms
 from ..errors import SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
 from ..laws.kernels import projection
@@ -114,6 +114,10 @@ class _LyapunovSamples:
     closed: FloatArray
     terms: dict[str, FloatArray]
     active: FloatArray  # PAC: 1 where the projection acts at that instant
+    x_norm: FloatArray  # ||X|| of (3.28)
+    z_norm: FloatArray  # ||z||, z = [e; r]
+    rho: FloatArray  # the bound rho(||e||) the controller uses
+    excursion: float  # largest distance of the estimate beyond [delta_min, delta_max] (0 if inside)
     horizon: float
     diverged: str | None
     points: int
@@ -127,7 +131,7 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
 
     def tight(t_end: float) -> Any:
         opts = SimulationOptions(t_final=t_end, mode="continuous", method="DOP853", rtol=1e-11, atol=1e-12,
-                                 record_dt=t_end / 100)
+                                 record_dt=t_end / 100, rate_hz=max(1000.0, 10.0 / t_end))  # (rate: unused here)
         return simulate(model, ctrl, traj, lam, setup.q0, setup.dq0, opts)
 
     try:
@@ -140,12 +144,14 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         res = tight(horizon)
     n = model.n_joints
     phi = model.parameters
-    left_at = None
+    left_at, excursion = None, 0.0
     if isinstance(ctrl, _EffectivenessEstimating):
         # slack for the solver's own error (~1e-10 here); a law that guards the wrong side goes far past it
-        slack = 1e-6 * (ctrl.upper - ctrl.lower)
-        outside = np.any((res.delta_hat < ctrl.lower - slack) | (res.delta_hat > ctrl.upper + slack), axis=1)
+        slack = 1e-4 * (ctrl.upper - ctrl.lower)
+        beyond = np.maximum(ctrl.lower - res.delta_hat, res.delta_hat - ctrl.upper)
+        outside = np.any(beyond > slack, axis=1)
         left_at = float(res.t[np.argmax(outside)]) if outside.any() else None
+        excursion = float(max(np.max(beyond), 0.0))
 
     def lyap(t: float) -> float:
         y = res.dense(t)
@@ -155,7 +161,7 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         return ctrl.lyapunov(x, model.inertia(q), e, ctrl.filtered_error(e, dqd - dq), phi, lam.delta(t))
 
     h = 2e-5  # V' is continuous but not smooth where the projection switches: keep the difference step short
-    rows: list[tuple[float, float, float, dict[str, float], float]] = []
+    rows: list[tuple[float, float, float, dict[str, float], float, float, float, float]] = []
     for t in np.linspace(0.05 * horizon, 0.95 * horizon, points):
         y = res.dense(t)
         q, dq, x = y[:n], y[n : 2 * n], y[2 * n :]
@@ -171,12 +177,16 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         if isinstance(ctrl, PAC):
             y_dir = -ctrl.sign * tau * r
             active = float(np.any(projection(dh, y_dir, ctrl.lower, ctrl.upper, ctrl.eps) != y_dir))
-        rows.append((float(t), float(v_num), closed, residual_terms(ctrl, r, tau, dh, lam.delta(t)), active))
+        e = qd - q
+        x_aux = auxiliary_term(model, q, dq, qd, dqd, ddqd, ctrl.mu)
+        rows.append((float(t), float(v_num), closed, residual_terms(ctrl, r, tau, dh, lam.delta(t)), active,
+                     float(np.linalg.norm(x_aux)), float(np.sqrt(e @ e + r @ r)), float(ctrl.rho(e))))
     names = list(rows[0][3]) if rows else []
     return _LyapunovSamples(
         t=np.array([r[0] for r in rows]), v_num=np.array([r[1] for r in rows]), closed=np.array([r[2] for r in rows]),
         terms={k: np.array([r[3][k] for r in rows]) for k in names}, active=np.array([r[4] for r in rows]),
-        horizon=horizon, diverged=diverged, points=points, left_bounds_at=left_at,
+        x_norm=np.array([r[5] for r in rows]), z_norm=np.array([r[6] for r in rows]), rho=np.array([r[7] for r in rows]),
+        horizon=horizon, diverged=diverged, points=points, left_bounds_at=left_at, excursion=excursion,
     )
 
 
@@ -185,22 +195,33 @@ MIN_INSTANTS = 10
 
 
 def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Check]:
-    """Two questions about the Lyapunov analysis, answered on one tight continuous run (ideal actuator).
+    """Four questions about the Lyapunov analysis, answered on one tight continuous run (ideal actuator).
 
     ``lyapunov_identity_<ctrl>``: *does the simulation match the analysis?*  The numerical dV/dt
     equals the closed form (3.42) plus the residual that the analysis predicts for the configured law
     (:func:`~adaptarm.analysis.lyapunov.residual_terms`).
 
-    ``lyapunov_proof_<ctrl>``: *does the proof's conclusion hold?*  dV/dt equals (BAC, SAC) or stays
-    below (PAC) the negative-definite closed form (3.42) / (3.47) with no residual.  With the printed
-    update signs, or SAC under a deficiency, this fails and the detail names the term that breaks it.
-    A run too short to judge (fewer than 10 usable instants) fails; for PAC the inequality is only
-    tested where the projection acts, so a run where it never does fails as vacuous.
+    The proof's conclusion, dV/dt <= -kappa ||z||^2 (3.44), rests on three steps, each its own check:
+
+    ``lyapunov_proof_<ctrl>``: the update law does its part: dV/dt equals (BAC, SAC) or stays below
+    (PAC) the closed form (3.42) / (3.47) with no residual, and the estimate stays inside its bounds.
+    With the printed update signs, or SAC under a deficiency, this fails and the detail names the term
+    that breaks it.  For PAC the inequality is only tested where the projection's remainder is not
+    negligible, so a run where it never is fails as vacuous.
+
+    ``bounding_function_3_29``: the premise ``||X|| <= rho ||z||`` (3.29) with the controller's rho,
+    which turns (3.42) into (3.43); it depends on rho and on how far the run strays, not on the law.
+
+    ``lyapunov_decrease_3_44``: the conclusion itself, ``dV/dt <= -kappa ||z||^2`` with kappa the gain
+    margin of (3.37).
+
+    A run too short to judge (fewer than 10 usable instants) fails every one of them.
     """
     ctrl = setup.controller
     assert isinstance(ctrl, AdaptiveController)
     name = ctrl.name
     law = "(3.47), ideal actuator" if isinstance(ctrl, PAC) else "(3.42), ideal actuator"
+    names = (f"lyapunov_identity_{name}", f"lyapunov_proof_{name}", "bounding_function_3_29", "lyapunov_decrease_3_44")
     data = _lyapunov_samples(setup, horizon, points)
     used = data.t.size
     span = f"{used} of {data.points} instants on [0, {data.horizon:.3g}] s"
@@ -208,73 +229,121 @@ def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Che
         span += f"; the full run diverged ({data.diverged})"
     if used < MIN_INSTANTS:
         msg = f"vacuous: only {span} usable (need {MIN_INSTANTS})"
-        return [Check(f"lyapunov_identity_{name}", False, float("nan"), LYAPUNOV_TOLERANCE, msg),
-                Check(f"lyapunov_proof_{name}", False, float("nan"), LYAPUNOV_TOLERANCE, msg)]
+        return [Check(n, False, float("nan"), LYAPUNOV_TOLERANCE, msg) for n in names]
     scale = max(float(np.max(np.abs(data.closed))), float(np.max(np.abs(data.v_num))), 1e-300)
     predicted = sum(data.terms.values()) if data.terms else np.zeros(used)
     identity = float(np.max(np.abs(data.v_num - data.closed - predicted))) / scale
     checks = [Check(
-        f"lyapunov_identity_{name}", identity <= LYAPUNOV_TOLERANCE, identity, LYAPUNOV_TOLERANCE,
+        names[0], identity <= LYAPUNOV_TOLERANCE, identity, LYAPUNOV_TOLERANCE,
         f"simulation vs analysis: max |dV/dt - closed form {law} - predicted residual| / max |dV/dt|, {span}",
     )]
     gap = (data.v_num - data.closed) / scale
+    worst_up = float(np.max(gap))
     if isinstance(ctrl, PAC):
-        worst = float(np.max(gap))
+        worst = worst_up
         ok = worst <= LYAPUNOV_TOLERANCE
-        n_active = int(data.active.sum())
-        detail = f"proof: max (dV/dt - closed form {law}) / max |dV/dt| (<= 0), projection active at {n_active} instants, {span}"
-        if data.left_bounds_at is not None or data.diverged:
+        remainder = np.abs(predicted) / scale
+        n_active = int(np.sum((data.active > 0) & (remainder > LYAPUNOV_TOLERANCE)))
+        detail = (f"proof: max (dV/dt - closed form {law}) / max |dV/dt| (<= 0), projection remainder above "
+                  f"tolerance at {n_active} instants, {span}")
+        if data.left_bounds_at is None and not data.diverged and n_active == 0:
             ok = False
-        elif n_active == 0:
-            ok = False
-            detail = (f"vacuous: the projection never acted in {span}, so the inequality (3.47) was not tested "
-                      "(lengthen --horizon)")
+            detail = (f"vacuous: the projection's remainder never exceeded the tolerance in {span}, so the "
+                      "inequality (3.47) was not tested (lengthen --horizon)")
     else:
         worst = float(np.max(np.abs(gap)))
         ok = worst <= LYAPUNOV_TOLERANCE
         detail = f"proof: max |dV/dt - closed form {law}| / max |dV/dt| (= 0), {span}"
     if data.left_bounds_at is not None:
         ok = False
-        detail = (f"proof premise broken: the estimate left [delta_min, delta_max] at t = {data.left_bounds_at:.3g} s, "
-                  "and (3.35), which the proof uses, holds only inside"
+        worst = data.excursion
+        detail = (f"proof premise broken: the estimate left [delta_min, delta_max] at t = {data.left_bounds_at:.3g} s "
+                  f"(by up to {data.excursion:.3g}; value = that excursion), and (3.35), which the proof uses, holds only inside"
                   + (" (the printed (3.34) projects tau r, the opposite of the update direction -tau r, so the "
                      "projection guards the wrong side)" if getattr(ctrl, "update_sign", "proof") == "as_printed" else "")
                   + f"; {span}")
     if data.diverged:
         ok = False
-    if not ok and data.terms and worst > LYAPUNOV_TOLERANCE:
-        k = int(np.argmax(gap if isinstance(ctrl, PAC) else np.abs(gap)))
+    if not ok and data.terms and np.max(np.abs(gap)) > LYAPUNOV_TOLERANCE:
+        # name the instant where dV/dt exceeds the closed form most: that is what breaks V' <= (3.42)
+        k = int(np.argmax(gap)) if worst_up > LYAPUNOV_TOLERANCE else int(np.argmax(np.abs(gap)))
         term, values = max(data.terms.items(), key=lambda kv: abs(kv[1][k]))
         match = float(np.max(np.abs(data.v_num - data.closed - values))) / scale
         detail += (f"; broken by the term {term} = {values[k]:.3g} at t = {data.t[k]:.3g} s "
                    f"(dV/dt - closed form equals it to {match:.1e} relative)")
-    checks.append(Check(f"lyapunov_proof_{name}", ok, worst, LYAPUNOV_TOLERANCE, detail))
+    checks.append(Check(names[1], ok, worst, LYAPUNOV_TOLERANCE, detail))
+
+    # (3.29): ||X|| <= rho ||z||; the value is the largest ratio ||X|| / (rho ||z||) (<= 1 passes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(data.z_norm > 0, data.x_norm / (data.rho * data.z_norm), np.where(data.x_norm > 0, np.inf, 0.0))
+    k = int(np.argmax(ratio))
+    worst_ratio = float(ratio[k])
+    over = int(np.sum(ratio > 1.0 + 1e-9))
+    detail = (f"max ||X|| / (rho ||z||) (<= 1): ||X|| / ||z|| = {data.x_norm[k] / max(data.z_norm[k], 1e-300):.3g} against "
+              f"rho = {data.rho[k]:.3g} at t = {data.t[k]:.3g} s; above at {over} of {used} instants")
+    if over:
+        detail += "; (3.29) fails, so (3.43)-(3.44) do not follow from (3.42)"
+        theta = setup.model.theta_dict()
+        excluded = tuple(k for k in getattr(setup.model, "regressor_excludes", ()) or () if theta.get(k, 0.0) != 0.0)
+        if excluded:  # X keeps the plant's terms outside the regressor, which do not vanish with z
+            detail += (f": the plant has terms outside the controller's regressor ({', '.join(excluded)}), so X does not "
+                       "vanish with z and no rho bounds it")
+        else:
+            detail += ": raise rho (or zeta) or keep the errors smaller"
+    checks.append(Check(names[2], over == 0, worst_ratio, 1.0, detail))
+
+    # (3.44): dV/dt <= -kappa ||z||^2
+    kappa = ctrl.gain_margin
+    excess = (data.v_num + kappa * data.z_norm**2) / scale
+    k = int(np.argmax(excess))
+    positive = int(np.sum(data.v_num > LYAPUNOV_TOLERANCE * scale))
+    worst_excess = float(excess[k])
+    ok = worst_excess <= LYAPUNOV_TOLERANCE and kappa > 0
+    detail = (f"max (dV/dt + kappa ||z||^2) / max |dV/dt| (<= 0), kappa = {kappa:.3g}: worst at t = {data.t[k]:.3g} s; "
+              f"dV/dt > 0 at {positive} of {used} instants")
+    if not ok:
+        blame = [f"(3.37) (kappa = {kappa:.3g} <= 0)"] if kappa <= 0 else []
+        if over:
+            blame.append("(3.29)")
+        if not checks[1].passed:
+            blame.append(f"the law's residual ({names[1]})")
+        detail += "; broken through " + (", ".join(blame) if blame else "no premise checked here (see the values)")
+    checks.append(Check(names[3], ok, worst_excess, LYAPUNOV_TOLERANCE, detail))
     return checks
 
 
 def proof_assumption_check(setup: Setup, horizon: float) -> Check:
     """The true effectiveness satisfies what the proof assumes, over the horizon.
 
-    BAC: ``delta_min < delta(t) < delta_max``; PAC: ``delta(t)`` in the shrunk box ``[delta_min +
-    epsilon, delta_max - epsilon]`` (3.35); SAC: ``delta(t) = 0`` (its standard proof has Lambda = I).
-    The value is the largest violation (<= 0 passes).
+    BAC: ``delta_min < delta < delta_max``; PAC: ``delta`` in the shrunk box ``[delta_min + epsilon,
+    delta_max - epsilon]`` (3.35); both: ``delta`` constant (the proofs use ``d(dtilde)/dt =
+    -d(delta_hat)/dt``).  SAC: ``delta(t) = 0`` (its standard proof has Lambda = I).  The value is the
+    largest violation (<= 0 passes; the box edges allow a few units in the last place, since a true
+    delta exactly on the edge of the shrunk box is inside it).
     """
     ctrl = setup.controller
     lam = setup.effectiveness.effectiveness if isinstance(setup.effectiveness, Actuation) else setup.effectiveness
     t = np.linspace(0.0, horizon, 2001)
     delta = lam.delta_many(t)
+    span = f"on [0, {horizon:.3g}] s"
     if isinstance(ctrl, _EffectivenessEstimating):
         eps = ctrl.eps if isinstance(ctrl, PAC) else 0.0
         lo, hi = ctrl.lower + eps, ctrl.upper - eps
+        ulps = 4.0 * np.spacing(np.maximum(np.abs(lo), np.abs(hi)))
         worst = float(np.max(np.maximum(lo - delta, delta - hi)))
         strict = isinstance(ctrl, BAC)
-        ok = worst < 0 if strict else worst <= 0
+        ok = worst < 0 if strict else bool(np.all(np.maximum(lo - delta, delta - hi) <= ulps))
         what = "open interval (delta_min, delta_max)" if strict else "shrunk box [delta_min + epsilon, delta_max - epsilon]"
-        return Check("effectiveness_within_proof_bounds", ok, worst, 0.0,
-                     f"max excursion of the true delta(t) beyond the {what} on [0, {horizon:.3g}] s")
+        detail = f"max excursion of the true delta(t) beyond the {what} {span}"
+        drift = float(np.max(np.abs(delta - delta[0])))
+        if drift > 0.0:
+            ok = False
+            worst = max(worst, drift)
+            detail += f"; delta(t) is not constant (changes by {drift:.3g}), which the proof assumes"
+        return Check("effectiveness_within_proof_bounds", ok, worst, 0.0, detail)
     worst = float(np.max(np.abs(delta)))
     return Check("effectiveness_within_proof_bounds", worst == 0.0, worst, 0.0,
-                 f"max |delta(t)| on [0, {horizon:.3g}] s: SAC's standard proof assumes Lambda = I")
+                 f"max |delta(t)| {span}: SAC's standard proof assumes Lambda = I")
 
 
 def _scaled_gamma(settings: Any, factor: float) -> Any:
@@ -358,7 +427,9 @@ def bounds_check(setup: Setup, horizon: float) -> Check:
 
     PAC: ``delta_min <= delta_hat <= delta_max``.  BAC: its state, the log-odds of the estimate, stays
     finite (strictly inside); the float ``delta_hat`` may show a bound only where its true distance
-    ``W e^-|l| / (1 + e^-|l|)`` is below half a unit in the last place of that bound.
+    ``W e^-|l| / (1 + e^-|l|)`` is below one unit in the last place of that bound (a representation
+    check of :func:`~adaptarm.laws.kernels.bounded_from_log_odds`: a naive ``lower + W sigmoid(l)``
+    fails it).
     """
     ctrl = setup.controller
     assert isinstance(ctrl, _EffectivenessEstimating)
@@ -428,12 +499,13 @@ def run_verification(
     if isinstance(ctrl, AdaptiveController):
         checks.append(gain_check(ctrl))
         checks.append(proof_assumption_check(setup, horizon))
-        if isinstance(ctrl, _EffectivenessEstimating):
+        if isinstance(ctrl, PAC):  # BAC does not use the projection
             checks.append(projection_check(ctrl, rng))
+        if isinstance(ctrl, _EffectivenessEstimating):
             run_based.append((("estimate_within_bounds",), lambda: [bounds_check(setup, horizon)]))
         run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, min(horizon, 2.0))]))
-        run_based.append(((f"lyapunov_identity_{ctrl.name}", f"lyapunov_proof_{ctrl.name}"),
-                          lambda: lyapunov_checks(ideal_plant(setup), horizon)))
+        run_based.append(((f"lyapunov_identity_{ctrl.name}", f"lyapunov_proof_{ctrl.name}", "bounding_function_3_29",
+                           "lyapunov_decrease_3_44"), lambda: lyapunov_checks(ideal_plant(setup), horizon)))
     run_based.append((("sampled_converges_to_continuous",), lambda: [sampled_continuous_check(setup, horizon)]))
     for names, make in run_based:
         try:

@@ -1,66 +1,189 @@
-"""Benchmarks (``make bench``): wall-time ratios against a reference run in the same process.
+"""Benchmarks (``make bench``): adaptarm's engine against references timed in the same process.
 
-Reference: the Python sampled-data engine, thesis-ch4 PAC, 10 s at 1 kHz.  Reported as ratios
-(reference time / variant time, > 1 means faster), plus absolute per-sample costs for context.
+Workloads (engine issue, targets for the 2-core development machine):
+
+1. thesis-ch4 PAC, 20 s at 1 kHz: adaptarm's compiled engine (with result assembly, and the bare
+   loop), the hand-written scalar numba loop of ``benchmarks/handwritten_ch4.py`` (the reference for
+   the loop's limit; the test-suite checks it is the same system), adaptarm's Python engine (a plain
+   NumPy per-step loop) and ``scipy.integrate.solve_ivp`` (adaptarm's continuous mode).
+   Targets: >= 3000x real time with result assembly (< 6.7 ms), within 2x of the hand-written loop.
+2. The QArm 60 % deficiency case, 100 s, fidelity ``motor``: target < 30 ms.
+3. The 15 runs of the chapter 5 campaign after compilation (no I/O): target < 1 s.
+4. ``adaptarm run thesis-ch4`` in a fresh process, with an empty compilation cache and then with it
+   warm: targets < 15 s and < 3 s.
+5. One QArm PAC controller step plus the actuator chain, called from Python (what a real-time loop
+   calls each sample): target 99th percentile < 50 us.
+
+Timings are medians of interleaved repeats; ratios are against the reference of the same workload
+measured in this process.  Results go to ``<out>/bench.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any, Callable
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from adaptarm._io import atomic_write_text
-from adaptarm.scenarios import get_scenario
-from adaptarm.simulation import simulate
+from adaptarm.scenarios import CASES, get_scenario
+from adaptarm.simulation import compiled, simulate
+
+HERE = Path(__file__).resolve().parent
 
 
-def timed(setup, **changes) -> tuple[float, object]:
-    opts = setup.options.model_copy(update=changes)
+def median_time(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+    """Median wall time of each callable, the repeats interleaved so drift hits all alike."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def handwritten():
+    spec = importlib.util.spec_from_file_location("handwritten_ch4", HERE / "handwritten_ch4.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return module
+
+
+def ch4(repeats: int, t_final: float) -> list[dict[str, Any]]:
+    sc = get_scenario("thesis-ch4")
+    setup = sc.build(sc.settings({"t_final": t_final}), "pac")
+    args = (setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0)
+    opts = setup.options
+    n = opts.n_samples
+    hand = handwritten().compiled()
+    ctrl = setup.controller
+    hand_args = (n, opts.period, tuple(setup.model.theta), tuple(ctrl.phi_hat0), -0.75,
+                 (0.55, 0.6, 1.5, 0.5, 0.35, 0.55, 25.0), (-0.77, -0.5, 0.01))
+    act = compiled.CH.IdealActuation(setup.effectiveness)
+    fns = {
+        "hand-written scalar numba loop (reference)": lambda: hand(*hand_args),
+        "adaptarm compiled, with result assembly": lambda: simulate(*args, opts.model_copy(update={"engine": "compiled"})),
+        "adaptarm compiled, bare loop": lambda: compiled.run_sampled_compiled(
+            setup.model, ctrl, setup.trajectory, act, np.asarray(setup.q0, float), np.asarray(setup.dq0, float), opts),
+    }
+    for fn in fns.values():
+        fn()  # compile (or load from the disk cache) before timing
+    times = median_time(fns, repeats)
+    slow = median_time({
+        "adaptarm Python engine (NumPy per step)": lambda: simulate(*args, opts.model_copy(update={"engine": "python"})),
+        "solve_ivp RK45, rtol 1e-8 (adaptarm continuous mode)": lambda: simulate(*args, opts.model_copy(update={"mode": "continuous"})),
+    }, 1)
+    ref = times["hand-written scalar numba loop (reference)"]
+    rows = []
+    for name, wall in {**times, **slow}.items():
+        target = None
+        if name == "adaptarm compiled, with result assembly":
+            target = {"what": ">= 3000x real time and <= 2x the reference", "met": bool(t_final / wall >= 3000 and wall <= 2 * ref)}
+        rows.append({"workload": f"thesis-ch4 PAC {t_final:g} s", "variant": name, "wall_s": wall,
+                     "ratio_to_reference": wall / ref, "real_time_factor": t_final / wall, "target": target})
+    return rows
+
+
+def qarm(repeats: int) -> list[dict[str, Any]]:
+    sc = get_scenario("qarm-deficiency60")
+    s = sc.settings({"engine": "compiled"})
+    sc.run(s, "pac")
+    wall = median_time({"run": lambda: sc.run(s, "pac")}, repeats)["run"]
+    t_final = float(s.t_final)
+    return [{"workload": "qarm-deficiency60 PAC, 100 s, motor", "variant": "adaptarm compiled, with result assembly",
+             "wall_s": wall, "real_time_factor": t_final / wall,
+             "target": {"what": "< 30 ms", "met": bool(wall < 0.030)}}]
+
+
+def campaign() -> list[dict[str, Any]]:
+    jobs = []
+    for case in CASES:
+        sc = get_scenario(f"qarm-{case}")
+        for c in ("sac", "bac", "pac"):
+            s = sc.settings({"engine": "compiled"})
+            sc.run(s.model_copy(update={"t_final": 0.1}), c)  # compile every controller kind first
+            jobs.append((sc, s, c))
     start = time.perf_counter()
-    res = simulate(setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts)
-    return time.perf_counter() - start, res
+    for sc, s, c in jobs:
+        sc.run(s, c)
+    wall = time.perf_counter() - start
+    return [{"workload": "chapter 5 campaign, 15 runs of 100 s (no I/O)", "variant": "adaptarm compiled",
+             "wall_s": wall, "target": {"what": "< 1 s after compilation", "met": bool(wall < 1.0)}}]
 
 
-def best_of(repeats: int, setup, **changes) -> float:
-    return min(timed(setup, **changes)[0] for _ in range(repeats))
+def cold_start() -> list[dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, ADAPTARM_CACHE_DIR=cache)
+        cmd = [sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--controller", "pac", "--json"]
+        for label, limit in (("first time (empty cache)", 15.0), ("second time (warm cache)", 3.0)):
+            start = time.perf_counter()
+            subprocess.run(cmd, env=env, capture_output=True, check=True)
+            wall = time.perf_counter() - start
+            rows.append({"workload": "adaptarm run thesis-ch4 --controller pac, fresh process", "variant": label,
+                         "wall_s": wall, "target": {"what": f"< {limit:g} s", "met": bool(wall < limit)}})
+    return rows
+
+
+def python_step(calls: int) -> list[dict[str, Any]]:
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings(), "pac")
+    ctrl, act, traj = setup.controller, setup.effectiveness, setup.trajectory
+    x = ctrl.init()
+    state = act.init()
+    q, dq = np.zeros(2), np.zeros(2)
+    h = setup.options.period
+    samples = np.empty(calls)
+    for i in range(calls):
+        t = i * h
+        start = time.perf_counter_ns()
+        qd, dqd, ddqd = traj.evaluate(t)
+        tau, dx = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
+        _, state, _ = act.sample(state, t, tau, h)
+        x, _ = ctrl.advance(x, dx, h)
+        samples[i] = time.perf_counter_ns() - start
+    med, p99 = np.median(samples) / 1e3, np.percentile(samples, 99) / 1e3
+    return [{"workload": "one QArm PAC step + PWM chain from Python", "variant": f"median {med:.1f} us, p99 {p99:.1f} us",
+             "wall_s": p99 * 1e-6, "target": {"what": "p99 < 50 us", "met": bool(p99 < 50.0)}}]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=Path("bench-out"))
-    parser.add_argument("--t-final", type=float, default=10.0)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--t-final", type=float, default=20.0)
+    parser.add_argument("--calls", type=int, default=20000)
+    parser.add_argument("--skip-cold-start", action="store_true")
     args = parser.parse_args()
-    sc = get_scenario("thesis-ch4")
-    setup = sc.build(sc.settings({"t_final": args.t_final}), "pac")
-    samples = int(args.t_final * setup.options.rate_hz)
-
-    ref = best_of(args.repeats, setup, engine="python", mode="sampled")
-    t0 = time.perf_counter()
-    timed(setup, engine="compiled", mode="sampled", t_final=0.01)  # compile once
-    compile_s = time.perf_counter() - t0
-    rows = {
-        "python sampled (reference)": ref,
-        "compiled sampled (incl. result assembly)": best_of(args.repeats, setup, engine="compiled", mode="sampled"),
-        "python continuous RK45 rtol 1e-8": best_of(1, setup, mode="continuous"),
-        "python sampled, 4 RK4 sub-steps": best_of(1, setup, engine="python", mode="sampled", substeps=4),
-    }
-    table = Table(title=f"thesis-ch4 PAC, {args.t_final:g} s, {samples} samples")
-    for col in ("variant", "wall [s]", "speed-up vs reference", "us per sample"):
+    rows = ch4(args.repeats, args.t_final) + qarm(args.repeats) + campaign() + python_step(args.calls)
+    if not args.skip_cold_start:
+        rows += cold_start()
+    table = Table(title="adaptarm benchmarks (medians; ratios against the reference of the same workload)")
+    for col in ("workload", "variant", "wall", "x reference", "x real time", "target", "met"):
         table.add_column(col)
-    out = {"reference": "python sampled", "t_final": args.t_final, "compile_s": compile_s, "variants": {}}
-    for name, wall in rows.items():
-        table.add_row(name, f"{wall:.3f}", f"{ref / wall:.1f}x", f"{1e6 * wall / samples:.1f}")
-        out["variants"][name] = {"wall_s": wall, "speedup_vs_reference": ref / wall}
-    console = Console()
+    for r in rows:
+        target = r.get("target") or {}
+        table.add_row(
+            r["workload"], r["variant"], f"{1e3 * r['wall_s']:.2f} ms",
+            f"{r['ratio_to_reference']:.1f}" if "ratio_to_reference" in r else "",
+            f"{r['real_time_factor']:.0f}" if "real_time_factor" in r else "",
+            target.get("what", ""), {True: "yes", False: "NO"}.get(target.get("met"), ""),
+        )
+    console = Console(width=200)
     console.print(table)
-    console.print(f"one-off numba compilation: {compile_s:.1f} s")
-    atomic_write_text(args.out / "bench.json", json.dumps(out, indent=2) + "\n")
+    atomic_write_text(args.out / "bench.json", json.dumps({"rows": rows}, indent=2) + "\n")
     console.print(f"wrote {args.out / 'bench.json'}")
 
 

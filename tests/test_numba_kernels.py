@@ -64,3 +64,18 @@ def test_bounded_steps_and_trajectory_compile_and_agree(rng):
     for t in rng.uniform(0, 30, 20):
         for a, b in zip(c(t, *args), smooth_sine_kernel(t, *args), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+
+
+def test_spd_solve_matches_lapack_and_refuses_indefinite_matrices(rng):
+    from adaptarm.models.base import spd_solve
+
+    c = njit(spd_solve)
+    for n in (1, 2, 4, 7):
+        for _ in range(10):
+            a = rng.normal(size=(n, n))
+            m = a @ a.T + n * np.eye(n)
+            b = rng.normal(size=n)
+            want = np.linalg.solve(m, b)
+            np.testing.assert_allclose(spd_solve(m, b), want, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(c(m, b), want, rtol=1e-12, atol=1e-12)
+    assert np.all(np.isnan(c(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2))))  # indefinite: NaN, not a number

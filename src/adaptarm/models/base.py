@@ -22,6 +22,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._kernel import kernel
 from .._validation import FloatArray, as_vector
 from ..errors import ParameterError
 
@@ -58,6 +59,42 @@ class Manipulator(Protocol):
     def forward_dynamics(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> FloatArray: ...
     def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray: ...
     def regressor(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray: ...
+
+
+@kernel
+def spd_solve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``x`` with ``a x = b`` for a symmetric positive-definite ``a``, by Cholesky factorisation.
+
+    Written out rather than calling LAPACK: for the few-joint inertia matrices of a manipulator the
+    call's fixed cost dominates compiled code.  A matrix that is not positive definite gives NaN, which
+    the simulator reports as divergence.
+    """
+    n = b.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if not s > 0.0:
+            return np.full(n, np.nan)
+        low[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
+    x = np.empty(n)
+    for i in range(n):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s -= low[i, k] * x[k]
+        x[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * x[k]
+        x[i] = s / low[i, i]
+    return x
 
 
 def forward_dynamics_kernel(

@@ -14,6 +14,7 @@ import numpy as np
 
 from adaptarm.actuators import chain as CH
 from adaptarm.laws import kernels as K
+from adaptarm.models.base import spd_solve
 from adaptarm.simulation import plant as PL
 from adaptarm.simulation.integrators import rk4_step_for
 from adaptarm.trajectories.trajectories import smooth_sine_kernel
@@ -33,7 +34,7 @@ def plant_rhs(t, z, held, theta, before, after, t_fault, pwm, motor):
     rhs = applied - coriolis(theta, q, dq) @ dq - gravity(theta, q) - friction(theta, dq)
     out = np.empty(2 * n)
     out[:n] = dq
-    out[n:] = np.linalg.solve(inertia(theta, q), rhs)
+    out[n:] = spd_solve(inertia(theta, q), rhs)
     return out
 
 plant_step = rk4_step_for(plant_rhs)  # RK4 calling plant_rhs directly, so numba can cache the loop

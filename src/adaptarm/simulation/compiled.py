@@ -113,7 +113,7 @@ def supports(
 _TEMPLATE = Path(__file__).with_name("_sampled_loop.py")
 _PLACEHOLDER = "inertia = coriolis = gravity = friction = regressor = None  # @kernels: replaced by the generated imports"
 # sources the compiled loop inlines: a change in any of them must not reuse old machine code
-_DEPENDENCIES = (_TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__),
+_DEPENDENCIES = (_TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__), Path(inspect.getfile(KernelModel)),
                  Path(__file__).with_name("integrators.py"), Path(smooth_sine_kernel.__code__.co_filename))
 
 

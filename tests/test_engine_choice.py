@@ -129,7 +129,8 @@ from adaptarm.simulation import compiled
 sc = get_scenario("thesis-ch4")
 res = sc.run(sc.settings({"t_final": 0.2, "engine": "compiled"}), "pac")
 setup = sc.build(sc.settings(), "pac")
-loop, where = compiled._compile(setup.model.kernels, setup.controller.model.kernels.regressor)
+module, where = compiled._compile(setup.model.kernels, setup.controller.model.kernels.regressor)
+loop = module.loop
 print(sum(loop.stats.cache_hits.values()), sum(loop.stats.cache_misses.values()), where)
 """
 
@@ -159,7 +160,7 @@ def test_parameters_do_not_recompile_and_unnamed_kernels_compile_in_memory(arm):
         res = run(arm, BAC(arm, gamma_delta=gamma, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS),
                   lam=ConstantEffectiveness([delta, delta]))
         assert res.meta["engine"] == "compiled"
-    loop, _ = compiled._compile(arm.kernels, arm.kernels.regressor)
+    loop = compiled._compile(arm.kernels, arm.kernels.regressor)[0].loop
     assert len(loop.signatures) == 1  # one specialisation for both gains and deficiencies
     # kernels that cannot be imported by name (here: re-registered closures) are compiled in memory
     from adaptarm._kernel import kernel

@@ -101,3 +101,13 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
                 if not peak <= bound:  # NaN fails too
                     return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, k + 1, code, peak
     return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, -1, -1, 0.0
+
+
+@numba.njit(cache=CACHE)
+def inertia_many(theta, qs):
+    """M(q) at every recorded sample (result assembly: the Lyapunov function), the plant's own kernel."""
+    n = qs.shape[1]
+    out = np.empty((qs.shape[0], n, n))
+    for k in range(qs.shape[0]):
+        out[k] = inertia(theta, qs[k])
+    return out

@@ -144,7 +144,8 @@ def _source_of(fn: Any) -> str:
 
 @lru_cache(maxsize=16)
 def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
-    """The loop for one plant's kernels and the controller's regressor, and where it came from.
+    """The compiled module (``loop``, ``inertia_many``) for one plant's kernels and the controller's
+    regressor, and where it came from.
 
     Importable kernels get a generated module in :func:`cache_dir` with numba's on-disk cache, so only
     the first process on a machine compiles (about 15-20 s); others load the machine code.  Kernels
@@ -169,7 +170,7 @@ def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
             path = folder / f"sampled_loop_{key}.py"
             if not path.exists() or path.read_text() != source:
                 atomic_write_text(path, source)
-            return _load(f"adaptarm_sampled_loop_{key}", path, {}).loop, f"disk cache {path}"
+            return _load(f"adaptarm_sampled_loop_{key}", path, {}), f"disk cache {path}"
         except OSError as exc:  # an unwritable cache: compile in memory and say so
             where = f"in memory (cache folder not writable: {exc})"
     else:
@@ -181,7 +182,7 @@ def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
         module = _load(f"adaptarm_sampled_loop_mem_{id(kernels)}_{id(regressor)}", Path(tmp), named)
     finally:
         Path(tmp).unlink(missing_ok=True)
-    return module.loop, where
+    return module, where
 
 
 def _load(name: str, path: Path, preset: dict[str, Any]) -> Any:
@@ -228,7 +229,8 @@ def run_sampled_compiled(
     key = (model.kernels, ctrl.model.kernels.regressor)
     if key in _FAILED:
         raise NotCompilable(_FAILED[key])
-    loop, where = _compile(*key)
+    module, where = _compile(*key)
+    loop = module.loop
     lo = limits.lower if limits is not None else np.full(n, -np.inf)
     hi = limits.upper if limits is not None else np.full(n, np.inf)
     from numba.core.errors import NumbaError
@@ -256,3 +258,13 @@ def run_sampled_compiled(
     flags = flags if pwm else np.zeros((t.shape[0], 0, n))
     COMPILED_FROM[key] = where
     return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits
+
+
+def inertia_batch(model: KernelModel, q: np.ndarray) -> np.ndarray | None:
+    """``M(q_k)`` for every row of ``q`` with the compiled kernel, if this process has compiled (or loaded)
+    the loop for ``model``'s kernels; None otherwise (the caller evaluates per sample)."""
+    for kernels, regressor in COMPILED_FROM:
+        if kernels is model.kernels:
+            module, _where = _compile(kernels, regressor)  # cached: the module already loaded
+            return module.inertia_many(model.theta, np.ascontiguousarray(q, dtype=float))
+    return None

@@ -277,7 +277,13 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, applied, hit
     r = controller.filtered_error(e, dqd - dq)
     lyap = None
     if isinstance(controller, AdaptiveController):
-        inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
+        inertia = None
+        if info.get("engine") == "compiled":  # the same kernel, compiled, over all samples at once
+            from . import compiled
+
+            inertia = compiled.inertia_batch(model, q)
+        if inertia is None:
+            inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
         lyap = controller.lyapunov(x, inertia, e, r, model.parameters, delta)
     phi_hat = controller.phi_hat(x)
     delta_hat = controller.delta_hat(x)

@@ -129,7 +129,8 @@ from adaptarm.simulation import compiled
 sc = get_scenario("thesis-ch4")
 res = sc.run(sc.settings({"t_final": 0.2, "engine": "compiled"}), "pac")
 setup = sc.build(sc.settings(), "pac")
-module, where = compiled._compile(setup.model.kernels, setup.controller.model.kernels.regressor)
+c = setup.controller
+module, where = compiled._compile(setup.model.kernels, c.model.kernels.regressor, c.law_kernel, c.advance_kernel)
 loop = module.loop
 print(sum(loop.stats.cache_hits.values()), sum(loop.stats.cache_misses.values()), where)
 """
@@ -160,11 +161,12 @@ def test_parameters_do_not_recompile_and_unnamed_kernels_compile_in_memory(arm):
         res = run(arm, BAC(arm, gamma_delta=gamma, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS),
                   lam=ConstantEffectiveness([delta, delta]))
         assert res.meta["engine"] == "compiled"
-    loop = compiled._compile(arm.kernels, arm.kernels.regressor)[0].loop
+    ctrl = BAC(arm, gamma_delta=1.0, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS)
+    loop = compiled._compile(arm.kernels, arm.kernels.regressor, ctrl.law_kernel, ctrl.advance_kernel)[0].loop
     assert len(loop.signatures) == 1  # one specialisation for both gains and deficiencies
     # kernels that cannot be imported by name (here: re-registered closures) are compiled in memory
     from adaptarm._kernel import kernel
 
     closures = ModelKernels(*[kernel(_python_only(k)) for k in arm.kernels])
-    _, where = compiled._compile(closures, closures.regressor)
+    _, where = compiled._compile(closures, closures.regressor, ctrl.law_kernel, ctrl.advance_kernel)
     assert where.startswith("in memory")

@@ -31,16 +31,26 @@ def test_model_kernels_compile_and_agree(rng):
         np.testing.assert_allclose(cy(theta, q, dq, ddq), TL.two_link_regressor(theta, q, dq, ddq), rtol=1e-14, atol=1e-15)
 
 
-@pytest.mark.parametrize("estimator", [K.ESTIMATOR_NONE, K.ESTIMATOR_BOUND, K.ESTIMATOR_PROJECTION])
+@pytest.mark.parametrize("law", ["sac", "bac", "pac", "pd"])
 @pytest.mark.parametrize("sign", [K.SIGN_PROOF, K.SIGN_AS_PRINTED])
-def test_adaptive_law_compiles_and_agrees(rng, estimator, sign):
-    law = njit(K.adaptive_law)
-    lo, hi = np.array([-0.77, -0.77]), np.array([-0.5, -0.5])
+def test_law_kernels_compile_and_agree(arm, rng, law, sign):
+    from adaptarm.laws import BAC, PAC, PD, SAC
+
+    from .conftest import CH4_BOUNDS, CH4_GAINS
+
+    est = dict(gamma_delta=25.0, update_sign="proof" if sign > 0 else "as_printed", **CH4_BOUNDS)
+    ctrl = {"sac": lambda: SAC(arm, **CH4_GAINS), "bac": lambda: BAC(arm, **est, **CH4_GAINS),
+            "pac": lambda: PAC(arm, **est, **CH4_GAINS), "pd": lambda: PD(arm, kp=15.0, kd=10.0)}[law]()
+    compiled_law, compiled_advance = njit(ctrl.law_kernel), njit(ctrl.advance_kernel)
+    params = ctrl.kernel_parameters()
     for _ in range(20):
-        x = np.concatenate((rng.normal(size=5), rng.uniform(-0.77, -0.5, 2)))[: 5 + (2 if estimator else 0)]
-        args = (x, rng.normal(size=2), rng.normal(size=2), rng.normal(size=(2, 5)), np.array([1.5, 1.5]),
-                np.array([0.55, 0.6]), 0.5, 0.35, 0.1, np.full(5, 0.55), np.full(2, 25.0), lo, hi, 0.01, estimator, sign)
-        for a, b in zip(law(*args), K.adaptive_law(*args), strict=True):
+        x = ctrl.init() + 0.01 * rng.normal(size=ctrl.n_state)
+        args = (params, x, rng.normal(size=2), rng.normal(size=2), rng.normal(size=(2, 5)))
+        for a, b in zip(compiled_law(*args), ctrl.law_kernel(*args), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+        dx = ctrl.law_kernel(*args)[1]
+        for a, b in zip(compiled_advance(params, x, dx, 1e-3, ctrl.n_delta),
+                        ctrl.advance_kernel(params, x, dx, 1e-3, ctrl.n_delta), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
 
 

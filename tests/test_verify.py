@@ -73,7 +73,7 @@ def test_sac_under_a_deficiency_is_outside_its_proof():
     assert failed(checks_for("sac", delta=0.0)) == set()
 
 
-ORIGINAL = {name: getattr(K, name) for name in ("adaptive_law", "clipped_euler_step", "projection")}
+ORIGINAL = {name: getattr(K, name) for name in ("desired_compensation", "clipped_euler_step", "projection")}
 
 
 def _flip(fn, index=None):
@@ -88,11 +88,8 @@ def _flip(fn, index=None):
 
 
 def _flip_phi_update(*args):
-    tau, dx, r = ORIGINAL["adaptive_law"](*args)
-    p = args[3].shape[1]
-    dx = dx.copy()
-    dx[:p] = -dx[:p]
-    return tau, dx, r
+    u, dphi, r = ORIGINAL["desired_compensation"](*args)
+    return u, -dphi, r
 
 
 def _euler_backwards(x, dx, h, start, lower, upper):
@@ -112,7 +109,7 @@ MUTATIONS = {
     "pac update sign": ("pac_rate", lambda f: _flip(f), "pac", {"update_paths", "lyapunov_identity_pac"}),
     "pac clipped step direction": ("clipped_euler_step", lambda f: _euler_backwards, "pac", {"update_paths"}),
     "projection inside its layer": ("projection", lambda f: _flip_projection_layer, "pac", {"update_paths"}),
-    "phi_hat update sign": ("adaptive_law", lambda f: _flip_phi_update, "bac", {"update_paths", "lyapunov_identity_bac"}),
+    "phi_hat update sign": ("desired_compensation", lambda f: _flip_phi_update, "bac", {"update_paths", "lyapunov_identity_bac"}),
 }
 
 

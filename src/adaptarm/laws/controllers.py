@@ -8,12 +8,18 @@ Every controller threads its state explicitly (diffrax style)::
 
 ``evaluate`` is safe inside an adaptive ODE solver (the continuous mode calls it at every stage);
 ``advance`` is the discrete update used at the controller's sample instants.
+
+A controller is three things: its gains as a tuple (:meth:`Controller.kernel_parameters`), its state
+as named groups (:meth:`Controller.state_layout`), and two pure kernels, ``law_kernel(params, x, e, de,
+yd) -> (tau, dx)`` and ``advance_kernel(params, x, dx, h, n_bounded) -> (x_next, hits)``.  ``evaluate``
+and ``advance`` only call them, so the compiled engine can call the same kernels (README, *Writing
+your own controller*).
 """
 
 from __future__ import annotations
 
 import warnings
-from abc import ABC, abstractmethod
+from abc import ABC
 from typing import Any, Literal
 
 import numpy as np
@@ -41,9 +47,17 @@ def gain_condition_margin(kr: ArrayLike, mu: ArrayLike, kn: float) -> float:
 
 
 class Controller(ABC):
-    """Base class: a feedback law ``tau = k(x, t, q, dq, reference)`` with state ``x``."""
+    """Base class: a feedback law ``tau = k(x, t, q, dq, reference)`` with state ``x``.
+
+    Subclasses set ``law_kernel`` (and ``advance_kernel`` if forward Euler is not the update) to
+    module-level :func:`~adaptarm._kernel.kernel` functions and implement :meth:`kernel_parameters`
+    and :meth:`state_layout`; or, for a law without a kernel, override :meth:`evaluate` (it then runs
+    on the Python engine only).
+    """
 
     name: str = "controller"
+    law_kernel: Any = None
+    advance_kernel: Any = staticmethod(K.euler_advance)
 
     def __init__(self, model: KernelModel, mu: ArrayLike) -> None:
         self.model = model
@@ -54,13 +68,22 @@ class Controller(ABC):
     n_phi: int = 0
     n_delta: int = 0
 
+    def state_layout(self) -> tuple[tuple[str, int], ...]:
+        """The state's named groups in order, ``((name, size), ...)``; ``phi_hat`` and the effectiveness
+        group (``delta_hat``, or BAC's ``delta_log_odds``) as the laws of this module use them."""
+        return ()
+
     @property
     def n_state(self) -> int:
-        return self.n_phi + self.n_delta
+        return int(sum(size for _, size in self.state_layout()))
 
     def init(self) -> FloatArray:
         """Initial controller state."""
         return np.zeros(self.n_state)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        """The gains as the tuple ``law_kernel`` and ``advance_kernel`` take (floats and float arrays)."""
+        raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
 
     def phi_hat(self, x: FloatArray) -> FloatArray:
         """Parameter estimate from a state (or a batch of states, leading sample axes)."""
@@ -74,20 +97,31 @@ class Controller(ABC):
         return x[..., self.n_phi : self.n_phi + self.n_delta]
 
     def state_signals(self, x: FloatArray) -> dict[str, FloatArray]:
-        """Named state groups recorded beside ``phi_hat`` and ``delta_hat`` (batch of states in, arrays out)."""
-        return {}
+        """Named state groups recorded beside ``phi_hat`` and ``delta_hat`` (batch of states in, arrays
+        out): every group of :meth:`state_layout` other than those two."""
+        x = np.asarray(x)
+        out, start = {}, 0
+        for group, size in self.state_layout():
+            if group not in ("phi_hat", "delta_hat"):
+                out[group] = x[..., start : start + size]
+            start += size
+        return out
 
     # -- laws ---------------------------------------------------------------------------------
-    @abstractmethod
     def evaluate(
         self, x: FloatArray, t: float, q: FloatArray, dq: FloatArray,
         qd: FloatArray, dqd: FloatArray, ddqd: FloatArray,
     ) -> tuple[FloatArray, FloatArray]:
-        """Commanded torque and state derivative (pure)."""
+        """Commanded torque and state derivative (pure): ``law_kernel`` with the regressor of the
+        controller's model at the desired trajectory."""
+        if self.law_kernel is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither law_kernel nor evaluate()")
+        yd = self.model.kernels.regressor(self.model.theta, qd, dqd, ddqd)
+        return self.law_kernel(self.kernel_parameters(), x, qd - q, dqd - dq, yd)
 
     def advance(self, x: FloatArray, dx: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
-        """State after one sample period ``h`` (forward Euler); returns ``(x_next, bound_hits)``."""
-        return x + h * dx, np.zeros(self.n_delta)
+        """State after one sample period ``h``; returns ``(x_next, bound_hits)``."""
+        return self.advance_kernel(self.kernel_parameters(), x, dx, h, self.n_delta)
 
     def filtered_error(self, e: FloatArray, de: FloatArray) -> FloatArray:
         return K.filtered_error(e, de, self.mu)
@@ -121,7 +155,7 @@ class AdaptiveController(Controller):
         Raise instead of warning when the gain condition (3.37) fails.
     """
 
-    estimator: int = K.ESTIMATOR_NONE
+    law_kernel = staticmethod(K.sac_law)
 
     def __init__(
         self,
@@ -167,23 +201,14 @@ class AdaptiveController(Controller):
             if self.strict:
                 raise ParameterError("kr", msg)
             warnings.warn(msg, GainConditionWarning, stacklevel=3)
-        # Bounds are set by the subclasses that estimate delta.
-        self.lower = np.zeros(n)
-        self.upper = np.zeros(n)
-        self.eps = 1.0
-        self.sign = K.SIGN_PROOF
-        self.gamma_delta = np.ones(n)
+    def state_layout(self) -> tuple[tuple[str, int], ...]:
+        return (("phi_hat", self.n_phi),)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi)
 
     def init(self) -> FloatArray:
         return self.phi_hat0.copy()
-
-    def evaluate(self, x, t, q, dq, qd, dqd, ddqd):  # type: ignore[override]
-        yd = self.model.kernels.regressor(self.model.theta, qd, dqd, ddqd)
-        tau, dx, _ = K.adaptive_law(
-            x, qd - q, dqd - dq, yd, self.mu, self.kr, self.kn, self.rho0, self.rho1,
-            self.gamma_phi, self.gamma_delta, self.lower, self.upper, self.eps, self.estimator, self.sign,
-        )
-        return tau, dx
 
     def rho(self, e: FloatArray) -> float:
         return K.rho_value(self.rho0, self.rho1, e)
@@ -269,6 +294,9 @@ class _EffectivenessEstimating(AdaptiveController):
     def _check_initial_estimate(self, d0: FloatArray) -> None:
         check_within("delta_hat0", d0, self.lower, self.upper, strict=False)
 
+    def state_layout(self) -> tuple[tuple[str, int], ...]:
+        return (("phi_hat", self.n_phi), ("delta_hat", self.n_delta))
+
     def init(self) -> FloatArray:
         return np.concatenate([self.phi_hat0, self.delta_hat0])
 
@@ -295,19 +323,23 @@ class BAC(_EffectivenessEstimating):
     """
 
     name = "bac"
-    estimator = K.ESTIMATOR_BOUND
+    law_kernel = staticmethod(K.bac_law)
 
     def _check_initial_estimate(self, d0: FloatArray) -> None:
         check_within("delta_hat0", d0, self.lower, self.upper, strict=True)
+
+    def state_layout(self) -> tuple[tuple[str, int], ...]:
+        return (("phi_hat", self.n_phi), ("delta_log_odds", self.n_delta))
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi, self.gamma_delta,
+                self.lower, self.upper, self.sign)
 
     def init(self) -> FloatArray:
         return np.concatenate([self.phi_hat0, K.log_odds_of_bounded(self.delta_hat0, self.lower, self.upper)])
 
     def delta_hat(self, x: FloatArray) -> FloatArray:
         return K.bounded_from_log_odds(np.asarray(x)[..., self.n_phi : self.n_phi + self.n_delta], self.lower, self.upper)
-
-    def state_signals(self, x: FloatArray) -> dict[str, FloatArray]:
-        return {"delta_log_odds": np.asarray(x)[..., self.n_phi : self.n_phi + self.n_delta]}
 
     def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
         # V1's log terms in the log-odds l: log((dmax - dh)/W) = -log(1 + e^l), log((dh - dmin)/W)
@@ -330,7 +362,8 @@ class PAC(_EffectivenessEstimating):
     """
 
     name = "pac"
-    estimator = K.ESTIMATOR_PROJECTION
+    law_kernel = staticmethod(K.pac_law)
+    advance_kernel = staticmethod(K.pac_advance)
 
     def __init__(self, model: KernelModel, *, epsilon: float = 0.01, **kwargs: Any) -> None:
         super().__init__(model, **kwargs)
@@ -340,8 +373,9 @@ class PAC(_EffectivenessEstimating):
             raise ParameterError("epsilon", f"must be in (0, {half:.6g}) (half the narrowest bound interval), got {eps}")
         self.eps = eps
 
-    def advance(self, x, dx, h):  # type: ignore[override]
-        return K.clipped_euler_step(x, dx, h, self.n_phi, self.lower, self.upper)
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi, self.gamma_delta,
+                self.lower, self.upper, self.eps, self.sign)
 
     def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
         dt = delta_true - x_delta
@@ -364,6 +398,7 @@ class PD(Controller):
     """
 
     name = "pd"
+    law_kernel = staticmethod(K.pd_law)
 
     def __init__(self, model: KernelModel, *, kp: ArrayLike, kd: ArrayLike) -> None:
         kp_v = as_diagonal("kp", kp, model.n_joints)
@@ -371,8 +406,8 @@ class PD(Controller):
         super().__init__(model, kp_v / kd_v)
         self.kp, self.kd = kp_v, kd_v
 
-    def evaluate(self, x, t, q, dq, qd, dqd, ddqd):  # type: ignore[override]
-        return self.kp * (qd - q) + self.kd * (dqd - dq), np.zeros(0)
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.kp, self.kd)
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()
@@ -398,6 +433,9 @@ class ComputedTorque(Controller):
         self.nominal = model if nominal is None else nominal
         if self.nominal.n_joints != model.n_joints:
             raise ParameterError("nominal", f"must have {model.n_joints} joints, got {self.nominal.n_joints}")
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return ()  # no state to advance; the law itself needs the nominal model's dynamics (Python only)
 
     def evaluate(self, x, t, q, dq, qd, dqd, ddqd):  # type: ignore[override]
         v = ddqd + self.kd * (dqd - dq) + self.kp * (qd - q)

@@ -40,10 +40,6 @@ from .._kernel import kernel
 
 from .._validation import FloatArray
 
-ESTIMATOR_NONE = 0  # SAC: no effectiveness estimate
-ESTIMATOR_BOUND = 1  # BAC (3.33)
-ESTIMATOR_PROJECTION = 2  # PAC (3.34)
-
 SIGN_PROOF = 1.0
 SIGN_AS_PRINTED = -1.0
 
@@ -120,46 +116,79 @@ def pac_rate(
 
 
 @kernel
-def adaptive_law(
-    x: FloatArray,
-    e: FloatArray,
-    de: FloatArray,
-    yd: FloatArray,
-    mu: FloatArray,
-    kr: FloatArray,
-    kn: float,
-    rho0: float,
-    rho1: float,
-    gamma_phi: FloatArray,
-    gamma_delta: FloatArray,
-    lower: FloatArray,
-    upper: FloatArray,
-    eps: float,
-    estimator: int,
-    sign: float,
+def desired_compensation(
+    phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray, mu: FloatArray, kr: FloatArray,
+    kn: float, rho0: float, rho1: float, gamma_phi: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Desired-compensation adaptive law: torque, state derivative and filtered error.
-
-    ``x = [phi_hat (p), d (n, absent for SAC)]`` with ``d = delta_hat`` (PAC) or its log-odds (BAC);
-    ``yd`` is the regressor at the desired trajectory.  Returns ``(tau, dx, r)``.
-    """
-    p = yd.shape[1]
-    n = e.shape[0]
-    phi_hat = x[:p]
+    """The part every desired-compensation law shares: ``u`` (3.17), ``dphi_hat`` (3.18) and ``r``."""
     r = filtered_error(e, de, mu)
     rho = rho_value(rho0, rho1, e)
     u = yd @ phi_hat + kr * r + kn * rho * rho * r + e
-    dx = np.zeros(x.shape[0])
-    dx[:p] = gamma_phi * (yd.T @ r)
-    if estimator == ESTIMATOR_NONE:
-        return u, dx, r
-    if estimator == ESTIMATOR_BOUND:
-        tau = u / (1.0 + bounded_from_log_odds(x[p : p + n], lower, upper))
-        dx[p : p + n] = bac_log_odds_rate(lower, upper, gamma_delta, r, tau, sign)
-    else:
-        tau = u / (1.0 + x[p : p + n])
-        dx[p : p + n] = pac_rate(x[p : p + n], lower, upper, eps, gamma_delta, r, tau, sign)
-    return tau, dx, r
+    return u, gamma_phi * (yd.T @ r), r
+
+
+# -- control laws --------------------------------------------------------------------------------
+# One kernel per law, ``law(params, x, e, de, yd) -> (tau, dx)``, with ``params`` the controller's
+# tuple of gains (:meth:`~adaptarm.laws.controllers.Controller.kernel_parameters`), ``x`` its state,
+# ``e = qd - q``, ``de = dqd - dq`` and ``yd`` the regressor of the controller's model at the desired
+# trajectory; and one update per law, ``advance(params, x, dx, h, n_bounded) -> (x_next, hits)``.
+
+
+@kernel
+def sac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """SAC (3.17)-(3.18); ``params = (mu, kr, kn, rho0, rho1, gamma_phi)``, ``x = phi_hat``."""
+    mu, kr, kn, rho0, rho1, gamma_phi = params
+    u, dphi, _ = desired_compensation(x, e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+    return u, dphi
+
+
+@kernel
+def bac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """BAC (3.31)-(3.33) with its estimate in log-odds; ``params = (mu, kr, kn, rho0, rho1, gamma_phi,
+    gamma_delta, delta_min, delta_max, s)``, ``x = [phi_hat, l]``."""
+    mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, sign = params
+    p = yd.shape[1]
+    n = e.shape[0]
+    u, dphi, r = desired_compensation(x[:p], e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+    tau = u / (1.0 + bounded_from_log_odds(x[p : p + n], lower, upper))
+    dx = np.empty(p + n)
+    dx[:p] = dphi
+    dx[p:] = bac_log_odds_rate(lower, upper, gamma_delta, r, tau, sign)
+    return tau, dx
+
+
+@kernel
+def pac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """PAC (3.31), (3.32), (3.34); ``params = (mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta,
+    delta_min, delta_max, epsilon, s)``, ``x = [phi_hat, delta_hat]``."""
+    mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, eps, sign = params
+    p = yd.shape[1]
+    n = e.shape[0]
+    u, dphi, r = desired_compensation(x[:p], e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+    tau = u / (1.0 + x[p : p + n])
+    dx = np.empty(p + n)
+    dx[:p] = dphi
+    dx[p:] = pac_rate(x[p : p + n], lower, upper, eps, gamma_delta, r, tau, sign)
+    return tau, dx
+
+
+@kernel
+def pd_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """PD baseline ``tau = kp e + kd de``; ``params = (kp, kd)``, no state."""
+    kp, kd = params
+    return kp * e + kd * de, np.zeros(0)
+
+
+@kernel
+def euler_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
+    """Forward Euler ``x + h dx`` (exact for BAC's log-odds with ``r tau`` held); never enforces a bound."""
+    return x + h * dx, np.zeros(n_bounded)
+
+
+@kernel
+def pac_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
+    """PAC's update: forward Euler clipped onto ``[delta_min, delta_max]`` (:func:`clipped_euler_step`)."""
+    return clipped_euler_step(x, dx, h, x.shape[0] - n_bounded, params[7], params[8])
 
 
 @kernel

@@ -13,14 +13,13 @@ import numba
 import numpy as np
 
 from adaptarm.actuators import chain as CH
-from adaptarm.laws import kernels as K
 from adaptarm.models.base import spd_solve
 from adaptarm.simulation import plant as PL
 from adaptarm.simulation.integrators import rk4_step_for
 from adaptarm.trajectories.trajectories import smooth_sine_kernel
 
 CACHE = False
-inertia = coriolis = gravity = friction = regressor = None  # @kernels: replaced by the generated imports
+inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = None  # @kernels: replaced by the generated imports
 
 
 @numba.njit(cache=CACHE)
@@ -42,8 +41,7 @@ plant_step = rk4_step_for(plant_rhs)  # RK4 calling plant_rhs directly, so numba
 
 @numba.njit(cache=CACHE)
 def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offset, before, after, t_fault,
-         mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, eps, estimator, sign, bound,
-         pwm, conv, motor, pwm_limit, pwm_rate, duty0, q_step, has_limits, q_lo, q_hi):
+         ctrl_params, n_bounded, bound, pwm, conv, motor, pwm_limit, pwm_rate, duty0, q_step, has_limits, q_lo, q_hi):
     n = before.shape[0]
     nx = x0.shape[0]
     z_rec = np.empty((n_samples + 1, 2 * n))
@@ -53,7 +51,7 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
     applied_rec = np.empty((n_samples + 1, n))
     flags = np.zeros((n_samples + 1, 2, n))
     stops = np.zeros((n_samples + 1, n))
-    hits = np.zeros((n_samples + 1, n))
+    hits = np.zeros((n_samples + 1, n_bounded))
     z = z0.copy()
     x = x0.copy()
     duty = duty0.copy()
@@ -65,8 +63,7 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
         q_m = PL.quantise(z[:n], q_step)
         qd, dqd, ddqd = smooth_sine_kernel(tk, amp, omega, c, offset)
         yd = regressor(theta_ctrl, qd, dqd, ddqd)  # the controller's model, not the plant's
-        tau, dx, _ = K.adaptive_law(x, qd - q_m, dqd - z[n:], yd, mu, kr, kn, rho0, rho1, gamma_phi,
-                                    gamma_delta, lower, upper, eps, estimator, sign)
+        tau, dx = controller_law(ctrl_params, x, qd - q_m, dqd - z[n:], yd)
         if not np.all(np.isfinite(tau)):
             return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, k, 0, np.nan
         tau_rec[k] = tau
@@ -86,10 +83,7 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
             applied_rec[k] = (1.0 + (after if tk >= t_fault else before)) * held
         if k == n_samples:
             break
-        if estimator == K.ESTIMATOR_PROJECTION:
-            x, hits[k + 1] = K.clipped_euler_step(x, dx, h, nx - n, lower, upper)
-        else:
-            x = x + h * dx
+        x, hits[k + 1] = controller_advance(ctrl_params, x, dx, h, n_bounded)
         for j in range(substeps):
             z = plant_step(tk + j * hs, z, hs, held, theta, before, after, t_fault, pwm, motor)
             if has_limits:

@@ -2,14 +2,14 @@
 
 The loop (:mod:`adaptarm.simulation._sampled_loop`) is the sampled-data loop of
 :mod:`adaptarm.simulation.simulator` compiled with numba, cached on disk (:func:`cache_dir`).
-It calls the *same* kernels: the model's :class:`~adaptarm.models.base.ModelKernels`,
-:func:`~adaptarm.laws.kernels.adaptive_law`, the bounded updates, :func:`smooth_sine_kernel`,
-:func:`rk4_step`, the actuator-stage kernels of :mod:`adaptarm.actuators.chain` and the plant kernels
-of :mod:`adaptarm.simulation.plant`; only the loop bookkeeping is written here, and the test-suite
-checks that both engines agree to round-off.  Supported: adaptive controllers (SAC, BAC, PAC),
-smooth-sine trajectories, constant or step effectiveness, the ideal actuator or the PWM chain with
-the linear torque-to-PWM law, encoder quantisation with the speed channel, joint limits.
-"""
+It calls the *same* kernels: the model's :class:`~adaptarm.models.base.ModelKernels`, the
+controller's ``law_kernel`` and ``advance_kernel`` (any controller that provides them, the user's
+included), :func:`smooth_sine_kernel`, RK4, the actuator-stage kernels of
+:mod:`adaptarm.actuators.chain` and the plant kernels of :mod:`adaptarm.simulation.plant`; only the
+loop bookkeeping is written there, and the test-suite checks that both engines agree to round-off.
+Supported besides the controller: smooth-sine trajectories, constant or step effectiveness, the
+ideal actuator or the PWM chain with the linear torque-to-PWM law, encoder quantisation with the
+speed channel, joint limits."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from ..actuators import chain as CH
 from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
 from ..errors import SimulationDiverged
 from ..laws import kernels as K
-from ..laws.controllers import BAC, PAC, SAC, AdaptiveController, Controller
+from ..laws.controllers import Controller
 from ..models.base import KernelModel, ModelKernels
 from ..trajectories.trajectories import SmoothSine, Trajectory, smooth_sine_kernel
 from . import plant as PL
@@ -62,7 +62,22 @@ def _overridden(obj: Any, base: type, methods: tuple[str, ...]) -> str | None:
     return None
 
 
-_CONTROLLER_METHODS = ("evaluate", "advance", "init", "filtered_error", "rho", "delta_hat", "phi_hat")
+def _controller_reason(controller: Controller) -> str | None:
+    """Why ``controller`` cannot run compiled, or None: its law must be its kernels."""
+    name = type(controller).__name__
+    if controller.law_kernel is None:
+        return f"controller {name} ({controller.name!r}) has no compiled kernel (law_kernel is not set)"
+    hit = _overridden(controller, Controller, ("evaluate", "advance"))
+    if hit:
+        return f"controller {hit} overrides the kernel-based method without a compiled kernel"
+    for attr in ("law_kernel", "advance_kernel"):
+        if _import_line(getattr(controller, attr), "x") is None:
+            return f"controller {name}.{attr} is not a module-level function (numba cannot cache it)"
+    try:
+        controller.kernel_parameters()
+    except NotImplementedError as exc:
+        return f"controller {name}: {exc}"
+    return None
 
 
 def supports(
@@ -72,16 +87,14 @@ def supports(
 
     Every component must be one of the kinds the compiled loop implements, with none of its methods
     replaced: a subclass that overrides a method (for example ``evaluate``) has no compiled kernel,
-    and running the parent's kernel instead would give the parent's answer without a word.
+    and running the parent's kernel instead would give the parent's answer without a word.  A
+    controller is compiled through its ``law_kernel`` and ``advance_kernel``.
     """
     if not HAVE_NUMBA:
         return "numba is not installed (pip install 'adaptarm[fast]')"
-    law = next((cls for cls in (BAC, PAC, SAC) if isinstance(controller, cls)), None)
-    if law is None:
-        return f"controller {type(controller).__name__} ({controller.name!r}) has no compiled kernel"
-    hit = _overridden(controller, law, _CONTROLLER_METHODS)
-    if hit:
-        return f"controller {hit} overrides {law.__name__} without a compiled kernel"
+    reason = _controller_reason(controller)
+    if reason:
+        return reason
     if not isinstance(trajectory, SmoothSine):
         return f"trajectory {type(trajectory).__name__} has no compiled kernel (only SmoothSine)"
     hit = _overridden(trajectory, SmoothSine, ("evaluate",))
@@ -111,7 +124,8 @@ def supports(
 
 
 _TEMPLATE = Path(__file__).with_name("_sampled_loop.py")
-_PLACEHOLDER = "inertia = coriolis = gravity = friction = regressor = None  # @kernels: replaced by the generated imports"
+_PLACEHOLDER = ("inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = None"
+                "  # @kernels: replaced by the generated imports")
 # sources the compiled loop inlines: a change in any of them must not reuse old machine code
 _DEPENDENCIES = (_TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__), Path(inspect.getfile(KernelModel)),
                  Path(__file__).with_name("integrators.py"), Path(smooth_sine_kernel.__code__.co_filename))
@@ -143,7 +157,7 @@ def _source_of(fn: Any) -> str:
 
 
 @lru_cache(maxsize=16)
-def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
+def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any) -> tuple[Any, str]:
     """The compiled module (``loop``, ``inertia_many``) for one plant's kernels and the controller's
     regressor, and where it came from.
 
@@ -152,7 +166,8 @@ def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
     that cannot be imported by name (closures, lambdas) are compiled in memory, once per process.
     """
     named = {"inertia": kernels.inertia, "coriolis": kernels.coriolis, "gravity": kernels.gravity,
-             "friction": kernels.friction, "regressor": regressor}
+             "friction": kernels.friction, "regressor": regressor, "controller_law": law,
+             "controller_advance": advance}
     lines = [_import_line(fn, alias) for alias, fn in named.items()]
     template = _TEMPLATE.read_text()
     if _PLACEHOLDER not in template:  # pragma: no cover - guards edits of the template
@@ -179,7 +194,7 @@ def _compile(kernels: ModelKernels, regressor: Any) -> tuple[Any, str]:
     os.close(fd)
     try:
         Path(tmp).write_text(template.replace(_PLACEHOLDER, "pass"))
-        module = _load(f"adaptarm_sampled_loop_mem_{id(kernels)}_{id(regressor)}", Path(tmp), named)
+        module = _load(f"adaptarm_sampled_loop_mem_{id(kernels)}_{id(regressor)}_{id(law)}_{id(advance)}", Path(tmp), named)
     finally:
         Path(tmp).unlink(missing_ok=True)
     return module, where
@@ -202,7 +217,7 @@ def numba_version() -> str:
 
 
 def run_sampled_compiled(
-    model: KernelModel, ctrl: AdaptiveController, traj: SmoothSine, act: Any,
+    model: KernelModel, ctrl: Controller, traj: SmoothSine, act: Any,
     q0: np.ndarray, dq0: np.ndarray, opts: Any, sensor: Any = None, limits: Any = None,
 ) -> tuple[np.ndarray, ...]:
     """Same outputs as the Python sampled loop: ``t, z, x, tau, held, applied, flags, stops, hits``."""
@@ -226,7 +241,7 @@ def run_sampled_compiled(
         conv = (ones, ones, np.ones(3))
         motor = (ones, np.array([1.0, 1.0, 1.0, 0.0]))
         pwm_limit, pwm_rate, duty0 = np.inf, np.inf, np.zeros(n)
-    key = (model.kernels, ctrl.model.kernels.regressor)
+    key = (model.kernels, ctrl.model.kernels.regressor, ctrl.law_kernel, ctrl.advance_kernel)
     if key in _FAILED:
         raise NotCompilable(_FAILED[key])
     module, where = _compile(*key)
@@ -238,8 +253,7 @@ def run_sampled_compiled(
     args = (
         model.theta, ctrl.model.theta, np.concatenate((q0, dq0)), ctrl.init(), opts.n_samples, opts.period, opts.substeps,
         traj.amplitude, traj.omega, traj.c, traj.offset, before, after, float(t_fault),
-        ctrl.mu, ctrl.kr, ctrl.kn, ctrl.rho0, ctrl.rho1, ctrl.gamma_phi, ctrl.gamma_delta,
-        ctrl.lower, ctrl.upper, ctrl.eps, ctrl.estimator, ctrl.sign, opts.state_bound,
+        ctrl.kernel_parameters(), ctrl.n_delta, opts.state_bound,
         pwm, conv, motor, float(pwm_limit), float(pwm_rate), duty0,
         sensor.step if sensor is not None else 0.0, limits is not None, lo, hi,
     )
@@ -253,8 +267,6 @@ def run_sampled_compiled(
     t = np.arange(opts.n_samples + 1) * opts.period
     if bad_k >= 0:
         raise SimulationDiverged(float(t[bad_k]), _SIGNALS[code], float(peak), opts.state_bound)
-    if not isinstance(ctrl, (BAC, PAC)):
-        hits = np.zeros((t.shape[0], 0))
     flags = flags if pwm else np.zeros((t.shape[0], 0, n))
     COMPILED_FROM[key] = where
     return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits
@@ -263,8 +275,8 @@ def run_sampled_compiled(
 def inertia_batch(model: KernelModel, q: np.ndarray) -> np.ndarray | None:
     """``M(q_k)`` for every row of ``q`` with the compiled kernel, if this process has compiled (or loaded)
     the loop for ``model``'s kernels; None otherwise (the caller evaluates per sample)."""
-    for kernels, regressor in COMPILED_FROM:
-        if kernels is model.kernels:
-            module, _where = _compile(kernels, regressor)  # cached: the module already loaded
+    for key in COMPILED_FROM:
+        if key[0] is model.kernels:
+            module, _where = _compile(*key)  # cached: the module already loaded
             return module.inertia_many(model.theta, np.ascontiguousarray(q, dtype=float))
     return None

@@ -12,7 +12,8 @@ Workloads (engine issue, targets for the 2-core development machine):
 4. ``adaptarm run thesis-ch4`` in a fresh process, with an empty compilation cache and then with it
    warm: targets < 15 s and < 3 s.
 5. One QArm PAC controller step plus the actuator chain, called from Python (what a real-time loop
-   calls each sample): target 99th percentile < 50 us.
+   calls each sample), through the controller objects and through the compiled step
+   (:func:`adaptarm.simulation.compiled.controller_step_function`): target 99th percentile < 50 us.
 
 Timings are medians of interleaved repeats; ratios are against the reference of the same workload
 measured in this process.  Results go to ``<out>/bench.json``.
@@ -141,22 +142,37 @@ def python_step(calls: int) -> list[dict[str, Any]]:
     sc = get_scenario("qarm-deficiency60")
     setup = sc.build(sc.settings(), "pac")
     ctrl, act, traj = setup.controller, setup.effectiveness, setup.trajectory
-    x = ctrl.init()
-    state = act.init()
-    q, dq = np.zeros(2), np.zeros(2)
     h = setup.options.period
-    samples = np.empty(calls)
-    for i in range(calls):
-        t = i * h
-        start = time.perf_counter_ns()
+    q, dq = np.zeros(2), np.zeros(2)
+    step = compiled.controller_step_function(ctrl, act)
+
+    def objects(x, state, t):  # the controller objects and the chain's objects
         qd, dqd, ddqd = traj.evaluate(t)
         tau, dx = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
-        _, state, _ = act.sample(state, t, tau, h)
         x, _ = ctrl.advance(x, dx, h)
-        samples[i] = time.perf_counter_ns() - start
-    med, p99 = np.median(samples) / 1e3, np.percentile(samples, 99) / 1e3
-    return [{"workload": "one QArm PAC step + PWM chain from Python", "variant": f"median {med:.1f} us, p99 {p99:.1f} us",
-             "wall_s": p99 * 1e-6, "target": {"what": "p99 < 50 us", "met": bool(p99 < 50.0)}}]
+        _, state, _ = act.sample(state, t, tau, h)
+        return x, state
+
+    def kernel(x, state, t):  # one compiled call for law, update and chain
+        qd, dqd, ddqd = traj.evaluate(t)
+        _, x, _, state, _ = step(x, q, dq, qd, dqd, ddqd, h, t, state)
+        return x, state
+
+    rows = []
+    for label, fn in (("controller and chain objects", objects), ("compiled controller + chain step", kernel)):
+        x, state = ctrl.init(), act.init()
+        fn(x, state, 0.0)
+        samples = np.empty(calls)
+        for i in range(calls):
+            t = i * h
+            start = time.perf_counter_ns()
+            x, state = fn(x, state, t)
+            samples[i] = time.perf_counter_ns() - start
+        med, p99 = np.median(samples) / 1e3, np.percentile(samples, 99) / 1e3
+        rows.append({"workload": "one QArm PAC step + PWM chain from Python",
+                     "variant": f"{label}: median {med:.1f} us, p99 {p99:.1f} us", "wall_s": p99 * 1e-6,
+                     "target": {"what": "p99 < 50 us", "met": bool(p99 < 50.0)}})
+    return rows
 
 
 def main() -> None:

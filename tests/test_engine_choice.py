@@ -170,3 +170,62 @@ def test_parameters_do_not_recompile_and_unnamed_kernels_compile_in_memory(arm):
     closures = ModelKernels(*[kernel(_python_only(k)) for k in arm.kernels])
     _, where = compiled._compile(closures, closures.regressor, ctrl.law_kernel, ctrl.advance_kernel)
     assert where.startswith("in memory")
+
+
+@pytest.mark.parametrize("name", ["sac", "bac", "pac", "pd"])
+def test_compiled_controller_step_equals_evaluate_then_advance(name, rng):
+    pytest.importorskip("numba")
+    from adaptarm.scenarios import get_scenario
+    from adaptarm.simulation.compiled import controller_step_function
+
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings(), name)
+    ctrl = setup.controller
+    step = controller_step_function(ctrl)
+    x = ctrl.init()
+    for k in range(50):
+        t = 0.002 * k
+        q, dq = rng.normal(0, 0.1, 2), rng.normal(0, 0.1, 2)
+        qd, dqd, ddqd = setup.trajectory.evaluate(t)
+        tau, x_next, hits = step(x, q, dq, qd, dqd, ddqd, 0.002)
+        want_tau, dx = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
+        want_x, want_hits = ctrl.advance(x, dx, 0.002)
+        np.testing.assert_allclose(tau, want_tau, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x_next, want_x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(hits, want_hits)
+        x = x_next
+
+
+def test_compiled_controller_step_refuses_a_law_without_kernel(arm):
+    from adaptarm.simulation.compiled import controller_step_function
+
+    with pytest.raises(ParameterError, match="SigmaSAC.evaluate"):
+        controller_step_function(SigmaSAC(arm, **CH4_GAINS))
+
+
+def test_compiled_controller_and_pwm_chain_step_equals_the_objects(rng):
+    pytest.importorskip("numba")
+    from adaptarm.scenarios import get_scenario
+    from adaptarm.simulation.compiled import controller_step_function
+
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings(), "bac")
+    ctrl, act = setup.controller, setup.effectiveness
+    step = controller_step_function(ctrl, act)
+    x, duty, state = ctrl.init(), act.init(), act.init()
+    saturated = 0.0
+    for k in range(200):
+        t = 0.002 * k
+        q, dq = rng.normal(0, 0.3, 2), rng.normal(0, 0.5, 2)
+        qd, dqd, ddqd = setup.trajectory.evaluate(t)
+        tau, x_next, hits, duty, flags = step(x, q, dq, qd, dqd, ddqd, 0.002, t, duty)
+        want_tau, dx = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
+        want_x, _ = ctrl.advance(x, dx, 0.002)
+        held, state, want_flags = act.sample(state, t, want_tau, 0.002)
+        np.testing.assert_allclose(tau, want_tau, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x_next, want_x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(duty, held, rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(flags, want_flags)
+        saturated += flags.sum()
+        x = x_next
+    assert saturated > 0  # the random states drive the chain into its limits: the flags were exercised

@@ -105,3 +105,26 @@ def inertia_many(theta, qs):
     for k in range(qs.shape[0]):
         out[k] = inertia(theta, qs[k])
     return out
+
+
+@numba.njit(cache=CACHE)
+def controller_step(theta_ctrl, ctrl_params, x, q, dq, qd, dqd, ddqd, h, n_bounded):
+    """One sample of the controller alone, as the loop computes it: torque, next state, bound hits
+    (for a real-time loop that calls the compiled law from Python every sample)."""
+    yd = regressor(theta_ctrl, qd, dqd, ddqd)
+    tau, dx = controller_law(ctrl_params, x, qd - q, dqd - dq, yd)
+    x_next, hits = controller_advance(ctrl_params, x, dx, h, n_bounded)
+    return tau, x_next, hits
+
+
+@numba.njit(cache=CACHE)
+def controller_pwm_step(theta_ctrl, ctrl_params, x, q, dq, qd, dqd, ddqd, h, n_bounded, lam, conv, pwm_limit,
+                        pwm_rate, duty):
+    """:func:`controller_step` followed by the PWM chain as the loop applies it (Lambda, linear
+    torque-to-PWM, saturation, rate limiter): torque, next state, hits, held duty, stage flags."""
+    tau, x_next, hits = controller_step(theta_ctrl, ctrl_params, x, q, dq, qd, dqd, ddqd, h, n_bounded)
+    u = CH.linear_duty(lam * tau, conv[0], conv[1], conv[2][0], conv[2][1], conv[2][2])
+    flags = np.zeros((2, q.shape[0]))
+    u, flags[0] = CH.saturate(u, pwm_limit)
+    held, flags[1] = CH.rate_limit(duty, u, pwm_rate * h)
+    return tau, x_next, hits, held, flags

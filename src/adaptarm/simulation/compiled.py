@@ -231,11 +231,7 @@ def run_sampled_compiled(
     pwm = isinstance(act, CH.PWMActuation)
     ones = np.ones(n)
     if pwm:
-        cv, mo = act.conversion, act.motor
-        conv = (cv.scale, cv.servos, np.array([cv.kt, cv.resistance, cv.supply]))
-        motor = (np.asarray(mo.servos, float), np.array([mo.kt, mo.resistance, mo.supply, mo.effective_ke]))
-        pwm_limit = act.saturation.limit if act.saturation.enabled else np.inf
-        pwm_rate = act.rate_limiter.rate if act.rate_limiter.enabled else np.inf
+        conv, motor, pwm_limit, pwm_rate = _pwm_arguments(act)
         duty0 = act.init()
     else:
         conv = (ones, ones, np.ones(3))
@@ -280,3 +276,63 @@ def inertia_batch(model: KernelModel, q: np.ndarray) -> np.ndarray | None:
             module, _where = _compile(*key)  # cached: the module already loaded
             return module.inertia_many(model.theta, np.ascontiguousarray(q, dtype=float))
     return None
+
+
+def _pwm_arguments(act: Any) -> tuple[Any, Any, float, float]:
+    """The PWM chain's parameters as the compiled loop takes them: conversion, motor, limit, rate."""
+    cv, mo = act.conversion, act.motor
+    conv = (cv.scale, cv.servos, np.array([cv.kt, cv.resistance, cv.supply]))
+    motor = (np.asarray(mo.servos, float), np.array([mo.kt, mo.resistance, mo.supply, mo.effective_ke]))
+    pwm_limit = act.saturation.limit if act.saturation.enabled else np.inf
+    pwm_rate = act.rate_limiter.rate if act.rate_limiter.enabled else np.inf
+    return conv, motor, float(pwm_limit), float(pwm_rate)
+
+
+def controller_step_function(controller: Controller, actuation: Any = None) -> Any:
+    """The controller's sample, compiled, as a Python callable: ``evaluate`` then ``advance`` through
+    the same kernels as the loop.
+
+    Without ``actuation`` (or with the ideal one) it is ``step(x, q, dq, qd, dqd, ddqd, h) -> (tau,
+    x_next, bound_hits)``.  With the QArm's PWM chain (:class:`~adaptarm.actuators.chain.PWMActuation`,
+    linear torque-to-PWM law) the chain follows in the same compiled call, ``step(x, q, dq, qd, dqd,
+    ddqd, h, t, duty) -> (tau, x_next, bound_hits, duty_next, flags)`` with ``duty`` the rate limiter's
+    state and ``flags`` (2, n) the saturation and rate-limit flags.
+
+    For a real-time loop that calls the law from Python each sample (the object methods cost tens of
+    microseconds of interpreter time).  Gains are read once, here: a controller changed afterwards
+    needs a new step function.
+
+    Raises
+    ------
+    ParameterError
+        numba is missing, or the controller or the chain has no compiled kernel (the message says why).
+    """
+    from ..errors import ParameterError
+
+    reason = "numba is not installed (pip install 'adaptarm[fast]')" if not HAVE_NUMBA else _controller_reason(controller)
+    if reason:
+        raise ParameterError("controller", f"cannot compile its step: {reason}")
+    key = (controller.model.kernels, controller.model.kernels.regressor, controller.law_kernel, controller.advance_kernel)
+    module, _where = _compile(*key)
+    theta, params, n_bounded = controller.model.theta, controller.kernel_parameters(), controller.n_delta
+    if actuation is None or type(actuation) is CH.IdealActuation:
+        step = module.controller_step
+
+        def run(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
+                h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return step(theta, params, x, q, dq, qd, dqd, ddqd, float(h), n_bounded)
+
+        return run
+    chain_reason = supports(controller, SmoothSine([0.0] * controller.n_joints, 1.0, 1.0), actuation)
+    if chain_reason or not isinstance(actuation, CH.PWMActuation):
+        raise ParameterError("actuation", f"cannot compile its step: {chain_reason or type(actuation).__name__}")
+    conv, _motor, pwm_limit, pwm_rate = _pwm_arguments(actuation)
+    lam_of = actuation.effectiveness.delta
+    pwm_step = module.controller_pwm_step
+
+    def run_pwm(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
+                h: float, t: float, duty: np.ndarray) -> tuple[np.ndarray, ...]:
+        return pwm_step(theta, params, x, q, dq, qd, dqd, ddqd, float(h), n_bounded, 1.0 + lam_of(t), conv,
+                        pwm_limit, pwm_rate, duty)
+
+    return run_pwm

@@ -229,3 +229,29 @@ def test_compiled_controller_and_pwm_chain_step_equals_the_objects(rng):
         saturated += flags.sum()
         x = x_next
     assert saturated > 0  # the random states drive the chain into its limits: the flags were exercised
+
+
+def test_compiled_code_that_no_longer_matches_the_python_kernels_is_not_used(arm):
+    pytest.importorskip("numba")
+    from . import support_gain_law as user
+
+    ctrl = user.ScaledSAC(arm, **CH4_GAINS)
+    first = run(arm, ctrl)
+    assert first.meta["engine"] == "compiled"
+    user.GAIN = 2.0  # the compiled law still has 1.0 baked in
+    try:
+        second = run(arm, ctrl)
+        assert second.meta["engine"] == "python" and "first sample differs" in second.meta["engine_reason"]
+        np.testing.assert_allclose(second.tau[0], 2.0 * first.tau[0], rtol=1e-12)  # the user's law, now
+        with pytest.raises(ParameterError, match="first sample differs"):
+            run(arm, ctrl, engine="compiled")
+    finally:
+        user.GAIN = 1.0
+
+
+def test_a_component_method_replaced_on_the_instance_keeps_the_run_on_python(arm):
+    pytest.importorskip("numba")
+    lam = ConstantEffectiveness([-0.5, -0.5])
+    lam.delta = lambda t: np.array([-0.5, -0.5]) if t < 0.2 else np.array([-0.9, -0.9])  # type: ignore[method-assign]
+    res = run(arm, SAC(arm, **CH4_GAINS), lam=lam)
+    assert res.meta["engine"] == "python" and "ConstantEffectiveness.delta" in res.meta["engine_reason"]

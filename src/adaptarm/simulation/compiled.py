@@ -18,7 +18,9 @@ import importlib.util
 import inspect
 import os
 import sys
+import sysconfig
 import tempfile
+import warnings
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -101,6 +103,18 @@ def supports(
     if hit:
         return f"trajectory {hit} overrides SmoothSine without a compiled kernel"
     lam = actuation.effectiveness
+    replaced = (
+        _overridden(lam, type(lam), ("delta", "apply", "diagonal", "delta_many"))
+        or _overridden(actuation, type(actuation), ("sample", "torque", "init"))
+        or (sensor is not None and _overridden(sensor, type(sensor), ("measure", "init")))
+        or (limits is not None and _overridden(limits, type(limits), ("apply",)))
+    )
+    if isinstance(actuation, CH.PWMActuation):
+        for part, methods in ((actuation.conversion, ("duty",)), (actuation.saturation, ("apply",)),
+                              (actuation.rate_limiter, ("apply", "init")), (actuation.motor, ("torque",))):
+            replaced = replaced or _overridden(part, type(part), methods)
+    if replaced:
+        return f"{replaced} is replaced, and the compiled loop would not call it"
     kind = next((cls for cls in (ConstantEffectiveness, StepFault) if type(lam) is cls), None)
     if kind is None:
         return f"effectiveness {type(lam).__name__} has no compiled kernel (only constant or step)"
@@ -153,7 +167,42 @@ def _source_of(fn: Any) -> str:
     try:
         return inspect.getsource(fn)
     except (OSError, TypeError):
-        return repr(getattr(fn, "__code__", fn))
+        code = getattr(fn, "__code__", None)  # no source: hash the bytecode and constants, not an address
+        return repr((code.co_code, code.co_consts, code.co_names)) if code is not None else repr(fn)
+
+
+# installed packages and the standard library: their code does not change under a user's feet
+_THIRD_PARTY = tuple({str(Path(sysconfig.get_paths()[k]).resolve()) for k in ("purelib", "platlib", "stdlib")})
+
+
+def _reachable_files(fns: Any) -> list[Path]:
+    """Source files of the given kernels and of every function or module they reach through their
+    globals (numba inlines callees and bakes module constants in as compile-time values), outside
+    numpy and the standard library."""
+    seen_files: dict[str, Path] = {}
+    seen: set[int] = set()
+    roots = {id(getattr(f, "py_func", f)) for f in fns}
+    todo = list(fns)
+    while todo:
+        obj = todo.pop()
+        obj = getattr(obj, "py_func", obj)  # a numba dispatcher: its Python function
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        try:
+            path = Path(inspect.getsourcefile(obj) or "").resolve()
+        except TypeError:
+            continue
+        if not path.is_file() or (id(obj) not in roots and str(path).startswith(_THIRD_PARTY)):
+            continue
+        seen_files.setdefault(str(path), path)
+        names = getattr(getattr(obj, "__code__", None), "co_names", ()) if inspect.isfunction(obj) else ()
+        scope = getattr(obj, "__globals__", None) or (vars(obj) if inspect.ismodule(obj) else {})
+        for name in names or (scope if inspect.ismodule(obj) else ()):
+            ref = scope.get(name)
+            if inspect.isfunction(ref) or inspect.ismodule(ref) or hasattr(ref, "py_func"):
+                todo.append(ref)
+    return [seen_files[k] for k in sorted(seen_files)]
 
 
 @lru_cache(maxsize=16)
@@ -174,7 +223,8 @@ def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any) -> t
         raise RuntimeError("the compiled-loop template lost its kernel placeholder line")
     if all(lines):
         digest = hashlib.sha256()
-        for part in [*lines, *(path.read_bytes() for path in _DEPENDENCIES),
+        files = sorted({*(_reachable_files(named.values())), *(path.resolve() for path in _DEPENDENCIES)})
+        for part in [*lines, *(path.read_bytes() for path in files),
                      *(_source_of(fn) for fn in named.values()), numba_version()]:
             digest.update(part if isinstance(part, bytes) else part.encode())
         key = digest.hexdigest()[:20]
@@ -244,7 +294,7 @@ def run_sampled_compiled(
     loop = module.loop
     lo = limits.lower if limits is not None else np.full(n, -np.inf)
     hi = limits.upper if limits is not None else np.full(n, np.inf)
-    from numba.core.errors import NumbaError
+    from numba.core.errors import NumbaError, NumbaWarning
 
     args = (
         model.theta, ctrl.model.theta, np.concatenate((q0, dq0)), ctrl.init(), opts.n_samples, opts.period, opts.substeps,
@@ -254,18 +304,49 @@ def run_sampled_compiled(
         sensor.step if sensor is not None else 0.0, limits is not None, lo, hi,
     )
     try:
-        (z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, bad_k, code, peak) = loop(*args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", NumbaWarning)
+            (z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, bad_k, code, peak) = loop(*args)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
-        _FAILED[key] = (f"the kernels of model {model.name!r} (or of the controller's model {ctrl.model.name!r}) "
+        _FAILED[key] = (f"the kernels of model {model.name!r} (or of the controller's model {ctrl.model.name!r}), "
+                        f"or the controller's {ctrl.law_kernel.__name__} / {ctrl.advance_kernel.__name__}, "
                         f"cannot be compiled by numba: {first.strip()[:300]}")
         raise NotCompilable(_FAILED[key]) from None
+    uncached = [str(w.message) for w in caught if "Cannot cache" in str(w.message)]
+    if uncached:  # numba compiled it but cannot keep it: every process will compile again
+        where = f"in memory (numba could not cache it: {uncached[0][:200]})"
     t = np.arange(opts.n_samples + 1) * opts.period
     if bad_k >= 0:
         raise SimulationDiverged(float(t[bad_k]), _SIGNALS[code], float(peak), opts.state_bound)
     flags = flags if pwm else np.zeros((t.shape[0], 0, n))
     COMPILED_FROM[key] = where
-    return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits
+    return (t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits), where
+
+
+def first_sample_mismatch(ctrl: Controller, traj: Trajectory, act: Any, sensor: Any, q0: np.ndarray, dq0: np.ndarray,
+                          h: float, out: tuple[np.ndarray, ...]) -> str | None:
+    """Compare the compiled loop's first sample with the Python objects' (torque, next controller state).
+
+    A cheap guard against compiled code that is not the user's: a stale disk cache, or a kernel whose
+    globals changed after it was compiled.  Returns what differs, or None.
+    """
+    t, x, tau = out[0], out[2], out[3]
+    if sensor is None:
+        q_m, dq_m = q0, dq0
+    else:
+        q_m, dq_m, _ = sensor.measure(sensor.init(q0), q0, dq0, h)
+    qd, dqd, ddqd = traj.evaluate(0.0)
+    tau0, dx0 = ctrl.evaluate(x[0], 0.0, q_m, dq_m, qd, dqd, ddqd)
+    pairs = [("torque", tau0, tau[0])]
+    if t.shape[0] > 1 and np.all(np.isfinite(x[1])):
+        pairs.append(("controller state", ctrl.advance(x[0], dx0, h)[0], x[1]))
+    for name, want, got in pairs:
+        if not np.allclose(got, want, rtol=1e-9, atol=1e-12):
+            gap = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
+            return (f"the compiled {name} at the first sample differs from the Python kernels' by {gap:.3g} "
+                    "(a stale compiled cache, or a kernel that reads globals changed since it was compiled)")
+    return None
 
 
 def inertia_batch(model: KernelModel, q: np.ndarray) -> np.ndarray | None:

@@ -101,7 +101,7 @@ def simulate(
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
-    engine, reason = "python", None
+    engine, reason, compiled_from = "python", None, None
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     if opts.mode == "sampled":
@@ -110,17 +110,21 @@ def simulate(
         reason = "engine='python' requested" if opts.engine == "python" else compiled.supports(controller, trajectory, act, sensor, limits)
         if opts.engine == "compiled" and reason is not None:
             raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
-        out = None
+        out, compiled_from = None, None
         if reason is None:
             try:
-                out = compiled.run_sampled_compiled(
+                out, compiled_from = compiled.run_sampled_compiled(
                     model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
                 )
                 engine = "compiled"
+                wrong = compiled.first_sample_mismatch(controller, trajectory, act, sensor, q_init, dq_init,
+                                                       opts.period, out)
+                if wrong is not None:
+                    raise compiled.NotCompilable(wrong)
             except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python
                 if opts.engine == "compiled":
                     raise ParameterError("engine", f"'compiled' cannot run this simulation: {exc}") from None
-                reason = str(exc)
+                reason, out, engine, compiled_from = str(exc), None, "python", None
         if out is None:
             out = _run_sampled(model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits)
         t, z, x, tau, held, applied, flags, stops, hits = out
@@ -131,6 +135,7 @@ def simulate(
         held, flags, stops = None, np.zeros((t.shape[0], 0, n)), np.zeros((t.shape[0], n))
     wall = _time.perf_counter() - started
     info = {"mode": opts.mode, "engine": engine, "engine_reason": reason if opts.mode == "sampled" else None,
+            "compiled_from": compiled_from if opts.mode == "sampled" else None,
             "options": opts.model_dump(mode="json"), "wall_time_s": wall,
             "actuation": act.describe(), "sensor": sensor.describe() if sensor else None,
             "joint_limits": limits.describe() if limits else None}

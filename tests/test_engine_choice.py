@@ -255,3 +255,8 @@ def test_a_component_method_replaced_on_the_instance_keeps_the_run_on_python(arm
     lam.delta = lambda t: np.array([-0.5, -0.5]) if t < 0.2 else np.array([-0.9, -0.9])  # type: ignore[method-assign]
     res = run(arm, SAC(arm, **CH4_GAINS), lam=lam)
     assert res.meta["engine"] == "python" and "ConstantEffectiveness.delta" in res.meta["engine_reason"]
+
+
+def test_compiled_engine_in_continuous_mode_is_refused_not_ignored(arm):
+    with pytest.raises(ParameterError, match="sampled mode only"):
+        run(arm, SAC(arm, **CH4_GAINS), engine="compiled", mode="continuous")

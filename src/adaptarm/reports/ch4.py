@@ -203,9 +203,9 @@ SENSITIVITY: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
     ("epsilon = 0.001", {"epsilon": 0.001}, ("pac",)),
     ("epsilon = 0.05", {"epsilon": 0.05}, ("pac",)),
     ("p2 = 0.196 (literature)", {"p2": 0.196}, CONTROLLERS),
-    ("continuous mode", {"mode": "continuous"}, CONTROLLERS),
+    ("continuous mode", {"mode": "continuous", "engine": "auto"}, CONTROLLERS),
     ("update_sign = as_printed", {"update_sign": "as_printed"}, ("bac", "pac")),
-    ("as_printed, continuous", {"update_sign": "as_printed", "mode": "continuous"}, ("bac", "pac")),
+    ("as_printed, continuous", {"update_sign": "as_printed", "mode": "continuous", "engine": "auto"}, ("bac", "pac")),
 )
 
 

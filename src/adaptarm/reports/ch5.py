@@ -58,7 +58,7 @@ SENSITIVITY: tuple[tuple[str, dict[str, Any]], ...] = (
     ("regressor as printed (3.7)-(3.11)", {"regressor": "as_printed"}),
     ("update_sign = as_printed", {"update_sign": "as_printed"}),
     ("fidelity ideal", {"fidelity": "ideal"}),
-    ("fidelity ideal, continuous mode, first 20 s", {"fidelity": "ideal", "mode": "continuous", "t_final": 20.0}),
+    ("fidelity ideal, continuous mode, first 20 s", {"fidelity": "ideal", "mode": "continuous", "engine": "auto", "t_final": 20.0}),
     ("fidelity friction", {"fidelity": "friction"}),
     ("fidelity sensing", {"fidelity": "sensing"}),
     ("fidelity limits", {"fidelity": "limits"}),

@@ -102,6 +102,9 @@ def simulate(
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
     engine, reason, compiled_from = "python", None, None
+    if opts.mode == "continuous" and opts.engine == "compiled":
+        raise ParameterError("engine", "'compiled' applies to sampled mode only; continuous mode integrates with "
+                                       "scipy's solve_ivp (use engine='auto' or 'python')")
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     if opts.mode == "sampled":

@@ -466,7 +466,7 @@ def sampled_continuous_check(setup: Setup, horizon: float, factors: tuple[int, i
     base = setup.options.model_copy(update={"t_final": horizon})
     args = (setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0)
     grid = 1.0 / (base.rate_hz * factors[0])
-    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "rtol": 1e-10, "atol": 1e-12, "record_dt": grid}))
+    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "engine": "auto", "rtol": 1e-10, "atol": 1e-12, "record_dt": grid}))
     errs = []
     for factor in factors:
         samp = simulate(*args, base.model_copy(update={"mode": "sampled", "rate_hz": base.rate_hz * factor}))

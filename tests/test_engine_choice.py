@@ -260,3 +260,20 @@ def test_a_component_method_replaced_on_the_instance_keeps_the_run_on_python(arm
 def test_compiled_engine_in_continuous_mode_is_refused_not_ignored(arm):
     with pytest.raises(ParameterError, match="sampled mode only"):
         run(arm, SAC(arm, **CH4_GAINS), engine="compiled", mode="continuous")
+
+
+def test_user_trajectory_and_effectiveness_with_kernels_run_compiled_and_agree(arm):
+    pytest.importorskip("numba")
+    from adaptarm.laws import PAC
+
+    from . import support_components as user
+
+    traj = user.Chirp([0.5, 0.8], 1.0, 0.2)
+    lam = user.Fading([-0.2, -0.3], [-0.7, -0.6], 0.5)
+    ctrl = PAC(arm, gamma_delta=25.0, delta_min=-0.8, delta_max=-0.1, **CH4_GAINS)
+    out = [simulate(arm, ctrl, traj, lam, [0.1, 0.1], options=SimulationOptions(t_final=1.0, engine=e))
+           for e in ("auto", "python")]
+    assert out[0].meta["engine"] == "compiled", out[0].meta["engine_reason"]
+    for name in ("q", "tau", "tau_applied", "delta_hat"):
+        np.testing.assert_allclose(getattr(out[0], name), getattr(out[1], name), rtol=1e-11, atol=1e-11, err_msg=name)
+    np.testing.assert_allclose(out[0].delta[-1], lam.delta(1.0), rtol=1e-14)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._kernel import kernel
 from .._validation import FloatArray, as_positive_scalar, as_vector
 from ..errors import ParameterError
 
@@ -26,14 +27,39 @@ def _check_delta(name: str, delta: FloatArray, allow_dead: bool) -> FloatArray:
     return delta
 
 
+@kernel
+def constant_delta(params, t: float) -> FloatArray:
+    """delta(t) of :class:`ConstantEffectiveness`; ``params = (delta,)``."""
+    return params[0].copy()
+
+
+@kernel
+def step_delta(params, t: float) -> FloatArray:
+    """delta(t) of :class:`StepFault`; ``params = (before, after, t_fault)``."""
+    before, after, t_fault = params
+    return (after if t >= t_fault else before).copy()
+
+
 class Effectiveness(ABC):
-    """Diagonal control effectiveness; ``delta(t)`` returns the diagonal of delta at time t."""
+    """Diagonal control effectiveness; ``delta(t)`` returns the diagonal of delta at time t.
+
+    A kind with a compiled kernel sets ``delta_kernel(params, t) -> delta`` (module level, ``@kernel``)
+    and :meth:`kernel_parameters`; ``delta`` then only calls it, and the compiled engine calls the same
+    function.  A kind without one overrides :meth:`delta` (Python engine only).
+    """
 
     n_joints: int
     allow_dead: bool = False
+    delta_kernel: Any = None
 
-    @abstractmethod
-    def delta(self, t: float) -> FloatArray: ...
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        """The values ``delta_kernel`` takes."""
+        raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
+
+    def delta(self, t: float) -> FloatArray:
+        if self.delta_kernel is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither delta_kernel nor delta()")
+        return self.delta_kernel(self.kernel_parameters(), float(t))
 
     def delta_many(self, t: FloatArray) -> FloatArray:
         """``delta`` on a grid, shape ``(len(t), n)``."""
@@ -65,14 +91,16 @@ class ConstantEffectiveness(Effectiveness):
     [0.25, 0.25]
     """
 
+    delta_kernel = staticmethod(constant_delta)
+
     def __init__(self, delta: ArrayLike, *, allow_dead: bool = False) -> None:
         d = as_vector("delta", delta)
         self.allow_dead = allow_dead
         self._delta = _check_delta("delta", d, allow_dead)
         self.n_joints = d.shape[0]
 
-    def delta(self, t: float) -> FloatArray:
-        return self._delta.copy()
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self._delta,)
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "constant", "delta": self._delta.tolist()}
@@ -80,6 +108,8 @@ class ConstantEffectiveness(Effectiveness):
 
 class StepFault(Effectiveness):
     """delta jumps from ``before`` to ``after`` at ``t_fault`` (a sudden actuator fault)."""
+
+    delta_kernel = staticmethod(step_delta)
 
     def __init__(self, before: ArrayLike, after: ArrayLike, t_fault: float, *, allow_dead: bool = False) -> None:
         b = as_vector("before", before)
@@ -98,8 +128,8 @@ class StepFault(Effectiveness):
     def after(self) -> FloatArray:
         return self._after.copy()
 
-    def delta(self, t: float) -> FloatArray:
-        return (self._after if t >= self.t_fault else self._before).copy()
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self._before, self._after, float(self.t_fault))
 
     @property
     def breakpoints(self) -> tuple[float, ...]:

@@ -16,20 +16,19 @@ from adaptarm.actuators import chain as CH
 from adaptarm.models.base import spd_solve
 from adaptarm.simulation import plant as PL
 from adaptarm.simulation.integrators import rk4_step_for
-from adaptarm.trajectories.trajectories import smooth_sine_kernel
 
 CACHE = False
-inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = None  # @kernels: replaced by the generated imports
+inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = trajectory_evaluate = effectiveness_delta = None  # @kernels: replaced by the generated imports
 
 
 @numba.njit(cache=CACHE)
-def plant_rhs(t, z, held, theta, before, after, t_fault, pwm, motor):
-    n = before.shape[0]
+def plant_rhs(t, z, held, theta, eff_params, pwm, motor):
+    n = z.shape[0] // 2
     q, dq = z[:n], z[n:]
     if pwm:
         applied = CH.motor_torque(held, dq, motor[0], motor[1][0], motor[1][1], motor[1][2], motor[1][3])
     else:
-        applied = (1.0 + (after if t >= t_fault else before)) * held
+        applied = (1.0 + effectiveness_delta(eff_params, t)) * held
     rhs = applied - coriolis(theta, q, dq) @ dq - gravity(theta, q) - friction(theta, dq)
     out = np.empty(2 * n)
     out[:n] = dq
@@ -40,9 +39,9 @@ plant_step = rk4_step_for(plant_rhs)  # RK4 calling plant_rhs directly, so numba
 
 
 @numba.njit(cache=CACHE)
-def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offset, before, after, t_fault,
+def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, traj_params, eff_params,
          ctrl_params, n_bounded, bound, pwm, conv, motor, pwm_limit, pwm_rate, duty0, q_step, has_limits, q_lo, q_hi):
-    n = before.shape[0]
+    n = z0.shape[0] // 2
     nx = x0.shape[0]
     z_rec = np.empty((n_samples + 1, 2 * n))
     x_rec = np.empty((n_samples + 1, nx))
@@ -61,14 +60,14 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
         z_rec[k] = z
         x_rec[k] = x
         q_m = PL.quantise(z[:n], q_step)
-        qd, dqd, ddqd = smooth_sine_kernel(tk, amp, omega, c, offset)
+        qd, dqd, ddqd = trajectory_evaluate(traj_params, tk)
         yd = regressor(theta_ctrl, qd, dqd, ddqd)  # the controller's model, not the plant's
         tau, dx = controller_law(ctrl_params, x, qd - q_m, dqd - z[n:], yd)
         if not np.all(np.isfinite(tau)):
             return z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, k, 0, np.nan
         tau_rec[k] = tau
         if pwm:
-            lam = 1.0 + (after if tk >= t_fault else before)
+            lam = 1.0 + effectiveness_delta(eff_params, tk)
             u = CH.linear_duty(lam * tau, conv[0], conv[1], conv[2][0], conv[2][1], conv[2][2])
             u, flags[k, 0] = CH.saturate(u, pwm_limit)
             duty, flags[k, 1] = CH.rate_limit(duty, u, pwm_rate * h)
@@ -80,12 +79,12 @@ def loop(theta, theta_ctrl, z0, x0, n_samples, h, substeps, amp, omega, c, offse
         if pwm:
             applied_rec[k] = CH.motor_torque(held, z[n:], motor[0], motor[1][0], motor[1][1], motor[1][2], motor[1][3])
         else:
-            applied_rec[k] = (1.0 + (after if tk >= t_fault else before)) * held
+            applied_rec[k] = (1.0 + effectiveness_delta(eff_params, tk)) * held
         if k == n_samples:
             break
         x, hits[k + 1] = controller_advance(ctrl_params, x, dx, h, n_bounded)
         for j in range(substeps):
-            z = plant_step(tk + j * hs, z, hs, held, theta, before, after, t_fault, pwm, motor)
+            z = plant_step(tk + j * hs, z, hs, held, theta, eff_params, pwm, motor)
             if has_limits:
                 z, on = PL.joint_stops(z, q_lo, q_hi)
                 stops[k + 1] = np.maximum(stops[k + 1], on)

@@ -30,12 +30,12 @@ import numpy as np
 from .._io import atomic_write_text
 from .._kernel import HAVE_NUMBA
 from ..actuators import chain as CH
-from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
+from ..actuators.effectiveness import Effectiveness, constant_delta
 from ..errors import SimulationDiverged
 from ..laws import kernels as K
 from ..laws.controllers import Controller
 from ..models.base import KernelModel, ModelKernels
-from ..trajectories.trajectories import SmoothSine, Trajectory, smooth_sine_kernel
+from ..trajectories.trajectories import SmoothSine, Trajectory, smooth_sine, smooth_sine_kernel
 from . import plant as PL
 
 _SIGNALS = ("tau", "q", "dq", "controller state")
@@ -82,6 +82,24 @@ def _controller_reason(controller: Controller) -> str | None:
     return None
 
 
+def _kernel_component_reason(role: str, obj: Any, attr: str, base: type, methods: tuple[str, ...]) -> str | None:
+    """Why a trajectory or effectiveness cannot run compiled, or None: its methods must be its kernel."""
+    name = type(obj).__name__
+    fn = getattr(obj, attr, None)
+    if fn is None:
+        return f"{role} {name} has no compiled kernel ({attr} is not set)"
+    hit = _overridden(obj, base, methods)
+    if hit:
+        return f"{role} {hit} overrides the kernel-based method without a compiled kernel"
+    if _import_line(fn, "x") is None:
+        return f"{role} {name}.{attr} is not a module-level function (numba cannot cache it)"
+    try:
+        obj.kernel_parameters()
+    except NotImplementedError as exc:
+        return f"{role} {name}: {exc}"
+    return None
+
+
 def supports(
     controller: Controller, trajectory: Trajectory, actuation: Any, sensor: Any = None, limits: Any = None
 ) -> str | None:
@@ -97,12 +115,13 @@ def supports(
     reason = _controller_reason(controller)
     if reason:
         return reason
-    if not isinstance(trajectory, SmoothSine):
-        return f"trajectory {type(trajectory).__name__} has no compiled kernel (only SmoothSine)"
-    hit = _overridden(trajectory, SmoothSine, ("evaluate",))
-    if hit:
-        return f"trajectory {hit} overrides SmoothSine without a compiled kernel"
+    reason = _kernel_component_reason("trajectory", trajectory, "trajectory_kernel", Trajectory, ("evaluate",))
+    if reason:
+        return reason
     lam = actuation.effectiveness
+    reason = _kernel_component_reason("effectiveness", lam, "delta_kernel", Effectiveness, ("delta", "apply", "diagonal"))
+    if reason:
+        return reason
     replaced = (
         _overridden(lam, type(lam), ("delta", "apply", "diagonal", "delta_many"))
         or _overridden(actuation, type(actuation), ("sample", "torque", "init"))
@@ -115,9 +134,6 @@ def supports(
             replaced = replaced or _overridden(part, type(part), methods)
     if replaced:
         return f"{replaced} is replaced, and the compiled loop would not call it"
-    kind = next((cls for cls in (ConstantEffectiveness, StepFault) if type(lam) is cls), None)
-    if kind is None:
-        return f"effectiveness {type(lam).__name__} has no compiled kernel (only constant or step)"
     if type(actuation) not in (CH.IdealActuation, CH.PWMActuation):
         return f"actuation {type(actuation).__name__} has no compiled kernel"
     if isinstance(actuation, CH.PWMActuation):
@@ -138,8 +154,8 @@ def supports(
 
 
 _TEMPLATE = Path(__file__).with_name("_sampled_loop.py")
-_PLACEHOLDER = ("inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = None"
-                "  # @kernels: replaced by the generated imports")
+_PLACEHOLDER = ("inertia = coriolis = gravity = friction = regressor = controller_law = controller_advance = "
+                "trajectory_evaluate = effectiveness_delta = None  # @kernels: replaced by the generated imports")
 # sources the compiled loop inlines: a change in any of them must not reuse old machine code
 _DEPENDENCIES = (_TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__), Path(inspect.getfile(KernelModel)),
                  Path(__file__).with_name("integrators.py"), Path(smooth_sine_kernel.__code__.co_filename))
@@ -205,8 +221,15 @@ def _reachable_files(fns: Any) -> list[Path]:
     return [seen_files[k] for k in sorted(seen_files)]
 
 
+def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any, trajectory: Any = smooth_sine,
+             delta: Any = constant_delta) -> tuple[Any, str]:
+    """See :func:`_compile_cached` (the defaults are spelled out so that equal requests share one entry)."""
+    return _compile_cached(kernels, regressor, law, advance, trajectory, delta)
+
+
 @lru_cache(maxsize=16)
-def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any) -> tuple[Any, str]:
+def _compile_cached(kernels: ModelKernels, regressor: Any, law: Any, advance: Any, trajectory: Any,
+                    delta: Any) -> tuple[Any, str]:
     """The compiled module (``loop``, ``inertia_many``) for one plant's kernels and the controller's
     regressor, and where it came from.
 
@@ -216,7 +239,7 @@ def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any) -> t
     """
     named = {"inertia": kernels.inertia, "coriolis": kernels.coriolis, "gravity": kernels.gravity,
              "friction": kernels.friction, "regressor": regressor, "controller_law": law,
-             "controller_advance": advance}
+             "controller_advance": advance, "trajectory_evaluate": trajectory, "effectiveness_delta": delta}
     lines = [_import_line(fn, alias) for alias, fn in named.items()]
     template = _TEMPLATE.read_text()
     if _PLACEHOLDER not in template:  # pragma: no cover - guards edits of the template
@@ -244,7 +267,7 @@ def _compile(kernels: ModelKernels, regressor: Any, law: Any, advance: Any) -> t
     os.close(fd)
     try:
         Path(tmp).write_text(template.replace(_PLACEHOLDER, "pass"))
-        module = _load(f"adaptarm_sampled_loop_mem_{id(kernels)}_{id(regressor)}_{id(law)}_{id(advance)}", Path(tmp), named)
+        module = _load(f"adaptarm_sampled_loop_mem_{'_'.join(str(id(f)) for f in named.values())}", Path(tmp), named)
     finally:
         Path(tmp).unlink(missing_ok=True)
     return module, where
@@ -267,17 +290,12 @@ def numba_version() -> str:
 
 
 def run_sampled_compiled(
-    model: KernelModel, ctrl: Controller, traj: SmoothSine, act: Any,
+    model: KernelModel, ctrl: Controller, traj: Trajectory, act: Any,
     q0: np.ndarray, dq0: np.ndarray, opts: Any, sensor: Any = None, limits: Any = None,
 ) -> tuple[np.ndarray, ...]:
     """Same outputs as the Python sampled loop: ``t, z, x, tau, held, applied, flags, stops, hits``."""
     n = model.n_joints
     lam: Effectiveness = act.effectiveness
-    if isinstance(lam, StepFault):
-        before, after, t_fault = lam.before, lam.after, lam.t_fault
-    else:
-        before = after = lam.delta(0.0)
-        t_fault = np.inf
     pwm = isinstance(act, CH.PWMActuation)
     ones = np.ones(n)
     if pwm:
@@ -287,7 +305,8 @@ def run_sampled_compiled(
         conv = (ones, ones, np.ones(3))
         motor = (ones, np.array([1.0, 1.0, 1.0, 0.0]))
         pwm_limit, pwm_rate, duty0 = np.inf, np.inf, np.zeros(n)
-    key = (model.kernels, ctrl.model.kernels.regressor, ctrl.law_kernel, ctrl.advance_kernel)
+    key = (model.kernels, ctrl.model.kernels.regressor, ctrl.law_kernel, ctrl.advance_kernel, traj.trajectory_kernel,
+           lam.delta_kernel)
     if key in _FAILED:
         raise NotCompilable(_FAILED[key])
     module, where = _compile(*key)
@@ -298,7 +317,7 @@ def run_sampled_compiled(
 
     args = (
         model.theta, ctrl.model.theta, np.concatenate((q0, dq0)), ctrl.init(), opts.n_samples, opts.period, opts.substeps,
-        traj.amplitude, traj.omega, traj.c, traj.offset, before, after, float(t_fault),
+        traj.kernel_parameters(), lam.kernel_parameters(),
         ctrl.kernel_parameters(), ctrl.n_delta, opts.state_bound,
         pwm, conv, motor, float(pwm_limit), float(pwm_rate), duty0,
         sensor.step if sensor is not None else 0.0, limits is not None, lo, hi,

@@ -41,13 +41,32 @@ def smooth_sine_kernel(
     return q, dq, ddq
 
 
+@kernel
+def smooth_sine(params, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:class:`SmoothSine` as a trajectory kernel; ``params = (amplitude, omega, c, offset)``."""
+    amplitude, omega, c, offset = params
+    return smooth_sine_kernel(t, amplitude, omega, c, offset)
+
+
 class Trajectory(ABC):
-    """A desired joint trajectory."""
+    """A desired joint trajectory.
+
+    A kind with a compiled kernel sets ``trajectory_kernel(params, t) -> (qd, dqd, ddqd)`` (module
+    level, ``@kernel``) and :meth:`kernel_parameters`; ``evaluate`` then only calls it, and the compiled
+    engine calls the same function.  A kind without one overrides :meth:`evaluate`.
+    """
 
     n_joints: int
+    trajectory_kernel: Any = None
 
-    @abstractmethod
-    def evaluate(self, t: float) -> Reference: ...
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        """The values ``trajectory_kernel`` takes."""
+        raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
+
+    def evaluate(self, t: float) -> Reference:
+        if self.trajectory_kernel is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither trajectory_kernel nor evaluate()")
+        return self.trajectory_kernel(self.kernel_parameters(), float(t))
 
     def evaluate_many(self, t: ArrayLike) -> Reference:
         """``evaluate`` on a grid: arrays of shape ``(len(t), n)``."""
@@ -78,12 +97,14 @@ class SmoothSine(Trajectory):
             raise ParameterError("c", f"entries must be > 0, got {self.c.tolist()}")
         self.n_joints = n
 
-    def evaluate(self, t: float) -> Reference:
-        return smooth_sine_kernel(float(t), self.amplitude, self.omega, self.c, self.offset)
+    trajectory_kernel = staticmethod(smooth_sine)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.amplitude, self.omega, self.c, self.offset)
 
     def evaluate_many(self, t: ArrayLike) -> Reference:
         # the kernel broadcasts: a column of times gives one row per time
-        return smooth_sine_kernel(np.asarray(t, dtype=float)[:, None], self.amplitude, self.omega, self.c, self.offset)
+        return self.trajectory_kernel(self.kernel_parameters(), np.asarray(t, dtype=float)[:, None])
 
     def describe(self) -> dict[str, Any]:
         return {

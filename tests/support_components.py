@@ -1,0 +1,54 @@
+"""User components with compiled kernels (used by tests/test_engine_choice.py): a trajectory and an
+effectiveness written the way the README describes, importable by name."""
+
+import numpy as np
+
+import adaptarm as aa
+from adaptarm.actuators.effectiveness import Effectiveness
+from adaptarm.trajectories.trajectories import Trajectory
+
+
+@aa.kernel
+def chirp_kernel(params, t):
+    """qd = a sin(w t + k t^2 / 2) with its exact derivatives."""
+    a, w, k = params
+    phase = w * t + 0.5 * k * t * t
+    rate = w + k * t
+    return a * np.sin(phase), a * rate * np.cos(phase), a * (k * np.cos(phase) - rate * rate * np.sin(phase))
+
+
+class Chirp(Trajectory):
+    trajectory_kernel = staticmethod(chirp_kernel)
+
+    def __init__(self, amplitude, omega, sweep):
+        self.a = np.asarray(amplitude, dtype=float)
+        self.w = np.broadcast_to(np.asarray(omega, dtype=float), self.a.shape).copy()
+        self.k = np.broadcast_to(np.asarray(sweep, dtype=float), self.a.shape).copy()
+        self.n_joints = self.a.shape[0]
+
+    def kernel_parameters(self):
+        return (self.a, self.w, self.k)
+
+    def describe(self):
+        return {"kind": "chirp"}
+
+
+@aa.kernel
+def fading_delta(params, t):
+    """delta drifting from d0 to d1 with time constant tc."""
+    d0, d1, tc = params
+    return d1 + (d0 - d1) * np.exp(-t / tc)
+
+
+class Fading(Effectiveness):
+    delta_kernel = staticmethod(fading_delta)
+
+    def __init__(self, d0, d1, tc):
+        self.d0, self.d1, self.tc = np.asarray(d0, float), np.asarray(d1, float), float(tc)
+        self.n_joints = self.d0.shape[0]
+
+    def kernel_parameters(self):
+        return (self.d0, self.d1, self.tc)
+
+    def describe(self):
+        return {"kind": "fading"}

@@ -2,14 +2,14 @@
 
 The loop (:mod:`adaptarm.simulation._sampled_loop`) is the sampled-data loop of
 :mod:`adaptarm.simulation.simulator` compiled with numba, cached on disk (:func:`cache_dir`).
-It calls the *same* kernels: the model's :class:`~adaptarm.models.base.ModelKernels`, the
-controller's ``law_kernel`` and ``advance_kernel`` (any controller that provides them, the user's
-included), :func:`smooth_sine_kernel`, RK4, the actuator-stage kernels of
+It calls the *same* kernels as the Python objects: the model's
+:class:`~adaptarm.models.base.ModelKernels`, the controller's ``law_kernel`` and ``advance_kernel``,
+the trajectory's ``trajectory_kernel`` and the effectiveness's ``delta_kernel`` (any component that
+provides them, the user's included), RK4, the actuator-stage kernels of
 :mod:`adaptarm.actuators.chain` and the plant kernels of :mod:`adaptarm.simulation.plant`; only the
 loop bookkeeping is written there, and the test-suite checks that both engines agree to round-off.
-Supported besides the controller: smooth-sine trajectories, constant or step effectiveness, the
-ideal actuator or the PWM chain with the linear torque-to-PWM law, encoder quantisation with the
-speed channel, joint limits."""
+The actuation is the ideal one or the PWM chain with the linear torque-to-PWM law; sensing is exact
+or encoder quantisation with the speed channel; joint limits are supported."""
 
 from __future__ import annotations
 

@@ -33,11 +33,14 @@ class Chirp(Trajectory):
         return {"kind": "chirp"}
 
 
+SCALE = 1.0  # a module constant numba bakes in: the tests change it to make compiled code stale
+
+
 @aa.kernel
 def fading_delta(params, t):
-    """delta drifting from d0 to d1 with time constant tc."""
+    """delta drifting from d0 to d1 with time constant tc (times SCALE)."""
     d0, d1, tc = params
-    return d1 + (d0 - d1) * np.exp(-t / tc)
+    return SCALE * (d1 + (d0 - d1) * np.exp(-t / tc))
 
 
 class Fading(Effectiveness):

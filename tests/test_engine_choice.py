@@ -241,9 +241,9 @@ def test_compiled_code_that_no_longer_matches_the_python_kernels_is_not_used(arm
     user.GAIN = 2.0  # the compiled law still has 1.0 baked in
     try:
         second = run(arm, ctrl)
-        assert second.meta["engine"] == "python" and "first sample differs" in second.meta["engine_reason"]
+        assert second.meta["engine"] == "python" and "first samples differs" in second.meta["engine_reason"]
         np.testing.assert_allclose(second.tau[0], 2.0 * first.tau[0], rtol=1e-12)  # the user's law, now
-        with pytest.raises(ParameterError, match="first sample differs"):
+        with pytest.raises(ParameterError, match="first samples differs"):
             run(arm, ctrl, engine="compiled")
     finally:
         user.GAIN = 1.0
@@ -277,3 +277,20 @@ def test_user_trajectory_and_effectiveness_with_kernels_run_compiled_and_agree(a
     for name in ("q", "tau", "tau_applied", "delta_hat"):
         np.testing.assert_allclose(getattr(out[0], name), getattr(out[1], name), rtol=1e-11, atol=1e-11, err_msg=name)
     np.testing.assert_allclose(out[0].delta[-1], lam.delta(1.0), rtol=1e-14)
+
+
+def test_stale_compiled_effectiveness_is_caught_by_the_first_samples_guard(arm):
+    pytest.importorskip("numba")
+    from . import support_components as user
+
+    traj = user.Chirp([0.5, 0.8], 1.0, 0.2)
+    lam = user.Fading([-0.2, -0.3], [-0.7, -0.6], 0.5)
+    ctrl = SAC(arm, **CH4_GAINS)
+    opts = SimulationOptions(t_final=0.5, engine="auto")
+    assert simulate(arm, ctrl, traj, lam, [0.1, 0.1], options=opts).meta["engine"] == "compiled"
+    user.SCALE = 0.5  # delivered torque changes; the commanded torque at t = 0 does not
+    try:
+        res = simulate(arm, ctrl, traj, lam, [0.1, 0.1], options=opts)
+        assert res.meta["engine"] == "python" and "first samples differs" in res.meta["engine_reason"]
+    finally:
+        user.SCALE = 1.0

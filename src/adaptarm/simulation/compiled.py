@@ -125,7 +125,7 @@ def supports(
     replaced = (
         _overridden(lam, type(lam), ("delta", "apply", "diagonal", "delta_many"))
         or _overridden(actuation, type(actuation), ("sample", "torque", "init"))
-        or (sensor is not None and _overridden(sensor, type(sensor), ("measure", "init")))
+        or (sensor is not None and _overridden(sensor, type(sensor), ("measure", "init", "quantise")))
         or (limits is not None and _overridden(limits, type(limits), ("apply",)))
     )
     if isinstance(actuation, CH.PWMActuation):
@@ -328,9 +328,10 @@ def run_sampled_compiled(
             (z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits, bad_k, code, peak) = loop(*args)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
-        _FAILED[key] = (f"the kernels of model {model.name!r} (or of the controller's model {ctrl.model.name!r}), "
-                        f"or the controller's {ctrl.law_kernel.__name__} / {ctrl.advance_kernel.__name__}, "
-                        f"cannot be compiled by numba: {first.strip()[:300]}")
+        _FAILED[key] = (f"one of the kernels cannot be compiled by numba (model {model.name!r}, controller model "
+                        f"{ctrl.model.name!r}, controller {ctrl.law_kernel.__name__} / {ctrl.advance_kernel.__name__}, "
+                        f"trajectory {getattr(traj.trajectory_kernel, '__name__', '?')}, effectiveness "
+                        f"{getattr(lam.delta_kernel, '__name__', '?')}): {first.strip()[:300]}")
         raise NotCompilable(_FAILED[key]) from None
     uncached = [str(w.message) for w in caught if "Cannot cache" in str(w.message)]
     if uncached:  # numba compiled it but cannot keep it: every process will compile again
@@ -343,27 +344,24 @@ def run_sampled_compiled(
     return (t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flags, stops, hits), where
 
 
-def first_sample_mismatch(ctrl: Controller, traj: Trajectory, act: Any, sensor: Any, q0: np.ndarray, dq0: np.ndarray,
-                          h: float, out: tuple[np.ndarray, ...]) -> str | None:
-    """Compare the compiled loop's first sample with the Python objects' (torque, next controller state).
+def first_samples_mismatch(python: tuple[np.ndarray, ...], out: tuple[np.ndarray, ...]) -> str | None:
+    """Compare the compiled loop's first samples with the Python engine's (``python``: the Python loop
+    run over the same first samples).
 
-    A cheap guard against compiled code that is not the user's: a stale disk cache, or a kernel whose
-    globals changed after it was compiled.  Returns what differs, or None.
+    A cheap guard against compiled code that is not the user's (a stale disk cache, or a kernel whose
+    globals changed after it was compiled): plant state, controller state, commanded, held and
+    delivered torque must agree to 1e-8 relative.  It cannot see a kernel whose effect on those first
+    samples is below that (a smooth-start trajectory is almost at rest there).  Returns what differs,
+    or None.
     """
-    t, x, tau = out[0], out[2], out[3]
-    if sensor is None:
-        q_m, dq_m = q0, dq0
-    else:
-        q_m, dq_m, _ = sensor.measure(sensor.init(q0), q0, dq0, h)
-    qd, dqd, ddqd = traj.evaluate(0.0)
-    tau0, dx0 = ctrl.evaluate(x[0], 0.0, q_m, dq_m, qd, dqd, ddqd)
-    pairs = [("torque", tau0, tau[0])]
-    if t.shape[0] > 1 and np.all(np.isfinite(x[1])):
-        pairs.append(("controller state", ctrl.advance(x[0], dx0, h)[0], x[1]))
-    for name, want, got in pairs:
-        if not np.allclose(got, want, rtol=1e-9, atol=1e-12):
-            gap = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
-            return (f"the compiled {name} at the first sample differs from the Python kernels' by {gap:.3g} "
+    names = ("time", "plant state", "controller state", "commanded torque", "held input", "delivered torque")
+    for name, want, got in zip(names, python[:6], out[:6], strict=True):
+        k = want.shape[0]
+        want, got = np.asarray(want), np.asarray(got)[:k]
+        scale = float(np.max(np.abs(want))) if want.size else 0.0
+        if want.size and not np.allclose(got, want, rtol=1e-8, atol=1e-12 * max(scale, 1e-300)):
+            gap = float(np.max(np.abs(got - want)))
+            return (f"the compiled {name} over the first samples differs from the Python engine's by {gap:.3g} "
                     "(a stale compiled cache, or a kernel that reads globals changed since it was compiled)")
     return None
 

@@ -120,8 +120,9 @@ def simulate(
                     model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
                 )
                 engine = "compiled"
-                wrong = compiled.first_sample_mismatch(controller, trajectory, act, sensor, q_init, dq_init,
-                                                       opts.period, out)
+                first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period)})
+                python = _run_sampled(model, controller, trajectory, act, q_init, dq_init, first, sensor, limits)
+                wrong = compiled.first_samples_mismatch(python, out)
                 if wrong is not None:
                     raise compiled.NotCompilable(wrong)
             except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python

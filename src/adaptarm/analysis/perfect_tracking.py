@@ -17,7 +17,7 @@ extra speed-proportional loss), its torque-to-PWM scale and its saturation are n
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -108,6 +108,17 @@ def _grid(t_final: float, effectiveness: Effectiveness, rate_hz: float) -> list[
     return pieces
 
 
+def _pieces(
+    model: KernelModel, trajectory: Trajectory, effectiveness: Effectiveness | Actuation, t_final: float, rate_hz: float,
+) -> Any:
+    """Validate the horizon and grid, then yield ``(piece, perfect-tracking torque on it)`` per smooth piece."""
+    t_final = as_positive_scalar("t_final", t_final)
+    rate_hz = as_positive_scalar("rate_hz", rate_hz)
+    eff = _effectiveness(effectiveness)
+    for piece in _grid(t_final, eff, rate_hz):
+        yield piece, perfect_tracking_torque(model, trajectory, eff, piece)
+
+
 def perfect_tracking_cumulative(
     model: KernelModel, trajectory: Trajectory, effectiveness: Effectiveness | Actuation, t_final: float,
     *, rate_hz: float = 1000.0,
@@ -129,14 +140,10 @@ def perfect_tracking_cumulative(
     t : (N,) grid [s]
     applied, commanded : (N, n) running integrals [N^2 m^2 s] (``scipy.integrate.cumulative_simpson``).
     """
-    t_final = as_positive_scalar("t_final", t_final)
-    rate_hz = as_positive_scalar("rate_hz", rate_hz)
-    eff = _effectiveness(effectiveness)
     ts, apps, cmds = [], [], []
     offset_a = np.zeros(model.n_joints)
     offset_c = np.zeros(model.n_joints)
-    for piece in _grid(t_final, eff, rate_hz):
-        pt = perfect_tracking_torque(model, trajectory, eff, piece)
+    for piece, pt in _pieces(model, trajectory, effectiveness, t_final, rate_hz):
         ca = offset_a + cumulative_simpson(pt.applied**2, x=piece, axis=0, initial=0.0)
         cc = offset_c + cumulative_simpson(pt.commanded**2, x=piece, axis=0, initial=0.0)
         ts.append(piece)
@@ -175,16 +182,12 @@ def perfect_tracking_integrals(
     >>> round(float(pt.applied[0]), 1), round(float(pt.commanded[0]))
     (31.6, 506)
     """
-    t_final = as_positive_scalar("t_final", t_final)
-    rate_hz = as_positive_scalar("rate_hz", rate_hz)
-    eff = _effectiveness(effectiveness)
     applied = np.zeros(model.n_joints)
     commanded = np.zeros(model.n_joints)
-    for piece in _grid(t_final, eff, rate_hz):
-        pt = perfect_tracking_torque(model, trajectory, eff, piece)
+    for piece, pt in _pieces(model, trajectory, effectiveness, t_final, rate_hz):
         applied += simpson(pt.applied**2, x=piece, axis=0)
         commanded += simpson(pt.commanded**2, x=piece, axis=0)
-    return TorqueIntegrals(t_final=t_final, applied=applied, commanded=commanded)
+    return TorqueIntegrals(t_final=float(t_final), applied=applied, commanded=commanded)
 
 
 def time_to_reach(t: FloatArray, running: FloatArray, level: float) -> float:

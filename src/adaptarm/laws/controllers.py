@@ -19,7 +19,6 @@ your own controller*).
 from __future__ import annotations
 
 import warnings
-from abc import ABC
 from typing import Any, Literal
 
 import numpy as np
@@ -46,7 +45,7 @@ def gain_condition_margin(kr: ArrayLike, mu: ArrayLike, kn: float) -> float:
     return float(min(np.min(kr), np.min(mu)) - 1.0 / (4.0 * kn))
 
 
-class Controller(ABC):
+class Controller:
     """Base class: a feedback law ``tau = k(x, t, q, dq, reference)`` with state ``x``.
 
     Subclasses set ``law_kernel`` (and ``advance_kernel`` if forward Euler is not the update) to

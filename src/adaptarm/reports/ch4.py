@@ -282,7 +282,7 @@ def _markdown(
     t_run = results["pac"].metrics.duration
     scenario = get_scenario("thesis-ch4")
     setup = scenario.build(scenario.settings(dict(overrides or {})), "pac")
-    perfect = perfect_tracking_integrals(setup.model, setup.trajectory, setup.effectiveness, t_run)
+    perfect = perfect_tracking_for("thesis-ch4", dict(overrides or {}), "pac", t_run)
     running = perfect_tracking_cumulative(setup.model, setup.trajectory, setup.effectiveness, t_run)
     check = _torque_rows_check(results, perfect, running)
     factor = check["factor (perfect tracking / printed)"]

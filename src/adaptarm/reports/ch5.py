@@ -291,7 +291,7 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
         "Metric: the mean over the five cases of int e1^2 dt + int e2^2 dt (the first two rows of Tables "
         "5.1-5.5). Computed from the thesis's tables it gives "
         + ", ".join(f"{thesis[c]:.4f} ({c.upper()})" for c in THESIS_ABSTRACT_AVERAGE_ERROR)
-        + f"; they differ from the abstract's "
+        + "; they differ from the abstract's "
         + ", ".join(f"{v:.3f}" for v in THESIS_ABSTRACT_AVERAGE_ERROR.values())
         + f" by at most {max(abs(thesis[c] - v) for c, v in THESIS_ABSTRACT_AVERAGE_ERROR.items()):.2g}, less than "
         "one unit of the abstract's last digit: its figures, printed as degrees, are these error integrals in rad^2 s.",

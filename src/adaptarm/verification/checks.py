@@ -365,7 +365,7 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
     - PAC: ``delta_hat_{k+1} = clip(delta_hat_k + h s gamma Proj(delta_hat_k, -s tau_k r_k))``; the run
       must have the projection acting and the clip enforcing a bound.
     """
-    from ..laws.kernels import bac_rate, log_odds_of_bounded
+    from ..laws.kernels import bac_rate
 
     name = "update_paths"
     for factor in 10.0 ** np.arange(7):
@@ -401,7 +401,6 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
                 exact = l[k] - ctrl.sign * ctrl.gamma_delta * width * c[k] * h
                 worst = max(worst, float(np.max(np.abs(exact - l[k + 1]) / np.maximum(1.0, np.abs(exact)))))
             errors["delta_hat (3.33) step"] = worst
-            _ = log_odds_of_bounded  # the inverse map is exercised by BAC.init
         elif isinstance(ctrl, PAC):
             dh = res.delta_hat
             y = -ctrl.sign * res.tau * res.r

@@ -39,7 +39,9 @@ from rich.table import Table
 
 from adaptarm._io import atomic_write_text
 from adaptarm.scenarios import CASES, get_scenario
+from adaptarm.actuators.chain import IdealActuation
 from adaptarm.simulation import compiled, simulate
+from adaptarm.simulation.binding import LoopComponents
 
 HERE = Path(__file__).resolve().parent
 
@@ -72,12 +74,12 @@ def ch4(repeats: int, t_final: float) -> list[dict[str, Any]]:
     ctrl = setup.controller
     hand_args = (n, opts.period, tuple(setup.model.theta), tuple(ctrl.phi_hat0), -0.75,
                  (0.55, 0.6, 1.5, 0.5, 0.35, 0.55, 25.0), (-0.77, -0.5, 0.01))
-    act = compiled.CH.IdealActuation(setup.effectiveness)
+    parts = LoopComponents(setup.model, ctrl, setup.trajectory, IdealActuation(setup.effectiveness))
     fns = {
         "hand-written scalar numba loop (reference)": lambda: hand(*hand_args),
         "adaptarm compiled, with result assembly": lambda: simulate(*args, opts.model_copy(update={"engine": "compiled"})),
-        "adaptarm compiled, bare loop": lambda: compiled.run_sampled_compiled(
-            setup.model, ctrl, setup.trajectory, act, np.asarray(setup.q0, float), np.asarray(setup.dq0, float), opts),
+        "adaptarm compiled, bare loop": lambda: compiled.run_compiled(
+            parts, np.asarray(setup.q0, float), np.asarray(setup.dq0, float), opts),
     }
     for fn in fns.values():
         fn()  # compile (or load from the disk cache) before timing
@@ -155,7 +157,7 @@ def python_step(calls: int) -> list[dict[str, Any]]:
 
     def kernel(x, state, t):  # one compiled call for law, update and chain
         qd, dqd, ddqd = traj.evaluate(t)
-        _, x, _, state, _ = step(x, q, dq, qd, dqd, ddqd, h, t, state)
+        _, x, _, _, state, _, _ = step(x, q, dq, qd, dqd, ddqd, h, t, state)
         return x, state
 
     rows = []

@@ -1,9 +1,11 @@
-"""User components with compiled kernels (used by tests/test_engine_choice.py): a trajectory and an
-effectiveness written the way the README describes, importable by name."""
+"""User components with compiled kernels (used by tests/test_engine_choice.py and
+tests/test_loop_components.py): a trajectory, an effectiveness and an actuation written the way the
+README describes, importable by name."""
 
 import numpy as np
 
 import adaptarm as aa
+from adaptarm.actuators.chain import Actuation
 from adaptarm.actuators.effectiveness import Effectiveness
 from adaptarm.trajectories.trajectories import Trajectory
 
@@ -55,3 +57,41 @@ class Fading(Effectiveness):
 
     def describe(self):
         return {"kind": "fading"}
+
+
+@aa.kernel
+def dropout_sample(params, state, t, lam, tau, h):
+    """Holds Lambda tau, with joint 1 cut between t_off and t_on; records what it cut."""
+    t_off, t_on = params
+    n = tau.shape[0]
+    outputs = np.empty((1, n))
+    outputs[0] = lam * tau
+    held = outputs[0].copy()
+    flags = np.zeros((1, n))
+    if t_off <= t < t_on:
+        held[0] = 0.0
+        flags[0, 0] = 1.0
+    return held, state, outputs, flags
+
+
+@aa.kernel
+def dropout_torque(params, t, lam, held, dq):
+    return held.copy()
+
+
+class KernelDropout(Actuation):
+    """A user actuation with kernels: joint 1 delivers nothing between t_off and t_on."""
+
+    stage_names = ("dropout",)
+    output_names = ("lambda_tau",)
+    sample_kernel = staticmethod(dropout_sample)
+    torque_kernel = staticmethod(dropout_torque)
+
+    def __init__(self, effectiveness, t_off=0.3, t_on=0.6):
+        self.effectiveness, self.t_off, self.t_on = effectiveness, float(t_off), float(t_on)
+
+    def kernel_parameters(self):
+        return (self.t_off, self.t_on)
+
+    def describe(self):
+        return {"kind": "kernel-dropout", "t_off": self.t_off, "t_on": self.t_on}

@@ -125,12 +125,14 @@ def test_delivered_torque_follows_a_time_varying_effectiveness(arm, lam):
 CACHE_PROBE = """
 import sys
 from adaptarm.scenarios import get_scenario
+from adaptarm.actuators.chain import IdealActuation
 from adaptarm.simulation import compiled
+from adaptarm.simulation.binding import LoopComponents
 sc = get_scenario("thesis-ch4")
 res = sc.run(sc.settings({"t_final": 0.2, "engine": "compiled"}), "pac")
 setup = sc.build(sc.settings(), "pac")
-c = setup.controller
-module, where = compiled._compile(setup.model.kernels, c.model.kernels.regressor, c.law_kernel, c.advance_kernel)
+parts = LoopComponents(setup.model, setup.controller, setup.trajectory, IdealActuation(setup.effectiveness))
+module, where = compiled.loop_module(parts)
 loop = module.loop
 print(sum(loop.stats.cache_hits.values()), sum(loop.stats.cache_misses.values()), where)
 """
@@ -161,14 +163,20 @@ def test_parameters_do_not_recompile_and_unnamed_kernels_compile_in_memory(arm):
         res = run(arm, BAC(arm, gamma_delta=gamma, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS),
                   lam=ConstantEffectiveness([delta, delta]))
         assert res.meta["engine"] == "compiled"
+    from adaptarm.simulation.binding import LoopComponents
+
     ctrl = BAC(arm, gamma_delta=1.0, delta_min=-0.8, delta_max=-0.2, **CH4_GAINS)
-    loop = compiled._compile(arm.kernels, arm.kernels.regressor, ctrl.law_kernel, ctrl.advance_kernel)[0].loop
+    parts = LoopComponents(arm, ctrl, thesis_ch4_trajectory(), IdealActuation(LAM))
+    loop = compiled.loop_module(parts)[0].loop
     assert len(loop.signatures) == 1  # one specialisation for both gains and deficiencies
     # kernels that cannot be imported by name (here: re-registered closures) are compiled in memory
     from adaptarm._kernel import kernel
 
     closures = ModelKernels(*[kernel(_python_only(k)) for k in arm.kernels])
-    _, where = compiled._compile(closures, closures.regressor, ctrl.law_kernel, ctrl.advance_kernel)
+    user = KernelModel(name="closures", n_joints=2, theta=arm.theta, theta_names=arm.theta_names, kernels=closures,
+                       parameter_names=arm.parameter_names)
+    _, where = compiled.loop_module(LoopComponents(user, SAC(user, **CH4_GAINS), thesis_ch4_trajectory(),
+                                                   IdealActuation(LAM)))
     assert where.startswith("in memory")
 
 
@@ -218,13 +226,15 @@ def test_compiled_controller_and_pwm_chain_step_equals_the_objects(rng):
         t = 0.002 * k
         q, dq = rng.normal(0, 0.3, 2), rng.normal(0, 0.5, 2)
         qd, dqd, ddqd = setup.trajectory.evaluate(t)
-        tau, x_next, hits, duty, flags = step(x, q, dq, qd, dqd, ddqd, 0.002, t, duty)
+        tau, x_next, hits, held, duty, outputs, flags = step(x, q, dq, qd, dqd, ddqd, 0.002, t, duty)
         want_tau, dx = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
         want_x, _ = ctrl.advance(x, dx, 0.002)
-        held, state, want_flags = act.sample(state, t, want_tau, 0.002)
+        want_held, state, want_outputs, want_flags = act.sample_stages(state, t, want_tau, 0.002)
         np.testing.assert_allclose(tau, want_tau, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(x_next, want_x, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(duty, held, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(held, want_held, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(duty, state, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(outputs, want_outputs, rtol=1e-12, atol=1e-14)
         np.testing.assert_array_equal(flags, want_flags)
         saturated += flags.sum()
         x = x_next

@@ -36,22 +36,41 @@ def test_unknown_case():
         get_scenario("qarm-deficiency50")
 
 
-@pytest.mark.parametrize("fidelity", ["motor", "sensing", "limits"])
-@pytest.mark.parametrize("regressor", ["derived", "as_printed"])
-def test_compiled_engine_agrees_on_the_qarm_chain(fidelity, regressor):
+@pytest.mark.parametrize(("fidelity", "regressor", "extra"), [
+    *[(f, r, {}) for f in ("motor", "sensing", "limits") for r in ("derived", "as_printed")],
+    ("ideal", "derived", {}), ("friction", "derived", {}), ("sensing", "derived", {"velocity": "difference"}),
+])
+def test_compiled_engine_agrees_on_the_qarm_chain(fidelity, regressor, extra):
     sc = get_scenario("qarm-deficiency40")
+    # the bare rigid body is unstable at 500 Hz with these gains (README): it runs at 5 kHz here
+    motion = {"rate_hz": 5000.0} if fidelity in ("ideal", "friction") else {"amplitude_deg": [30.0, 60.0]}
     runs = [sc.run(sc.settings({"fidelity": fidelity, "t_final": 1.5, "engine": e, "regressor": regressor,
-                                "amplitude_deg": [30.0, 60.0]}), "pac") for e in ("python", "compiled")]
+                                **motion, **extra}), "pac") for e in ("python", "compiled")]
     py, nb = runs
     assert nb.meta["engine"] == "compiled"
-    if fidelity == "motor":  # same arithmetic, different order: round-off
+    if fidelity in ("ideal", "friction", "motor"):  # same arithmetic, different order: round-off
         np.testing.assert_allclose(nb.q, py.q, atol=1e-9)
         np.testing.assert_allclose(nb.tau, py.tau, rtol=1e-7, atol=1e-7)
     else:  # encoder quantisation: a round-off at a count boundary flips one count (1.5e-3 rad) once
         np.testing.assert_allclose(nb.q, py.q, atol=1e-4)
     for stage in ("saturation", "rate_limit", "joint_limit"):
         assert nb.stage_fraction(stage) == pytest.approx(py.stage_fraction(stage), abs=2e-3)
-    assert max(py.stage_fraction("saturation") + py.stage_fraction("rate_limit")) > 0  # the chain acted
+    if fidelity != "ideal" and fidelity != "friction":
+        assert max(py.stage_fraction("saturation") + py.stage_fraction("rate_limit")) > 0  # the chain acted
+
+
+@pytest.mark.parametrize(("scenario", "controller"), [
+    *[("thesis-ch4", c) for c in ("sac", "bac", "pac", "pd")], *[("qarm-deficiency60", c) for c in ("sac", "bac", "pd")],
+])
+def test_engines_agree_on_every_built_in_scenario_and_controller(scenario, controller):
+    pytest.importorskip("numba")
+    sc = get_scenario(scenario)
+    py, nb = (sc.run(sc.settings({"t_final": 1.0, "engine": e}), controller) for e in ("python", "compiled"))
+    assert nb.meta["engine"] == "compiled" and py.meta["engine"] == "python"
+    for name in ("q", "dq", "tau", "tau_applied", "phi_hat", "delta_hat"):
+        np.testing.assert_allclose(getattr(nb, name), getattr(py, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    for name, values in py.stage_outputs.items():
+        np.testing.assert_allclose(nb.stage_outputs[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
 
 
 def test_joint_limits_are_reported():

@@ -27,3 +27,42 @@ def kernel(fn: F) -> F:
 
 
 HAVE_NUMBA = _register is not None
+
+
+def matvec(a, x):  # type: ignore[no-untyped-def]
+    """``a @ x`` for a matrix and a vector.  Compiled code gets a written-out loop instead of numba's
+    BLAS call, whose fixed cost dominates for the few-joint matrices of a manipulator (the
+    test-suite checks both against each other)."""
+    return a @ x
+
+
+def rmatvec(a, x):  # type: ignore[no-untyped-def]
+    """``a.T @ x`` (see :func:`matvec`)."""
+    return a.T @ x
+
+
+if _register is not None:  # pragma: no branch
+    import numpy as _np
+    from numba.extending import overload as _overload
+
+    @_overload(matvec)
+    def _matvec_compiled(a, x):  # type: ignore[no-untyped-def]
+        def impl(a, x):  # type: ignore[no-untyped-def]
+            out = _np.zeros(a.shape[0])
+            for i in range(a.shape[0]):
+                for j in range(a.shape[1]):
+                    out[i] += a[i, j] * x[j]
+            return out
+
+        return impl
+
+    @_overload(rmatvec)
+    def _rmatvec_compiled(a, x):  # type: ignore[no-untyped-def]
+        def impl(a, x):  # type: ignore[no-untyped-def]
+            out = _np.zeros(a.shape[1])
+            for i in range(a.shape[0]):
+                for j in range(a.shape[1]):
+                    out[j] += a[i, j] * x[i]
+            return out
+
+        return impl

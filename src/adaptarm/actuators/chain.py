@@ -7,6 +7,12 @@ Each stage is a small object that can be switched off (``enabled=False``) and re
 clipped.  Stateful stages (the rate limiter) thread their state explicitly.  An :class:`Actuation`
 turns the controller's torque into the quantity held between samples (``sample``) and that quantity
 into joint torque inside the plant's integrator (``torque``, pure).
+
+An actuation is a loop component (:mod:`adaptarm.simulation.sampled_loop`): it provides two kernels,
+``sample_kernel(params, state, t, lam, tau, h) -> (held, state_next, outputs, flags)`` and
+``torque_kernel(params, t, lam, held, dq) -> torque``, where ``lam`` is the diagonal of Lambda(t)
+that the loop evaluates from the effectiveness, ``outputs`` the stage outputs named by
+``output_names`` and ``flags`` the clip flags named by ``stage_names`` (one row per name).
 """
 
 from __future__ import annotations
@@ -58,6 +64,45 @@ def motor_torque(duty: FloatArray, dq: FloatArray, servos: FloatArray, kt: float
                  supply: float, ke: float) -> FloatArray:
     """``servos Kt (duty supply - Ke dq) / R``."""
     return servos * kt * (duty * supply - ke * dq) / resistance
+
+
+@kernel
+def ideal_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
+    """:class:`IdealActuation`: the commanded torque is held; no stages."""
+    n = tau.shape[0]
+    return tau.copy(), state, np.zeros((0, n)), np.zeros((0, n))
+
+
+@kernel
+def ideal_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
+    """:class:`IdealActuation`: ``Lambda(t) tau``."""
+    return lam * held
+
+
+@kernel
+def pwm_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
+    """:class:`PWMActuation` with the linear torque-to-PWM law: Lambda, (2.10), saturation, rate limiter.
+
+    ``params = (scale, servos, (kt, resistance, supply), pwm_limit, pwm_rate, motor_servos, motor)``
+    (a stage switched off has an infinite limit or rate); state = the rate limiter's previous output.
+    Outputs: ``lambda_tau``, ``duty_command``, ``duty_saturated``; flags: saturation, rate limit.
+    """
+    scale, servos, conv, limit, rate = params[0], params[1], params[2], params[3], params[4]
+    n = tau.shape[0]
+    outputs = np.empty((3, n))
+    flags = np.empty((2, n))
+    outputs[0] = lam * tau
+    outputs[1] = linear_duty(outputs[0], scale, servos, conv[0], conv[1], conv[2])
+    outputs[2], flags[0] = saturate(outputs[1], limit)
+    held, flags[1] = rate_limit(state, outputs[2], rate * h)
+    return held, held.copy(), outputs, flags
+
+
+@kernel
+def pwm_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
+    """:class:`PWMActuation`: the motor's torque for the held duty (Lambda acted at the sample)."""
+    servos, motor = params[5], params[6]
+    return motor_torque(held, dq, servos, motor[0], motor[1], motor[2], motor[3])
 
 
 # -- torque to PWM ------------------------------------------------------------------------------
@@ -223,10 +268,20 @@ class Motor:
 
 
 class Actuation(ABC):
-    """Turns commanded torque into the held input (``sample``) and that into joint torque (``torque``)."""
+    """Turns commanded torque into the held input (``sample``) and that into joint torque (``torque``).
+
+    A kind with compiled kernels sets ``sample_kernel`` and ``torque_kernel`` (module level,
+    ``@kernel``; signatures in the module docstring) and :meth:`kernel_parameters`; :meth:`sample`,
+    :meth:`sample_stages` and :meth:`torque` then only call them, and the compiled engine calls the
+    same functions.  A kind without kernels overrides :meth:`sample` and :meth:`torque` (or
+    :meth:`sample_stages`, to record its stage outputs) and runs on the Python engine.
+    """
 
     effectiveness: Effectiveness
-    stage_names: tuple[str, ...] = ()
+    stage_names: tuple[str, ...] = ()  # clip flags, one row each
+    output_names: tuple[str, ...] = ()  # stage outputs recorded per sample, one row each
+    sample_kernel: Any = None
+    torque_kernel: Any = None
 
     @property
     def n_joints(self) -> int:
@@ -235,13 +290,33 @@ class Actuation(ABC):
     def init(self) -> FloatArray:
         return np.zeros(0)
 
-    @abstractmethod
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        """The values ``sample_kernel`` and ``torque_kernel`` take."""
+        raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
+
+    def _kernels(self) -> tuple[Any, Any]:
+        if self.sample_kernel is None or self.torque_kernel is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither sample_kernel/torque_kernel nor "
+                                      "sample()/torque()")
+        return self.sample_kernel, self.torque_kernel
+
+    def sample_stages(self, state: FloatArray, t: float, tau: FloatArray, h: float) -> tuple[FloatArray, ...]:
+        """(held input, next state, stage outputs (len(output_names), n), flags (len(stage_names), n))."""
+        if type(self).sample is not Actuation.sample:  # a kind that overrides sample: no stage outputs
+            held, state, flags = self.sample(state, t, tau, h)
+            return held, state, np.zeros((0, np.shape(tau)[0])), flags
+        fn = self._kernels()[0]
+        return fn(self.kernel_parameters(), state, float(t), self.effectiveness.diagonal(t), tau, float(h))
+
     def sample(self, state: FloatArray, t: float, tau: FloatArray, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(held input, next state, flags (len(stage_names), n): 1 where a stage clipped)."""
+        held, state, _outputs, flags = self.sample_stages(state, t, tau, h)
+        return held, state, flags
 
-    @abstractmethod
     def torque(self, t: float, held: FloatArray, dq: FloatArray) -> FloatArray:
         """Joint torque delivered between samples (pure; called inside the integrator)."""
+        fn = self._kernels()[1]
+        return fn(self.kernel_parameters(), float(t), self.effectiveness.diagonal(t), held, dq)
 
     @abstractmethod
     def describe(self) -> dict[str, Any]: ...
@@ -253,12 +328,11 @@ class IdealActuation(Actuation):
 
     effectiveness: Effectiveness
     stage_names: tuple[str, ...] = ()
+    sample_kernel = staticmethod(ideal_sample)
+    torque_kernel = staticmethod(ideal_torque)
 
-    def sample(self, state, t, tau, h):  # type: ignore[override]
-        return tau, state, np.zeros((0, tau.shape[0]))
-
-    def torque(self, t, held, dq):  # type: ignore[override]
-        return self.effectiveness.apply(t, held)
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return ()
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "ideal", "effectiveness": self.effectiveness.describe()}
@@ -278,15 +352,42 @@ class PWMActuation(Actuation):
     rate_limiter: RateLimiter = field(default_factory=RateLimiter)
     motor: Motor = field(default_factory=lambda: Motor(servos=(2.0, 1.0)))
     stage_names: tuple[str, ...] = ("saturation", "rate_limit")
+    output_names: tuple[str, ...] = ("lambda_tau", "duty_command", "duty_saturated")
+    sample_kernel = staticmethod(pwm_sample)
+    torque_kernel = staticmethod(pwm_torque)
 
     def init(self) -> FloatArray:
         return self.rate_limiter.init(self.n_joints)
 
-    def sample(self, state, t, tau, h):  # type: ignore[override]
-        duty = self.conversion.duty(self.effectiveness.apply(t, tau))
-        duty, sat = self.saturation.apply(duty)
-        duty, rate = self.rate_limiter.apply(state, duty, h)
-        return duty, duty, np.vstack((sat, rate))
+    def _without_kernel(self) -> str | None:
+        """Which stage the kernels do not implement (a user stage, or another torque-to-PWM law), or None."""
+        if type(self.conversion) is not LinearTorqueToPWM:
+            return f"torque-to-PWM {type(self.conversion).__name__} has no compiled kernel (only the linear law)"
+        for part, base in ((self.saturation, Saturation), (self.rate_limiter, RateLimiter), (self.motor, Motor)):
+            if type(part) is not base:
+                return f"actuator stage {type(part).__name__} has no compiled kernel"
+        return None
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        """The chain as :func:`pwm_sample` and :func:`pwm_torque` take it (linear torque-to-PWM only)."""
+        cv, mo = self.conversion, self.motor
+        reason = self._without_kernel()
+        if reason:
+            raise NotImplementedError(reason)
+        return (cv.scale, cv.servos, np.array([cv.kt, cv.resistance, cv.supply]),
+                float(self.saturation.limit) if self.saturation.enabled else np.inf,
+                float(self.rate_limiter.rate) if self.rate_limiter.enabled else np.inf,
+                np.asarray(mo.servos, float), np.array([mo.kt, mo.resistance, mo.supply, mo.effective_ke]))
+
+    def sample_stages(self, state, t, tau, h):  # type: ignore[override]
+        if self._without_kernel() is None:
+            return super().sample_stages(state, t, tau, h)
+        # another torque-to-PWM law or a user stage: the stage objects, in the kernel's order
+        lam_tau = self.effectiveness.apply(t, tau)
+        command = self.conversion.duty(lam_tau)
+        saturated, sat = self.saturation.apply(command)
+        duty, rate = self.rate_limiter.apply(state, saturated, h)
+        return duty, duty.copy(), np.vstack((lam_tau, command, saturated)), np.vstack((sat, rate))
 
     def torque(self, t, held, dq):  # type: ignore[override]
         return self.motor.torque(held, dq)

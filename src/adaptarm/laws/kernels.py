@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernel import kernel
+from .._kernel import kernel, matvec, rmatvec
 
 from .._validation import FloatArray
 
@@ -123,8 +123,8 @@ def desired_compensation(
     """The part every desired-compensation law shares: ``u`` (3.17), ``dphi_hat`` (3.18) and ``r``."""
     r = filtered_error(e, de, mu)
     rho = rho_value(rho0, rho1, e)
-    u = yd @ phi_hat + kr * r + kn * rho * rho * r + e
-    return u, gamma_phi * (yd.T @ r), r
+    u = matvec(yd, phi_hat) + kr * r + kn * rho * rho * r + e
+    return u, gamma_phi * rmatvec(yd, r), r
 
 
 # -- control laws --------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from .._validation import FloatArray
 Step = Callable[..., FloatArray]
 
 
-def _rk4(f: Callable[..., FloatArray]) -> Step:
+def rk4(f: Callable[..., FloatArray]) -> Step:
     """The classical fourth-order Runge-Kutta step of ``dx/dt = f(t, x, *args)`` with ``f`` fixed."""
 
     def step(t: float, x: FloatArray, h: float, *args: Any) -> FloatArray:
@@ -27,11 +27,11 @@ def _rk4(f: Callable[..., FloatArray]) -> Step:
 
 def rk4_step(f: Callable[..., FloatArray], t: float, x: FloatArray, h: float, *args: Any) -> FloatArray:
     """One classical fourth-order Runge-Kutta step of ``dx/dt = f(t, x, *args)``."""
-    return _rk4(f)(t, x, h, *args)
+    return rk4(f)(t, x, h, *args)
 
 
 @lru_cache(maxsize=64)
 def rk4_step_for(f: Callable[..., FloatArray]) -> Step:
     """The same step as a kernel bound to ``f``, for compiled code: it calls ``f`` directly, which numba
     can cache on disk (a function passed as an argument value it cannot)."""
-    return kernel(_rk4(f))
+    return kernel(rk4(f))

@@ -1,4 +1,9 @@
-"""Plant-side layers of a sampled-data run: sensing and joint limits."""
+"""Plant-side layers of a sampled-data run: sensing and joint limits.
+
+Both are loop components (see :mod:`adaptarm.simulation.sampled_loop`): a sensor provides
+``measure_kernel(params, state, q, dq, h) -> (q_m, dq_m, state_next)``, joint limits provide
+``limits_kernel(params, z) -> (z, on_stop)``; their methods only call these kernels.
+"""
 
 from __future__ import annotations
 
@@ -38,6 +43,42 @@ def joint_stops(z: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[Fl
     return out, on
 
 
+@kernel
+def exact_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
+    """Exact sensing (the default): the controller reads the plant state itself."""
+    return q.copy(), dq.copy(), state
+
+
+@kernel
+def encoder_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
+    """:class:`Sensor`: ``params = (step, difference, cutoff_hz)``; state = previous quantised angle and
+    filtered velocity.  ``difference`` 0: the speed channel (exact); 1: backward difference of the
+    quantised angle through a first-order low-pass."""
+    step, difference, cutoff_hz = params
+    n = q.shape[0]
+    q_m = quantise(q, step)
+    out = np.empty(2 * n)
+    out[:n] = q_m
+    if difference == 0.0:
+        out[n:] = dq
+        return q_m, dq.copy(), out
+    alpha = np.exp(-2.0 * np.pi * cutoff_hz * h)
+    out[n:] = alpha * state[n:] + (1.0 - alpha) * (q_m - state[:n]) / h
+    return q_m, out[n:].copy(), out
+
+
+@kernel
+def free_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """No joint limits (the default): the state unchanged, no joint on a stop."""
+    return z, np.zeros(z.shape[0] // 2)
+
+
+@kernel
+def limit_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:class:`JointLimits`: ``params = (lower, upper)``."""
+    return joint_stops(z, params[0], params[1])
+
+
 @dataclass(frozen=True)
 class Sensor:
     """What the controller measures.
@@ -62,9 +103,14 @@ class Sensor:
             raise ParameterError("velocity", f"must be 'speed' or 'difference', got {self.velocity!r}")
         as_positive_scalar("cutoff_hz", self.cutoff_hz)
 
+    measure_kernel = staticmethod(encoder_measure)
+
     def init(self, q0: FloatArray) -> FloatArray:
         """State: previous quantised angle and filtered velocity."""
         return np.concatenate((self.quantise(q0), np.zeros_like(q0)))
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.step, 1.0 if self.velocity == "difference" else 0.0, float(self.cutoff_hz))
 
     @property
     def step(self) -> float:
@@ -74,14 +120,8 @@ class Sensor:
         return quantise(q, self.step)
 
     def measure(self, state: FloatArray, q: FloatArray, dq: FloatArray, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        n = q.shape[0]
-        q_m = self.quantise(q)
-        if self.velocity == "speed":
-            return q_m, dq.copy(), np.concatenate((q_m, dq))
-        alpha = np.exp(-2.0 * np.pi * self.cutoff_hz * h)
-        raw = (q_m - state[:n]) / h
-        filtered = alpha * state[n:] + (1.0 - alpha) * raw
-        return q_m, filtered, np.concatenate((q_m, filtered))
+        """(measured q, measured dq, next state)."""
+        return self.measure_kernel(self.kernel_parameters(), state, q, dq, float(h))
 
     def describe(self) -> dict[str, Any]:
         return {"counts_per_rev": self.counts_per_rev, "velocity": self.velocity, "cutoff_hz": self.cutoff_hz}
@@ -95,9 +135,14 @@ class JointLimits:
         self.upper = as_vector("joint_upper", upper, self.lower.shape[0])
         check_bounds("joint_lower", self.lower, "joint_upper", self.upper, floor=None)
 
+    limits_kernel = staticmethod(limit_joints)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.lower, self.upper)
+
     def apply(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(state with stops enforced, 1 per joint that is on a stop)."""
-        return joint_stops(z, self.lower, self.upper)
+        return self.limits_kernel(self.kernel_parameters(), z)
 
     def describe(self) -> dict[str, Any]:
         return {"lower": self.lower.tolist(), "upper": self.upper.tolist()}

@@ -37,8 +37,12 @@ class SimulationResult:
     bound_hits : (N, n) 1 where the sampled-data update had to enforce a bound on delta_hat
     states : named controller state groups beyond phi_hat and delta_hat, each (N, k) (BAC:
         ``delta_log_odds``, the log-odds its estimate is integrated in)
-    duty : (N, n) PWM duty held over each sample after the saturation and rate limiter (PWM chain
-        only; None for the ideal actuator and in continuous mode)
+    duty : (N, n) the input the actuation held over each sample (the PWM chain: duty after the
+        saturation and rate limiter); None for the ideal actuator and in continuous mode
+    stage_outputs : what each actuator stage produced at each sample, by the actuation's
+        ``output_names``, each (N, n) (PWM chain: ``lambda_tau``, ``duty_command``, ``duty_saturated``)
+    stage_flags : per actuator stage (``saturation``, ``rate_limit``) and ``joint_limit``, (N, n):
+        1 where it acted
     lyapunov : (N,) Lyapunov function with the true parameters, or None
     meta : scenario, controller, settings, mode, ...
     """
@@ -64,6 +68,22 @@ class SimulationResult:
     stage_flags: dict[str, FloatArray] = field(default_factory=dict)
     duty: FloatArray | None = None
     states: dict[str, FloatArray] = field(default_factory=dict)
+    stage_outputs: dict[str, FloatArray] = field(default_factory=dict)
+
+    def signals(self) -> dict[str, list[str]]:
+        """Every recorded signal and the labels of its columns (as in :meth:`to_pandas`), in order."""
+        out: dict[str, list[str]] = {}
+        for name in MATRIX_SIGNALS:
+            width = getattr(self, name).shape[1]
+            out[name] = [f"phi_hat_{self.parameter_names[j]}" if name == "phi_hat" and j < len(self.parameter_names)
+                         else f"{name}{j + 1}" for j in range(width)]
+        if self.lyapunov is not None:
+            out["lyapunov"] = ["V"]
+        extra = {"duty": self.duty} if self.duty is not None else {}
+        for group in (extra, self.states, self.stage_outputs, self.stage_flags):
+            for name, values in group.items():
+                out[name] = [f"{name}{j + 1}" for j in range(values.shape[1])]
+        return out
 
     def stage_fraction(self, stage: str) -> list[float]:
         """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
@@ -101,7 +121,7 @@ class SimulationResult:
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
             parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
             duty=None if self.duty is None else self.duty[keep], states={k: v[keep] for k, v in self.states.items()},
-            **arrays,
+            stage_outputs={k: v[keep] for k, v in self.stage_outputs.items()}, **arrays,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -127,26 +147,17 @@ class SimulationResult:
         import pandas as pd
 
         cols: dict[str, FloatArray] = {"t": self.t}
-        for name in MATRIX_SIGNALS:
-            arr = getattr(self, name)
-            for j in range(arr.shape[1]):
-                label = (
-                    f"phi_hat_{self.parameter_names[j]}"
-                    if name == "phi_hat" and j < len(self.parameter_names)
-                    else f"{name}{j + 1}"
-                )
-                cols[label] = arr[:, j]
+        arrays = {name: getattr(self, name) for name in MATRIX_SIGNALS}
         if self.lyapunov is not None:
-            cols["V"] = self.lyapunov
+            arrays["lyapunov"] = self.lyapunov[:, None]
         if self.duty is not None:
-            for j in range(self.duty.shape[1]):
-                cols[f"duty{j + 1}"] = self.duty[:, j]
-        for group, values in self.states.items():
-            for j in range(values.shape[1]):
-                cols[f"{group}{j + 1}"] = values[:, j]
-        for stage, flags in self.stage_flags.items():
-            for j in range(flags.shape[1]):
-                cols[f"{stage}{j + 1}"] = flags[:, j]
+            arrays["duty"] = self.duty
+        arrays.update(self.states)
+        arrays.update(self.stage_outputs)
+        arrays.update(self.stage_flags)
+        for name, labels in self.signals().items():
+            for j, label in enumerate(labels):
+                cols[label] = arrays[name][:, j]
         return pd.DataFrame(cols)
 
     # -- persistence --------------------------------------------------------------------------
@@ -164,6 +175,7 @@ class SimulationResult:
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
             "stages": list(self.stage_flags), "states": {k: int(v.shape[1]) for k, v in self.states.items()},
+            "stage_outputs": list(self.stage_outputs),
         }
         table = table.replace_schema_metadata({b"adaptarm": json.dumps(meta).encode()})
         buf = io.BytesIO()
@@ -196,6 +208,10 @@ class SimulationResult:
             stage: df[[f"{stage}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
             for stage in info.get("stages", [])
         }
+        outputs = {
+            name: df[[f"{name}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
+            for name in info.get("stage_outputs", [])
+        }
         duty_cols = [f"duty{j + 1}" for j in range(info["n_joints"])]
         duty = df[duty_cols].to_numpy(dtype=float) if all(c in df for c in duty_cols) else None
         states = {
@@ -204,7 +220,8 @@ class SimulationResult:
         }
         return cls(
             t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
-            meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, states=states, **arrays,
+            meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, states=states,
+            stage_outputs=outputs, **arrays,
         )
 
     # -- figures ------------------------------------------------------------------------------

@@ -2,9 +2,11 @@
 
 Sampled-data semantics (as on the real arm, and as Drake does it): the plant is continuous; at each
 sample instant ``t_k = k h`` the controller reads ``q(t_k), dq(t_k)``, computes ``tau_k`` and the
-derivative of its state; ``tau_k`` is held until ``t_{k+1}`` while the plant is integrated by RK4
-sub-steps; the controller state then advances by one bounded forward-Euler step.  Nothing stateful is
-ever called from inside an integrator stage.
+derivative of its state; ``tau_k`` goes through the actuation and its held input stays until
+``t_{k+1}`` while the plant is integrated by RK4 sub-steps; the controller state then advances by
+one sample.  Nothing stateful is ever called from inside an integrator stage.  The loop is written
+once, in :mod:`adaptarm.simulation.sampled_loop`; both engines run it (:mod:`.binding`,
+:mod:`.compiled`).
 
 Continuous mode puts the controller and its adaptation inside the ODE (the setting of the proofs)
 and uses :func:`scipy.integrate.solve_ivp`.
@@ -25,26 +27,16 @@ from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import AdaptiveController, Controller
 from ..models.base import KernelModel, forward_dynamics_kernel
 from ..trajectories.trajectories import Trajectory
-from .integrators import rk4_step
+from .binding import (
+    LoopComponents,
+    loop_arguments,
+    python_namespace,
+    run_loop,
+    why_not_compiled,
+)
 from .options import SimulationOptions
 from .plant import JointLimits, Sensor
 from .result import SimulationResult
-
-
-def _check_finite_bounded(t: float, name: str, value: FloatArray, bound: float) -> None:
-    if not np.all(np.isfinite(value)):
-        bad = value[~np.isfinite(value)][0]
-        raise SimulationDiverged(t, name, float(bad), bound)
-    peak = float(np.max(np.abs(value))) if value.size else 0.0
-    if peak > bound:
-        raise SimulationDiverged(t, name, peak, bound)
-
-
-def _plant_rhs(t: float, z: FloatArray, held: FloatArray, model: KernelModel, act: Actuation) -> FloatArray:
-    n = model.n_joints
-    q, dq = z[:n], z[n:]
-    ddq = forward_dynamics_kernel(model.kernels, model.theta, q, dq, act.torque(t, held, dq))
-    return np.concatenate((dq, ddq))
 
 
 def simulate(
@@ -107,36 +99,14 @@ def simulate(
                                        "scipy's solve_ivp (use engine='auto' or 'python')")
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
+    records = None
     if opts.mode == "sampled":
-        from . import compiled
-
-        reason = "engine='python' requested" if opts.engine == "python" else compiled.supports(controller, trajectory, act, sensor, limits)
-        if opts.engine == "compiled" and reason is not None:
-            raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
-        out, compiled_from = None, None
-        if reason is None:
-            try:
-                out, compiled_from = compiled.run_sampled_compiled(
-                    model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits  # type: ignore[arg-type]
-                )
-                engine = "compiled"
-                first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period)})
-                python = _run_sampled(model, controller, trajectory, act, q_init, dq_init, first, sensor, limits)
-                wrong = compiled.first_samples_mismatch(python, out)
-                if wrong is not None:
-                    raise compiled.NotCompilable(wrong)
-            except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python
-                if opts.engine == "compiled":
-                    raise ParameterError("engine", f"'compiled' cannot run this simulation: {exc}") from None
-                reason, out, engine, compiled_from = str(exc), None, "python", None
-        if out is None:
-            out = _run_sampled(model, controller, trajectory, act, q_init, dq_init, opts, sensor, limits)
-        t, z, x, tau, held, applied, flags, stops, hits = out
+        parts = LoopComponents(model, controller, trajectory, act, sensor, limits)
+        records, engine, reason, compiled_from = _run_sampled(parts, q_init, dq_init, opts)
+        t, z, x = records[0], records[1], records[2]
         dense = None
     else:
         t, z, x, dense = _run_continuous(model, controller, trajectory, act.effectiveness, q_init, dq_init, opts)
-        tau, applied, hits = None, None, np.zeros((t.shape[0], controller.n_delta))
-        held, flags, stops = None, np.zeros((t.shape[0], 0, n)), np.zeros((t.shape[0], n))
     wall = _time.perf_counter() - started
     info = {"mode": opts.mode, "engine": engine, "engine_reason": reason if opts.mode == "sampled" else None,
             "compiled_from": compiled_from if opts.mode == "sampled" else None,
@@ -144,63 +114,40 @@ def simulate(
             "actuation": act.describe(), "sensor": sensor.describe() if sensor else None,
             "joint_limits": limits.describe() if limits else None}
     info.update(meta or {})
-    res = _assemble(model, controller, trajectory, act, t, z, x, tau, applied, hits, info, dense)
-    res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
-    res.stage_flags["joint_limit"] = stops
-    if held is not None and not isinstance(act, IdealActuation):
-        res.duty = held  # what the chain held over each sample (the PWM duty after its limiters)
-    return res
+    if records is not None:
+        return _assemble_sampled(model, controller, trajectory, act, records, info)
+    return _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense)
 
 
-def _run_sampled(model, controller, trajectory, act, q0, dq0, opts, sensor, limits):
-    n = model.n_joints
-    h = opts.period
-    n_samples = opts.n_samples
-    hs = h / opts.substeps
-    t = np.arange(n_samples + 1) * h
-    z_rec = np.empty((n_samples + 1, 2 * n))
-    x_rec = np.empty((n_samples + 1, controller.n_state))
-    tau_rec = np.empty((n_samples + 1, n))
-    held_rec = np.empty((n_samples + 1, n))
-    applied_rec = np.empty((n_samples + 1, n))
-    flag_rec = np.zeros((n_samples + 1, len(act.stage_names), n))
-    stop_rec = np.zeros((n_samples + 1, n))
-    hits = np.zeros((n_samples + 1, controller.n_delta))
-    z = np.concatenate((q0, dq0))
-    x = controller.init()
-    act_state = act.init()
-    sens_state = sensor.init(q0) if sensor else None
-    bound = opts.state_bound
-    for k in range(n_samples + 1):
-        tk = t[k]
-        z_rec[k] = z
-        x_rec[k] = x
-        if sensor is None:
-            q_m, dq_m = z[:n], z[n:]
-        else:
-            q_m, dq_m, sens_state = sensor.measure(sens_state, z[:n], z[n:], h)
-        qd, dqd, ddqd = trajectory.evaluate(tk)
-        tau, dx = controller.evaluate(x, tk, q_m, dq_m, qd, dqd, ddqd)
-        _check_finite_bounded(tk, "tau", tau, np.inf)
-        tau_rec[k] = tau
-        held, act_state, flag_rec[k] = act.sample(act_state, tk, tau, h)
-        held_rec[k] = held
-        applied_rec[k] = act.torque(tk, held, z[n:])  # what the plant receives at the sample instant
-        if k == n_samples:
-            break
-        x, hits[k + 1] = controller.advance(x, dx, h)
-        for j in range(opts.substeps):
-            z = rk4_step(_plant_rhs, tk + j * hs, z, hs, held, model, act)
-            if limits is not None:
-                z, on_stop = limits.apply(z)
-                stop_rec[k + 1] = np.maximum(stop_rec[k + 1], on_stop)
-        # One cheap test per step (NaN fails it too); name the signal only when it fails.
-        if not (np.max(np.abs(z)) <= bound and (x.size == 0 or np.max(np.abs(x)) <= bound)):
-            t_next = t[k + 1]
-            _check_finite_bounded(t_next, "q", z[:n], bound)
-            _check_finite_bounded(t_next, "dq", z[n:], bound)
-            _check_finite_bounded(t_next, "controller state", x, bound)
-    return t, z_rec, x_rec, tau_rec, held_rec, applied_rec, flag_rec, stop_rec, hits
+def _run_sampled(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: SimulationOptions):
+    """The loop's records on the engine the options ask for: ``(records, engine, reason, compiled_from)``.
+
+    ``engine="auto"`` compiles only when every component has kernels (:func:`.binding.why_not_compiled`)
+    and numba compiles them, and the compiled run's first samples equal the Python engine's;
+    otherwise it runs on Python and ``reason`` says why.  ``engine="compiled"`` raises instead.
+    """
+    reason = "engine='python' requested" if opts.engine == "python" else why_not_compiled(parts)
+    if opts.engine == "compiled" and reason is not None:
+        raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
+    if reason is None:
+        from . import compiled
+
+        try:
+            out, where = compiled.run_compiled(parts, q0, dq0, opts)
+            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period)})
+            wrong = compiled.first_samples_mismatch(_run_python(parts, q0, dq0, first), out)
+            if wrong is None:
+                return out, "compiled", None, where
+            reason = wrong
+        except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python
+            reason = str(exc)
+        if opts.engine == "compiled":
+            raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
+    return _run_python(parts, q0, dq0, opts), "python", reason, None
+
+
+def _run_python(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: SimulationOptions):
+    return run_loop(python_namespace(parts)["loop"], loop_arguments(parts, q0, dq0, opts), opts)
 
 
 def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
@@ -266,36 +213,15 @@ def _name_of(index: int, n: int) -> str:
     return f"controller state[{index - 2 * n}]"
 
 
-def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, applied, hits, info, dense) -> SimulationResult:
+def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, tau_applied, delta, x, hits, inertia,
+            dense=None) -> SimulationResult:
+    """The result from recorded signals; the analysis (errors, estimates, Lyapunov function) vectorised."""
     n = model.n_joints
-    size = t.shape[0]
-    q, dq = z[:, :n], z[:, n:]
-    qd, dqd, ddqd = trajectory.evaluate_many(t)
-    if tau_rec is None:  # continuous mode: the law is pure, so re-evaluating it is exact
-        tau = np.empty((size, n))
-        for k in range(size):
-            tau[k], _ = controller.evaluate(x[k], t[k], q[k], dq[k], qd[k], dqd[k], ddqd[k])
-    else:
-        tau = tau_rec
-    delta = act.effectiveness.delta_many(t)
-    if applied is not None:  # sampled mode: recorded by the loop, sample by sample
-        tau_applied = applied
-    else:  # continuous mode: the ideal actuator's Lambda(t) tau at each recorded instant
-        tau_applied = np.array([act.effectiveness.apply(float(tk), tk_tau) for tk, tk_tau in zip(t, tau, strict=True)])
     e = qd - q
     r = controller.filtered_error(e, dqd - dq)
     lyap = None
     if isinstance(controller, AdaptiveController):
-        inertia = None
-        if info.get("engine") == "compiled":  # the same kernel, compiled, over all samples at once
-            from . import compiled
-
-            inertia = compiled.inertia_batch(model, q)
-        if inertia is None:
-            inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
         lyap = controller.lyapunov(x, inertia, e, r, model.parameters, delta)
-    phi_hat = controller.phi_hat(x)
-    delta_hat = controller.delta_hat(x)
     meta = {
         "model": model.name, "true_parameters": model.parameter_dict(),
         "parameter_units": list(getattr(model, "parameter_units", ()) or ()), "controller": controller.name,
@@ -305,7 +231,41 @@ def _assemble(model, controller, trajectory, act, t, z, x, tau_rec, applied, hit
     meta.update(info)
     return SimulationResult(
         t=t, q=q, dq=dq, qd=qd, dqd=dqd, e=e, r=r, tau=tau, tau_applied=tau_applied, delta=delta,
-        phi_hat=phi_hat, delta_hat=delta_hat, bound_hits=hits if controller.n_delta else np.zeros((size, n)),
+        phi_hat=controller.phi_hat(x), delta_hat=controller.delta_hat(x),
+        bound_hits=hits if controller.n_delta else np.zeros((t.shape[0], n)),
         lyapunov=lyap, meta=meta, parameter_names=model.parameter_names if controller.n_phi else (), dense=dense,
         states=controller.state_signals(x),
     )
+
+
+def _assemble_sampled(model, controller, trajectory, act, records, info) -> SimulationResult:
+    """Everything as the loop recorded it, sample by sample: nothing is re-evaluated afterwards."""
+    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits = records
+    n = model.n_joints
+    res = _result(model, controller, trajectory, act, info, t, z[:, :n], z[:, n:], ref[:, 0], ref[:, 1], tau, applied,
+                  delta, x, hits, inertia)
+    res.stage_outputs = {name: outputs[:, i, :] for i, name in enumerate(act.output_names)}
+    res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
+    res.stage_flags["joint_limit"] = stops
+    if not isinstance(act, IdealActuation):
+        res.duty = held  # what the chain held over each sample (for the PWM chain: the duty after its limiters)
+    return res
+
+
+def _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense) -> SimulationResult:
+    """Continuous mode: the law is pure, so evaluating it at the recorded states is exact."""
+    n = model.n_joints
+    size = t.shape[0]
+    q, dq = z[:, :n], z[:, n:]
+    qd, dqd, ddqd = trajectory.evaluate_many(t)
+    tau = np.empty((size, n))
+    for k in range(size):
+        tau[k], _ = controller.evaluate(x[k], t[k], q[k], dq[k], qd[k], dqd[k], ddqd[k])
+    lam = act.effectiveness
+    delta = lam.delta_many(t)
+    applied = np.array([lam.apply(float(tk), tk_tau) for tk, tk_tau in zip(t, tau, strict=True)]).reshape(size, n)
+    inertia = np.array([model.kernels.inertia(model.theta, qk) for qk in q]).reshape(size, n, n)
+    res = _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, applied, delta, x,
+                  np.zeros((size, controller.n_delta)), inertia, dense)
+    res.stage_flags = {"joint_limit": np.zeros((size, n))}
+    return res

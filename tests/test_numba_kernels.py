@@ -89,3 +89,18 @@ def test_spd_solve_matches_lapack_and_refuses_indefinite_matrices(rng):
             np.testing.assert_allclose(spd_solve(m, b), want, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(c(m, b), want, rtol=1e-12, atol=1e-12)
     assert np.all(np.isnan(c(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2))))  # indefinite: NaN, not a number
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (2, 5), (4, 11), (3, 1)])
+def test_compiled_matrix_vector_products_equal_numpy(rng, shape):
+    from adaptarm._kernel import matvec, rmatvec
+
+    a = rng.normal(size=shape)
+    x, y = rng.normal(size=shape[1]), rng.normal(size=shape[0])
+    both = njit(lambda a, x, y: (matvec(a, x), rmatvec(a, y)))
+    got_ax, got_aty = both(a, x, y)
+    np.testing.assert_allclose(got_ax, a @ x, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(got_aty, a.T @ y, rtol=1e-13, atol=1e-14)
+    np.testing.assert_array_equal(matvec(a, x), a @ x)  # plain Python: numpy itself
+    sliced = np.asfortranarray(a)[:, : shape[1]]  # a non-contiguous layout too
+    np.testing.assert_allclose(both(sliced, x, y)[0], a @ x, rtol=1e-13, atol=1e-14)

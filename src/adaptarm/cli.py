@@ -1,4 +1,4 @@
-"""Command line: ``adaptarm run | verify | reproduce | campaign | scenarios``.
+"""Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed, 2 bad input, 3 the simulation diverged.
 """
@@ -60,6 +60,21 @@ def _parser() -> argparse.ArgumentParser:
     camp.add_argument("--json", action="store_true", help="print one JSON object with a 'cases' list")
     camp.add_argument("--no-resume", action="store_true", help="recompute runs already present")
     camp.add_argument("--skip-sensitivity", action="store_true", help="only the 15 case x controller runs")
+
+    sw = sub.add_parser("sweep", help="run a sweep specification (TOML) on all cores or a Dask cluster")
+    sw.add_argument("spec", type=Path, help="sweep specification (TOML; see examples/)")
+    sw.add_argument("--out", type=Path, help="output folder (default out/sweep-<spec name>)")
+    sw.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    sw.add_argument("--dask", metavar="ADDRESS", help="run on Dask: 'local' (a LocalCluster) or tcp://host:port")
+    sw.add_argument("--json", action="store_true", help="print one JSON object with the table's path and statistics")
+
+    swr = sub.add_parser("sweep-report", help="write the robustness report of a sweep folder")
+    swr.add_argument("folder", type=Path, help="the sweep's output folder")
+    swr.add_argument("--metric", help="metric to map (default: the spec's, else ise)")
+    swr.add_argument("--x", help="swept setting on the x axis (default: the first grid)")
+    swr.add_argument("--y", help="swept setting on the y axis (default: the second grid)")
+    swr.add_argument("--require", dest="requirement", action="append", default=[], metavar="METRIC=BOUND",
+                     help="tracking requirement, e.g. max_error_deg=2 (repeatable; default: the spec's)")
 
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
@@ -173,6 +188,55 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _sweep(args: argparse.Namespace, out: Console) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from .sweeps import load_spec, run_sweep
+
+    spec = load_spec(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError("--workers", f"must be >= 1, got {args.workers}")
+    folder = args.out or Path("out") / f"sweep-{args.spec.stem}"
+    columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]} runs/s"),
+               TimeRemainingColumn())
+    with Progress(*columns, console=err_console, transient=bool(args.json)) as bar:
+        task = bar.add_task("sweep", total=None, rate="-")
+        started: dict[str, float] = {}
+
+        def progress(done: int, total: int) -> None:
+            import time
+
+            now = time.perf_counter()
+            first = started.setdefault("t", now)
+            base = started.setdefault("done", done)
+            rate = (done - base) / (now - first) if now > first else 0.0
+            bar.update(task, completed=done, total=total, rate=f"{rate:.1f}")
+
+        path, stats = run_sweep(spec, folder, workers=args.workers, dask=args.dask, progress=progress)
+    if args.json:
+        print(json.dumps({"table": str(path), **stats}))
+    else:
+        out.print(f"{stats['runs']} runs ({stats['computed']} computed now, {stats['executor']}, {stats['workers']} "
+                  f"workers) in {stats['wall_s']:.1f} s: {path}", markup=False)
+    return EXIT_OK
+
+
+def _sweep_report(args: argparse.Namespace, out: Console) -> int:
+    from .scenarios import parse_assignments
+    from .sweeps import write_sweep_report
+
+    requirement = None
+    if args.requirement:
+        requirement = {}
+        for key, value in parse_assignments(args.requirement).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError("--require", f"{key} needs a number bound, got {value!r}")
+            requirement[key] = float(value)
+    md = write_sweep_report(args.folder, metric=args.metric, x=args.x, y=args.y, requirement=requirement)
+    out.print(f"report: {md} and {md.with_suffix('.html')}", markup=False)
+    return EXIT_OK
+
+
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import SCENARIOS
 
@@ -192,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Console(stderr=bool(getattr(args, "json", False)))  # keep stdout pure JSON with --json
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
+        "sweep": _sweep, "sweep-report": _sweep_report,
     }
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)

@@ -12,6 +12,7 @@ class ParameterError(ValueError):
 
     def __init__(self, name: str, message: str) -> None:
         self.parameter = name
+        self.message = message
         super().__init__(f"{name}: {message}")
 
 

@@ -100,6 +100,10 @@ class Scenario(ABC):
     @abstractmethod
     def build(self, settings: BaseModel, controller: str) -> Setup: ...
 
+    def uncertain_parameters(self) -> tuple[str, ...]:
+        """The plant's physical parameters a ``plant_error`` may perturb (sweeps draw errors on these)."""
+        return ()
+
     def check_controller(self, controller: str) -> None:
         if controller not in self.controllers:
             raise ParameterError("controller", f"must be one of {', '.join(self.controllers)}, got {controller!r}")
@@ -111,6 +115,22 @@ class Scenario(ABC):
             setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
             setup.options, meta=meta, sensor=setup.sensor, limits=setup.limits,
         )
+
+
+def perturbed_plant(model: KernelModel, errors: dict[str, float] | None, allowed: tuple[str, ...]) -> KernelModel:
+    """``model`` with each named physical parameter scaled by ``1 + error`` (the setting ``plant_error``):
+    the plant then differs from the model the controller knows."""
+    if not errors:
+        return model
+    values = model.theta_dict()
+    changes = {}
+    for name, err in errors.items():
+        if name not in allowed:
+            raise ParameterError("plant_error", f"unknown parameter {name!r}; valid names: {', '.join(allowed)}")
+        if not (isinstance(err, (int, float)) and not isinstance(err, bool) and -1.0 < float(err) < 1e6):
+            raise ParameterError("plant_error", f"relative error of {name!r} must be a number > -1, got {err!r}")
+        changes[name] = values[name] * (1.0 + float(err))
+    return model.with_theta(**changes)
 
 
 def settings_hash(settings: BaseModel) -> str:

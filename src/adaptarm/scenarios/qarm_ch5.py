@@ -28,7 +28,7 @@ from ..models.qarm import qarm_shoulder_elbow
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup
+from .base import Scenario, Setup, perturbed_plant
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
 FIDELITY_DOC = {
@@ -71,6 +71,8 @@ class QArmSettings(BaseModel):
     m_L: float = Field(0.0, ge=0)
     q0_deg: list[float] = [0.0, 0.0]
     friction_width: float = Field(0.01, ge=0)
+    plant_error: dict[str, float] | None = Field(
+        None, description="relative error of the plant's inertial, friction and rotor parameters, e.g. {\"m2\": 0.1}")
     # actuator chain
     pwm_limit: float = Field(0.4, gt=0, le=1)
     pwm_rate: float = Field(0.5, gt=0)
@@ -122,6 +124,10 @@ class QArmScenario(Scenario):
     def default_settings(self) -> dict[str, Any]:
         return dict(CASES[self.case])
 
+    def uncertain_parameters(self) -> tuple[str, ...]:
+        return ("m2", "m3", "m4", "lc2", "lc3", "lc4", "I2A", "I2L", "I3A", "I3L", "I4A", "I4L", "bv2", "bv3", "bc2",
+                "bc3", "jr2", "jr3")
+
     def build(self, settings: BaseModel, controller: str) -> Setup:
         s = settings if isinstance(settings, QArmSettings) else QArmSettings(**settings.model_dump())
         self.check_controller(controller)
@@ -129,6 +135,7 @@ class QArmScenario(Scenario):
         plant = qarm_shoulder_elbow(
             friction=level >= 1, rotor_inertia=level >= 2, m_L=s.m_L, friction_width=s.friction_width
         )
+        plant = perturbed_plant(plant, s.plant_error, self.uncertain_parameters())
         nominal = qarm_shoulder_elbow(friction=False, regressor=s.regressor)  # what the controller knows
         ctrl = _controller(controller, nominal, s)
         effect = ConstantEffectiveness(np.broadcast_to(np.asarray(s.delta, float), (2,)))

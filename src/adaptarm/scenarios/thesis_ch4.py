@@ -26,12 +26,13 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..actuators.effectiveness import ConstantEffectiveness
+from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
+from ..errors import ParameterError
 from ..laws.controllers import BAC, PAC, PD, SAC, ComputedTorque, Controller
 from ..models.two_link import THESIS_VALUES, two_link_imi
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup
+from .base import Scenario, Setup, perturbed_plant
 
 Vector = float | list[float]
 
@@ -58,9 +59,13 @@ class ThesisCh4Settings(BaseModel):
     p3: float = THESIS_VALUES["p3"]
     fd1: float = THESIS_VALUES["fd1"]
     fd2: float = THESIS_VALUES["fd2"]
+    plant_error: dict[str, float] | None = Field(
+        None, description="relative error of the plant's p1..fd2 against the controller's model, e.g. {\"p1\": 0.1}")
     q0: list[float] = [0.5, 0.5]
     dq0: list[float] = [0.0, 0.0]
     delta: Vector = -0.75
+    delta_after: Vector | None = Field(None, description="delta after a step fault at t_fault (None: no fault)")
+    t_fault: float | None = Field(None, ge=0, description="time of the step fault [s] (with delta_after)")
     # trajectory (4.1)
     amplitude: list[float] = [0.7, 1.2]
     omega: Vector = 1.0
@@ -98,21 +103,35 @@ class ThesisCh4(Scenario):
     settings_model = ThesisCh4Settings
     controllers = ("sac", "bac", "pac", "pd", "ct")
 
+    def uncertain_parameters(self) -> tuple[str, ...]:
+        return ("p1", "p2", "p3", "fd1", "fd2")
+
     def build(self, settings: BaseModel, controller: str) -> Setup:
         s = settings if isinstance(settings, ThesisCh4Settings) else ThesisCh4Settings(**settings.model_dump())
         self.check_controller(controller)
-        model = two_link_imi(p1=s.p1, p2=s.p2, p3=s.p3, fd1=s.fd1, fd2=s.fd2)
+        model = two_link_imi(p1=s.p1, p2=s.p2, p3=s.p3, fd1=s.fd1, fd2=s.fd2)  # what the controller knows
         n = model.n_joints
         ctrl = make_controller(controller, model, s)
         return Setup(
-            model=model,
+            model=perturbed_plant(model, s.plant_error, self.uncertain_parameters()),
             controller=ctrl,
             trajectory=SmoothSine(amplitude=s.amplitude, omega=s.omega, c=s.c),
-            effectiveness=ConstantEffectiveness(np.broadcast_to(np.asarray(s.delta, float), (n,))),
+            effectiveness=_effectiveness(s, n),
             q0=s.q0,
             dq0=s.dq0,
             options=s.simulation_options(),
         )
+
+
+def _effectiveness(s: ThesisCh4Settings, n: int) -> Effectiveness:
+    """Constant ``delta``, or a step from ``delta`` to ``delta_after`` at ``t_fault``."""
+    before = np.broadcast_to(np.asarray(s.delta, float), (n,))
+    if (s.delta_after is None) != (s.t_fault is None):
+        raise ParameterError("t_fault" if s.t_fault is None else "delta_after",
+                             "a step fault needs both delta_after and t_fault")
+    if s.delta_after is None:
+        return ConstantEffectiveness(before)
+    return StepFault(before, np.broadcast_to(np.asarray(s.delta_after, float), (n,)), t_fault=float(s.t_fault))
 
 
 def make_controller(name: str, model: Any, s: ThesisCh4Settings) -> Controller:

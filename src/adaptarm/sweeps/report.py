@@ -1,0 +1,154 @@
+"""The robustness report of a sweep: ``adaptarm sweep-report DIR`` (Markdown + HTML with PNG figures).
+
+* a map of a metric over two swept dimensions per controller (median over the draws at each grid
+  point; diverged points marked with a cross);
+* the distribution of each metric per controller;
+* the divergence region (share of diverged runs per controller, and on the map);
+* the share of runs that meet a tracking requirement (``requirement`` in the spec, or ``--require``);
+* the worst runs with the commands that replay them.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import ParameterError
+from ..reports.render import save_figure, table_md, write_report
+from .execute import load_runs
+
+
+def metric_column(df: pd.DataFrame, metric: str) -> pd.Series:
+    """A metric by name: a column (``ise1``), or a per-joint metric summed over the joints (``ise``)."""
+    if metric in df.columns:
+        return df[metric].astype(float)
+    joints = [c for c in df.columns if c.startswith(metric) and c[len(metric):].isdigit()]
+    if not joints:
+        valid = sorted({c.rstrip("0123456789") for c in df.columns if df[c].dtype.kind == "f"})
+        raise ParameterError("--metric", f"unknown metric {metric!r}; valid: {', '.join(valid)}")
+    return df[joints].astype(float).sum(axis=1, min_count=len(joints))
+
+
+def meets(df: pd.DataFrame, requirement: dict[str, float]) -> pd.Series:
+    """Runs that did not diverge and whose every named metric is at most its bound."""
+    ok = ~df["diverged"].astype(bool) & (df["error"].fillna("") == "")
+    for metric, bound in requirement.items():
+        values = metric_column(df, metric)
+        ok &= values.le(float(bound)).fillna(False)
+    return ok
+
+
+def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None = None, y: str | None = None,
+                       requirement: dict[str, float] | None = None, worst: int = 10) -> Path:
+    """Write ``report.md`` and ``report.html`` (and ``fig/*.png``) into ``folder``; returns the Markdown path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(folder)
+    df = load_runs(out)
+    info = json.loads((out / "sweep.json").read_text())
+    spec = info["spec"]
+    metric = metric or spec.get("metric", "ise")
+    requirement = requirement if requirement is not None else dict(spec.get("requirement") or {})
+    values = metric_column(df, metric)
+    grid_keys = [g["key"] for g in spec.get("grid", [])]
+    varied = grid_keys + [r["key"] for r in spec.get("random", [])]
+    x = x or (grid_keys[0] if grid_keys else None)
+    y = y or (grid_keys[1] if len(grid_keys) > 1 else None)
+    for name, key in (("--x", x), ("--y", y)):
+        if key is not None and key not in df.columns:
+            raise ParameterError(name, f"not a varied setting of this sweep; valid: {', '.join(varied)}")
+    figdir = out / "fig"
+    figdir.mkdir(exist_ok=True)
+    controllers = list(dict.fromkeys(df["controller"]))
+    lines = [f"# Sweep report: {spec['scenario']}", "",
+             f"{len(df)} runs: {', '.join(controllers)}; varied: {', '.join(varied) or 'nothing'}"
+             f"{'; model error ' + str(spec['model_error']) if spec.get('model_error') else ''}; seed {spec['seed']}.", "",
+             f"Metric: `{metric}` (per-joint metrics summed over the joints).", ""]
+
+    # summary per controller
+    rows = []
+    for c in controllers:
+        sel = df["controller"] == c
+        v = values[sel & ~df["diverged"]]
+        rows.append({"controller": c, "runs": int(sel.sum()), "diverged": int(df.loc[sel, "diverged"].sum()),
+                     "diverged %": 100.0 * float(df.loc[sel, "diverged"].mean()),
+                     f"median {metric}": float(v.median()) if len(v) else np.nan,
+                     f"90th pct {metric}": float(v.quantile(0.9)) if len(v) else np.nan,
+                     f"max {metric}": float(v.max()) if len(v) else np.nan,
+                     **({"meets requirement %": 100.0 * float(meets(df[sel], requirement).mean())} if requirement else {})})
+    lines += ["## Per controller", "", table_md(pd.DataFrame(rows)), ""]
+    if requirement:
+        lines += ["Requirement: " + ", ".join(f"`{k}` <= {v:g}" for k, v in requirement.items())
+                  + " and no divergence.", ""]
+
+    # maps
+    if x is not None and y is not None:
+        fig, axes = plt.subplots(1, len(controllers), figsize=(4.6 * len(controllers), 4.0), squeeze=False)
+        finite = values[np.isfinite(values)]
+        vmin, vmax = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
+        norm = matplotlib.colors.LogNorm(max(vmin, 1e-300), vmax) if vmin > 0 and vmax / max(vmin, 1e-300) > 100 else None
+        for ax, c in zip(axes[0], controllers, strict=True):
+            sel = df[df["controller"] == c].assign(value=values)
+            cell = sel.groupby([y, x]).agg(value=("value", "median"), diverged=("diverged", "mean")).reset_index()
+            piv = cell.pivot(index=y, columns=x, values="value")
+            mesh = ax.pcolormesh(piv.columns.astype(float), piv.index.astype(float), piv.to_numpy(float),
+                                 shading="nearest", norm=norm, vmin=None if norm else vmin, vmax=None if norm else vmax)
+            bad = cell[cell["diverged"] > 0]
+            ax.scatter(bad[x].astype(float), bad[y].astype(float), marker="x", color="red", s=30, label="diverged")
+            ax.set_title(c.upper())
+            ax.set_xlabel(x)
+            ax.set_ylabel(y)
+            fig.colorbar(mesh, ax=ax, label=metric)
+        fig.tight_layout()
+        save_figure(fig, figdir / "map.png")
+        plt.close(fig)
+        lines += [f"## Map of `{metric}` over `{x}` x `{y}`", "",
+                  "Median over the draws at each point; red crosses: at least one run diverged there.", "",
+                  "![map](fig/map.png)", ""]
+
+    # distributions
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for c in controllers:
+        v = values[(df["controller"] == c) & ~df["diverged"]]
+        v = v[np.isfinite(v)]
+        if len(v):
+            positive = v[v > 0]
+            data = np.log10(positive) if len(positive) == len(v) else v
+            ax.hist(data, bins=40, histtype="step", label=c.upper())
+    ax.set_xlabel(f"log10 {metric}" if (values.dropna() > 0).all() else metric)
+    ax.set_ylabel("runs")
+    ax.legend()
+    fig.tight_layout()
+    save_figure(fig, figdir / "distribution.png")
+    plt.close(fig)
+    lines += [f"## Distribution of `{metric}`", "", "Diverged runs are left out.", "", "![distribution](fig/distribution.png)", ""]
+
+    # divergence region
+    div = df[df["diverged"]]
+    lines += ["## Divergence", ""]
+    if len(div):
+        cols = ["controller", *[k for k in varied if k in df.columns], "diverged_time", "diverged_signal"]
+        lines += [f"{len(div)} runs diverged; the first {min(len(div), worst)}:", "",
+                  table_md(div[cols].head(worst)), ""]
+    else:
+        lines += ["No run diverged.", ""]
+
+    # worst runs
+    ok = df[~df["diverged"]].assign(value=values)
+    ok = ok[np.isfinite(ok["value"])].sort_values("value", ascending=False).head(worst)
+    lines += [f"## The {len(ok)} worst runs by `{metric}`", "",
+              table_md(ok[["run", "controller", *[k for k in varied if k in df.columns], "value"]].rename(
+                  columns={"value": metric})), "", "Replay commands:", "", "```"]
+    lines += [*ok["command"].tolist(), "```", ""]
+    md = out / "report.md"
+    write_report("\n".join(lines), md, out / "report.html", f"Sweep report: {spec['scenario']}")
+    return md
+
+
+__all__ = ["meets", "metric_column", "write_sweep_report"]

@@ -1,0 +1,322 @@
+"""Sweep specifications (TOML, validated with pydantic) and their expansion into runs.
+
+A sweep is a base scenario with settings, the controllers to compare, and dimensions to vary:
+
+* ``[[grid]]``: a grid over one setting (``values = [...]`` or ``linspace = [start, stop, count]``);
+  several grids form their cartesian product;
+* ``[[random]]``: a random draw of one setting per run (``dist = "uniform"`` or ``"loguniform"`` with
+  ``low``/``high``, ``"normal"`` with ``mean``/``std``), ``draws`` of them at each grid point;
+* ``[model_error]``: a relative error on every uncertain physical parameter of the plant
+  (``relative = 0.1``: uniform in +-10 %, or ``dist = "normal"`` with that standard deviation), so
+  that the plant differs from the model the controller knows.
+
+A key names a setting of the scenario (``rate_hz``) or one joint's entry of a per-joint setting
+(``delta[0]``).  Every random value of a run comes from its own seed,
+``SeedSequence(seed, spawn_key=(grid point, draw))``: the table is identical however the sweep is
+split into chunks or spread over workers, and the controllers of one grid point and draw see the same
+draws (common random numbers).
+
+Example (``examples/ch4-deficiency-map.toml``)::
+
+    scenario = "thesis-ch4"
+    controllers = ["sac", "bac", "pac"]
+    [settings]
+    t_final = 20.0
+    [[grid]]
+    key = "delta[0]"
+    linspace = [-0.9, 0.5, 15]
+    [[grid]]
+    key = "delta[1]"
+    linspace = [-0.9, 0.5, 15]
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..errors import ParameterError
+from ..scenarios import get_scenario
+from ..scenarios.base import Scenario, validation_message
+
+_KEY = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(\[(?P<index>[0-9]+)\])?$")
+MAX_RUNS = 5_000_000
+
+
+class Grid(BaseModel):
+    """One grid dimension."""
+
+    model_config = ConfigDict(extra="forbid")
+    key: str
+    values: list[Any] | None = None
+    linspace: tuple[float, float, int] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Grid:
+        if (self.values is None) == (self.linspace is None):
+            raise ValueError("give exactly one of 'values' or 'linspace'")
+        if self.values is not None and not self.values:
+            raise ValueError("'values' is empty")
+        if self.linspace is not None:
+            start, stop, count = self.linspace
+            if count < 1:
+                raise ValueError(f"linspace count must be >= 1, got {count}")
+            if not (np.isfinite(start) and np.isfinite(stop)):
+                raise ValueError("linspace start and stop must be finite")
+        return self
+
+    def points(self) -> list[Any]:
+        if self.values is not None:
+            return list(self.values)
+        start, stop, count = self.linspace  # type: ignore[misc]
+        return [float(v) for v in np.linspace(start, stop, count)]
+
+
+class RandomDimension(BaseModel):
+    """One setting drawn at random for every run."""
+
+    model_config = ConfigDict(extra="forbid")
+    key: str
+    dist: Literal["uniform", "normal", "loguniform"]
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = Field(None, ge=0)
+
+    @model_validator(mode="after")
+    def _parameters(self) -> RandomDimension:
+        if self.dist in ("uniform", "loguniform"):
+            if self.low is None or self.high is None or self.mean is not None or self.std is not None:
+                raise ValueError(f"dist {self.dist!r} takes 'low' and 'high' (and no 'mean'/'std')")
+            if not (np.isfinite(self.low) and np.isfinite(self.high)) or not self.low < self.high:
+                raise ValueError(f"need finite low < high, got low={self.low}, high={self.high}")
+            if self.dist == "loguniform" and self.low <= 0:
+                raise ValueError(f"loguniform needs low > 0, got {self.low}")
+        else:
+            if self.mean is None or self.std is None or self.low is not None or self.high is not None:
+                raise ValueError("dist 'normal' takes 'mean' and 'std' (and no 'low'/'high')")
+            if not np.isfinite(self.mean) or not np.isfinite(self.std):
+                raise ValueError("mean and std must be finite")
+        return self
+
+    def draw(self, rng: np.random.Generator) -> float:
+        if self.dist == "uniform":
+            return float(rng.uniform(self.low, self.high))
+        if self.dist == "loguniform":
+            return float(np.exp(rng.uniform(np.log(self.low), np.log(self.high))))  # type: ignore[arg-type]
+        return float(rng.normal(self.mean, self.std))
+
+
+class ModelError(BaseModel):
+    """A relative error on every uncertain physical parameter of the plant (setting ``plant_error``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    relative: float = Field(gt=0, lt=1)
+    dist: Literal["uniform", "normal"] = "uniform"
+    parameters: list[str] | None = None  # default: every one the scenario names uncertain
+
+    def draw(self, rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, float]:
+        if self.dist == "uniform":
+            values = rng.uniform(-self.relative, self.relative, len(names))
+        else:  # clipped so that no parameter changes sign
+            values = np.clip(rng.normal(0.0, self.relative, len(names)), -0.95, None)
+        return {name: float(v) for name, v in zip(names, values, strict=True)}
+
+
+class SweepSpec(BaseModel):
+    """A whole sweep (the TOML file)."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: str
+    controllers: list[str] = Field(min_length=1)
+    settings: dict[str, Any] = {}
+    grid: list[Grid] = []
+    random: list[RandomDimension] = []
+    draws: int = Field(1, ge=1)
+    model_error: ModelError | None = None
+    seed: int = Field(0, ge=0)
+    chunk_size: int = Field(20, ge=1, le=100_000)
+    traces: bool = False
+    trace_decimation: int = Field(10, ge=1)
+    metric: str = "ise"  # what sweep-report maps by default
+    requirement: dict[str, float] = {}  # e.g. {"max_error_deg" = 2.0}: runs that meet every bound
+
+    @model_validator(mode="after")
+    def _draws(self) -> SweepSpec:
+        if self.draws > 1 and not self.random and self.model_error is None:
+            raise ValueError("draws > 1 needs a [[random]] dimension or [model_error] (the draws would be identical)")
+        return self
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One row of the sweep: its index, where it sits, and the settings it overrides."""
+
+    index: int
+    point: int
+    draw: int
+    controller: str
+    varied: dict[str, Any]  # the varied keys as written in the spec (``delta[0]``) -> value
+    overrides: dict[str, Any]  # the full ``--set`` overrides of the run (base settings included)
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep specification; errors name the key."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ParameterError("SPEC", f"cannot read {p}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("SPEC", f"{p} is not valid TOML: {exc}") from None
+    return parse_spec(data)
+
+
+def parse_spec(data: dict[str, Any]) -> SweepSpec:
+    try:
+        return SweepSpec(**data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        if err["type"] == "extra_forbidden":
+            where = ".".join(str(p) for p in err["loc"])
+            scope = SweepSpec if len(err["loc"]) == 1 else {"grid": Grid, "random": RandomDimension,
+                                                            "model_error": ModelError}.get(str(err["loc"][0]), SweepSpec)
+            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
+        raise validation_message(exc) from None
+
+
+def spec_hash(spec: SweepSpec) -> str:
+    """Hash of everything that decides the table (not the chunk size's effect on files: it is included,
+    since chunk files are numbered by it)."""
+    blob = json.dumps(spec.model_dump(mode="json"), sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _split_key(where: str, key: str) -> tuple[str, int | None]:
+    match = _KEY.match(key)
+    if not match:
+        raise ParameterError(where, f"must be a setting name or name[joint], got {key!r}")
+    index = match.group("index")
+    return match.group("name"), None if index is None else int(index)
+
+
+class Expansion:
+    """The runs of a spec, computed on demand (a sweep of millions of runs is never held in memory)."""
+
+    def __init__(self, spec: SweepSpec) -> None:
+        self.spec = spec
+        self.scenario: Scenario = get_scenario(spec.scenario)
+        for c in spec.controllers:
+            try:
+                self.scenario.check_controller(c)
+            except ParameterError as exc:
+                raise ParameterError("controllers", exc.message) from None
+        self.base = self.scenario.settings(spec.settings)  # validates the base settings (names the key)
+        valid = [k for k in self.scenario.settings_model.model_fields if k not in self.scenario.fixed_settings()]
+        self.keys: list[tuple[str, str, int | None]] = []
+        for kind, dims in (("grid", spec.grid), ("random", spec.random)):
+            for i, dim in enumerate(dims):
+                where = f"{kind}[{i}].key"
+                name, index = _split_key(where, dim.key)
+                if name not in valid:
+                    raise ParameterError(where, f"unknown setting {name!r} for scenario {self.scenario.name!r}; "
+                                                f"valid keys: {', '.join(valid)}")
+                if name == "plant_error" or (spec.model_error is not None and name in spec.settings.get("plant_error", {})):
+                    raise ParameterError(where, "use [model_error] to vary plant parameters")
+                self.keys.append((dim.key, name, index))
+        seen = [k for k, _, _ in self.keys]
+        if len(set(seen)) != len(seen):
+            raise ParameterError("grid", f"a key is varied twice: {sorted(k for k in seen if seen.count(k) > 1)[0]}")
+        names = {n for _, n, i in self.keys if i is None}
+        clash = [k for k, n, i in self.keys if i is not None and n in names]
+        if clash:
+            raise ParameterError(clash[0], "varies one entry of a setting that is also varied as a whole")
+        self.n_joints = self.scenario.build(self.base, spec.controllers[0]).model.n_joints
+        for key, name, index in self.keys:
+            if index is not None and index >= self.n_joints:
+                raise ParameterError(key, f"joint index must be < {self.n_joints}, got {index}")
+        self.uncertain: tuple[str, ...] = ()
+        if spec.model_error is not None:
+            allowed = self.scenario.uncertain_parameters()
+            chosen = tuple(spec.model_error.parameters or allowed)
+            if not allowed:
+                raise ParameterError("model_error", f"scenario {self.scenario.name!r} has no uncertain plant parameters")
+            bad = [p for p in chosen if p not in allowed]
+            if bad:
+                raise ParameterError("model_error.parameters", f"unknown parameter {bad[0]!r}; valid: {', '.join(allowed)}")
+            self.uncertain = chosen
+        self.grid_points = [g.points() for g in spec.grid]
+        self.n_points = int(np.prod([len(p) for p in self.grid_points])) if self.grid_points else 1
+        self.n_runs = self.n_points * spec.draws * len(spec.controllers)
+        if self.n_runs > MAX_RUNS:
+            raise ParameterError("grid", f"{self.n_runs} runs is more than the {MAX_RUNS} a sweep accepts")
+
+    def varied_columns(self) -> list[str]:
+        cols = [key for key, _, _ in self.keys]
+        cols += [f"plant_error.{p}" for p in self.uncertain]
+        return cols
+
+    def run(self, index: int) -> PlannedRun:
+        """The ``index``-th run (order: grid point, then draw, then controller)."""
+        spec = self.spec
+        per_point = spec.draws * len(spec.controllers)
+        point, rest = divmod(index, per_point)
+        draw, c = divmod(rest, len(spec.controllers))
+        varied: dict[str, Any] = {}
+        if self.grid_points:
+            coords = np.unravel_index(point, [len(p) for p in self.grid_points])
+            for (key, _, _), values, at in zip(self.keys[: len(spec.grid)], self.grid_points, coords, strict=True):
+                varied[key] = values[int(at)]
+        rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(point, draw)))
+        for (key, _, _), dim in zip(self.keys[len(spec.grid):], spec.random, strict=True):
+            varied[key] = dim.draw(rng)
+        plant_error = spec.model_error.draw(rng, self.uncertain) if spec.model_error is not None else None
+        overrides = dict(spec.settings)
+        for key, name, idx in self.keys:
+            if idx is None:
+                overrides[name] = varied[key]
+            else:
+                current = overrides.get(name, getattr(self.base, name))
+                vec = [float(v) for v in np.broadcast_to(np.asarray(current, dtype=float), (self.n_joints,))]
+                vec[idx] = float(varied[key])
+                overrides[name] = vec
+        if plant_error is not None:
+            overrides["plant_error"] = {**(spec.settings.get("plant_error") or {}), **plant_error}
+            varied.update({f"plant_error.{k}": v for k, v in plant_error.items()})
+        return PlannedRun(index, point, draw, spec.controllers[c], varied, overrides)
+
+    def check_all(self, limit: int = 100_000) -> list[str]:
+        """Validate and build every run (the first ``limit``) before any work: a bad point is an error
+        naming the setting and the run, not a failure half-way through.  Returns the gain-condition
+        warnings, one line per distinct message (with the number of runs it concerns), so that a
+        sweep reports them once instead of once per run."""
+        import warnings
+
+        from ..errors import GainConditionWarning
+
+        seen: dict[str, list[int]] = {}
+        for i in range(min(self.n_runs, limit)):
+            planned = self.run(i)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", GainConditionWarning)
+                try:
+                    self.scenario.build(self.scenario.settings(planned.overrides), planned.controller)
+                except ParameterError as exc:
+                    raise ParameterError(exc.parameter, f"{exc.message} (run {i}: {planned.varied})") from None
+            for w in caught:
+                if issubclass(w.category, GainConditionWarning):
+                    seen.setdefault(str(w.message), []).append(i)
+        return [f"{msg} (in {len(runs)} run{'s' if len(runs) > 1 else ''}, first run {runs[0]})"
+                for msg, runs in seen.items()]
+
+
+__all__ = ["Expansion", "Grid", "ModelError", "PlannedRun", "RandomDimension", "SweepSpec", "load_spec", "parse_spec",
+           "spec_hash"]

@@ -1,0 +1,175 @@
+"""Sweeps: specification, expansion, resume, executors (process pool, Dask LocalCluster), replay, report."""
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from adaptarm.cli import main
+from adaptarm.errors import ParameterError
+from adaptarm.sweeps import (
+    Expansion,
+    load_runs,
+    parse_spec,
+    run_sweep,
+    write_sweep_report,
+)
+
+BASE = {
+    "scenario": "thesis-ch4", "controllers": ["sac", "pac"], "seed": 7, "chunk_size": 3,
+    "settings": {"t_final": 1.0, "delta_min": -0.95, "delta_max": 0.6},
+    "grid": [{"key": "delta[0]", "linspace": [-0.9, 0.3, 3]}, {"key": "delta[1]", "values": [-0.5, 0.0]}],
+}
+RANDOM = {**BASE, "grid": [{"key": "delta[0]", "values": [-0.8, -0.2]}], "draws": 3,
+          "random": [{"key": "kn", "dist": "loguniform", "low": 0.4, "high": 2.0}],
+          "model_error": {"relative": 0.1}}
+
+
+def table(folder):
+    return load_runs(folder).drop(columns=["wall_time_s"])
+
+
+def test_expansion_order_values_and_seeds_do_not_depend_on_the_split():
+    exp = Expansion(parse_spec(RANDOM))
+    assert exp.n_runs == 2 * 3 * 2
+    runs = [exp.run(i) for i in range(exp.n_runs)]
+    assert [r.controller for r in runs[:4]] == ["sac", "pac", "sac", "pac"]
+    assert runs[0].varied == runs[1].varied  # the controllers of one point and draw see the same draws
+    assert runs[0].varied["kn"] != runs[2].varied["kn"]  # another draw
+    assert runs[0].overrides["delta"] == [-0.8, -0.75] and runs[6].overrides["delta"] == [-0.2, -0.75]
+    assert 0.4 <= min(r.varied["kn"] for r in runs) and max(r.varied["kn"] for r in runs) <= 2.0
+    errors = [v for r in runs for k, v in r.varied.items() if k.startswith("plant_error.")]
+    assert len(errors) == 12 * 5 and max(abs(e) for e in errors) <= 0.1
+    again = Expansion(parse_spec({**RANDOM, "chunk_size": 5}))
+    assert [again.run(i).varied for i in range(exp.n_runs)] == [r.varied for r in runs]
+
+
+def test_sweep_table_is_complete_and_rows_replay_exactly(tmp_path, capsys):
+    pytest.importorskip("numba")
+    path, stats = run_sweep(parse_spec(RANDOM), tmp_path / "s", workers=1)
+    df = load_runs(tmp_path / "s")
+    assert stats["computed"] == len(df) == 12 and list(df["run"]) == list(range(12))
+    assert not df["diverged"].any() and (df["engine"] == "compiled").all()
+    assert df["plant_error.p1"].nunique() == 6  # one draw per point and draw, shared by the controllers
+    for i in (0, 7):
+        argv = shlex.split(df["command"][i])[1:] + ["--json"]
+        assert main(argv) == 0
+        replay = json.loads(capsys.readouterr().out)
+        assert replay["metrics"]["ise"] == [df[f"ise{j}"][i] for j in (1, 2)]  # bit for bit
+        assert replay["metrics"]["max_error_deg"] == [df[f"max_error_deg{j}"][i] for j in (1, 2)]
+
+
+def test_a_killed_sweep_resumes_without_recomputing_and_equals_an_uninterrupted_one(tmp_path):
+    pytest.importorskip("numba")
+    spec = {**BASE, "chunk_size": 1, "settings": {**BASE["settings"], "t_final": 3.0}}
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(_toml(spec))
+    whole = tmp_path / "whole"
+    run_sweep(parse_spec(spec), whole, workers=1)
+    part = tmp_path / "part"
+    proc = subprocess.Popen([sys.executable, "-m", "adaptarm", "sweep", str(spec_file), "--out", str(part),
+                             "--workers", "1", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((part / "chunks").glob("chunk-*.parquet"))) < 3:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list((part / "chunks").glob("chunk-*.parquet")))
+    assert 3 <= done < 12 and not (part / "runs.parquet").exists()
+    (part / "chunks" / "chunk-000001.parquet").write_bytes(b"garbage")  # a damaged chunk is recomputed too
+    _, stats = run_sweep(parse_spec(spec), part, workers=1)
+    assert stats["computed"] == 12 - done + 1
+    pd.testing.assert_frame_equal(table(part), table(whole))
+
+
+def test_process_pool_and_dask_local_cluster_give_the_same_table(tmp_path):
+    pytest.importorskip("numba")
+    pytest.importorskip("distributed")
+    spec = parse_spec(BASE)
+    run_sweep(spec, tmp_path / "inline", workers=1)
+    _, pool = run_sweep(spec, tmp_path / "pool", workers=2)
+    _, dask = run_sweep(spec, tmp_path / "dask", workers=2, dask="local")
+    assert pool["executor"] == "processes" and dask["executor"] == "dask local"
+    for other in ("pool", "dask"):
+        pd.testing.assert_frame_equal(table(tmp_path / other), table(tmp_path / "inline"))
+
+
+def test_a_different_spec_in_a_used_folder_is_refused(tmp_path):
+    pytest.importorskip("numba")
+    run_sweep(parse_spec({**BASE, "controllers": ["pac"], "grid": BASE["grid"][:1]}), tmp_path, workers=1)
+    with pytest.raises(ParameterError, match="--out: .*another sweep"):
+        run_sweep(parse_spec({**BASE, "controllers": ["sac"], "grid": BASE["grid"][:1]}), tmp_path, workers=1)
+
+
+def test_report_maps_distributions_divergence_and_worst_runs(tmp_path):
+    pytest.importorskip("numba")
+    spec = {**BASE, "requirement": {"max_error_deg": 30.0},
+            "grid": [{"key": "delta[0]", "values": [-0.9, 0.0]}, {"key": "kr[0]", "values": [0.55, 4000.0]}],
+            "settings": {**BASE["settings"], "rate_hz": 100.0, "state_bound": 100.0}}
+    run_sweep(parse_spec(spec), tmp_path, workers=1)
+    df = load_runs(tmp_path)
+    assert df["diverged"].any() and not df["diverged"].all()  # the huge gain at 100 Hz diverges
+    assert (df.loc[df["diverged"], "diverged_signal"] != "").all()
+    md = write_sweep_report(tmp_path).read_text()
+    for part in ("## Per controller", "## Map of `ise`", "## Divergence", "worst runs", "adaptarm run thesis-ch4",
+                 "meets requirement %"):
+        assert part in md
+    assert (tmp_path / "fig" / "map.png").stat().st_size > 1000 and (tmp_path / "report.html").exists()
+
+
+BAD_SPECS = [
+    ({"scenario": "thesis-ch9"}, "scenario"),
+    ({"grid": [{"key": "deltaa", "values": [0.1]}]}, "grid[0].key"),
+    ({"grid": [{"key": "delta[0]", "values": []}]}, "grid.0"),
+    ({"grid": [{"key": "delta[0]", "linspace": [0, 1, -2]}]}, "grid.0"),
+    ({"grid": [{"key": "delta[5]", "values": [0.1]}]}, "delta[5]"),
+    ({"random": [{"key": "kn", "dist": "uniform", "low": 2.0, "high": 1.0}]}, "random.0"),
+    ({"random": [{"key": "kn", "dist": "loguniform", "low": 0.0, "high": 1.0}]}, "random.0"),
+    ({"draws": -1}, "draws"),
+    ({"controllers": []}, "controllers"),
+    ({"controllers": ["lqr"]}, "controllers"),
+    ({"colour": "red"}, "colour"),
+    ({"settings": {"t_finall": 1.0}}, "t_finall"),
+    ({"grid": [{"key": "kr", "values": [0.1, -1.0]}]}, "kr"),
+    ({"model_error": {"relative": 0.1, "parameters": ["g"]}}, "model_error.parameters"),
+]
+
+
+@pytest.mark.parametrize(("change", "named"), BAD_SPECS)
+def test_bad_specs_exit_2_naming_the_key(tmp_path, capsys, change, named):
+    spec_file = tmp_path / "bad.toml"
+    spec_file.write_text(_toml({**BASE, **change}))
+    assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "runs.parquet").exists()
+
+
+def test_shipped_examples_are_valid_specs():
+    for path in sorted(Path(__file__).parents[1].glob("examples/*.toml")):
+        from adaptarm.sweeps import load_spec
+
+        exp = Expansion(load_spec(path))
+        exp.check_all()
+        assert exp.n_runs >= 100, path
+
+
+def _value(v):
+    """A TOML value (inline tables for dicts; JSON strings, numbers, booleans and arrays are TOML)."""
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return json.dumps(v)
+
+
+def _toml(data):
+    return "".join(f"{json.dumps(k)} = {_value(v)}\n" for k, v in data.items())

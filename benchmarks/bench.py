@@ -15,6 +15,11 @@ Workloads (engine issue, targets for the 2-core development machine):
    calls each sample), through the controller objects and through the compiled step
    (:func:`adaptarm.simulation.compiled.controller_step_function`): target 99th percentile < 50 us.
 
+6. Sweeps (sweep issue): a thesis-ch4 sweep of 300 runs of 20 s on all cores, on local processes and
+   on a Dask ``LocalCluster`` (target: within 1.5x of local); the 10,000-run target (< 20 s) projected
+   from its rate; 30 QArm runs of 100 s (motor fidelity, model error), the 1,000-run target (< 60 s)
+   projected; the sweep process's peak RSS at 1,000 and 10,000 short runs (flat).
+
 Timings are medians of interleaved repeats; ratios are against the reference of the same workload
 measured in this process.  Results go to ``<out>/bench.json``.
 """
@@ -38,8 +43,8 @@ from rich.console import Console
 from rich.table import Table
 
 from adaptarm._io import atomic_write_text
-from adaptarm.scenarios import CASES, get_scenario
 from adaptarm.actuators.chain import IdealActuation
+from adaptarm.scenarios import CASES, get_scenario
 from adaptarm.simulation import compiled, simulate
 from adaptarm.simulation.binding import LoopComponents
 
@@ -177,6 +182,68 @@ def python_step(calls: int) -> list[dict[str, Any]]:
     return rows
 
 
+SWEEP_CH4 = {"scenario": "thesis-ch4", "controllers": ["sac", "bac", "pac"], "chunk_size": 25,
+             "settings": {"t_final": 20.0, "delta_min": -0.95, "delta_max": 0.6},
+             "grid": [{"key": "delta[0]", "linspace": [-0.9, 0.5, 10]}, {"key": "delta[1]", "linspace": [-0.9, 0.5, 10]}]}
+MEMORY_PROBE = """
+import resource, sys, tempfile
+from pathlib import Path
+from adaptarm.sweeps import parse_spec, run_sweep
+n = int(sys.argv[1])
+spec = parse_spec({"scenario": "thesis-ch4", "controllers": ["sac", "bac", "pac"], "chunk_size": 100,
+                   "settings": {"t_final": 0.005}, "grid": [{"key": "kn", "linspace": [0.5, 2.0, n // 3]}]})
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory() as d:
+        run_sweep(spec, Path(d) / "s", workers=2)
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def sweeps() -> list[dict[str, Any]]:
+    """Sweep workloads of the sweep issue, on all cores; the 10,000- and 1,000-run targets are projected
+    from the measured rate (the full sweeps take minutes on this machine)."""
+    from adaptarm.sweeps import parse_spec, run_sweep
+
+    rows = []
+    workers = os.cpu_count() or 1
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = parse_spec(SWEEP_CH4)
+        run_sweep(parse_spec({**SWEEP_CH4, "settings": {**SWEEP_CH4["settings"], "t_final": 0.01}}), Path(tmp) / "warm",
+                  workers=1)  # compile every controller first
+        timings = {}
+        for label, kw in (("local processes", {}), ("Dask LocalCluster", {"dask": "local"})):
+            start = time.perf_counter()
+            _, stats = run_sweep(spec, Path(tmp) / label.replace(" ", "-"), workers=workers, **kw)
+            timings[label] = time.perf_counter() - start
+        n = stats["runs"]
+        local = timings["local processes"]
+        rows.append({"workload": f"sweep thesis-ch4, 3 controllers x 100 points of 20 s ({n} runs), {workers} workers",
+                     "variant": f"local processes: {n / local:.1f} runs/s, 10,000 runs projected {10_000 * local / n:.0f} s",
+                     "wall_s": local, "target": {"what": "10,000 runs < 20 s", "met": bool(10_000 * local / n < 20)}})
+        dask = timings["Dask LocalCluster"]
+        rows.append({"workload": f"sweep thesis-ch4 ({n} runs), {workers} workers", "variant": "Dask LocalCluster",
+                     "wall_s": dask, "ratio_to_reference": dask / local,
+                     "target": {"what": "<= 1.5x the local executor", "met": bool(dask <= 1.5 * local)}})
+        qspec = parse_spec({"scenario": "qarm-deficiency60", "controllers": ["pac"], "draws": 30, "chunk_size": 3,
+                            "settings": {"t_final": 100.0}, "model_error": {"relative": 0.2}, "seed": 1})
+        run_sweep(parse_spec({**qspec.model_dump(), "settings": {"t_final": 0.01}}), Path(tmp) / "qwarm", workers=1)
+        start = time.perf_counter()
+        _, stats = run_sweep(qspec, Path(tmp) / "qarm", workers=workers)
+        wall = time.perf_counter() - start
+        rows.append({"workload": "sweep QArm 60 %, motor, 100 s, +-20 % model error (30 runs)",
+                     "variant": f"local processes: 1,000 runs projected {1000 * wall / 30:.0f} s", "wall_s": wall,
+                     "target": {"what": "1,000 runs < 60 s", "met": bool(1000 * wall / 30 < 60)}})
+    rss = {}
+    for n in (1_000, 10_000):
+        out = subprocess.run([sys.executable, "-c", MEMORY_PROBE, str(n)], capture_output=True, text=True, check=True)
+        rss[n] = int(out.stdout.split()[-1]) / 1024
+    rows.append({"workload": "sweep process peak RSS, 1,000 vs 10,000 short runs",
+                 "variant": f"{rss[1_000]:.0f} MiB vs {rss[10_000]:.0f} MiB", "wall_s": 0.0,
+                 "ratio_to_reference": rss[10_000] / rss[1_000],
+                 "target": {"what": "flat in the number of runs (< 1.2x)", "met": bool(rss[10_000] < 1.2 * rss[1_000])}})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=Path("bench-out"))
@@ -184,10 +251,13 @@ def main() -> None:
     parser.add_argument("--t-final", type=float, default=20.0)
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--skip-cold-start", action="store_true")
+    parser.add_argument("--skip-sweeps", action="store_true")
     args = parser.parse_args()
     rows = ch4(args.repeats, args.t_final) + qarm(args.repeats) + campaign() + python_step(args.calls)
     if not args.skip_cold_start:
         rows += cold_start()
+    if not args.skip_sweeps:
+        rows += sweeps()
     table = Table(title="adaptarm benchmarks (medians; ratios against the reference of the same workload)")
     for col in ("workload", "variant", "wall", "x reference", "x real time", "target", "met"):
         table.add_column(col)

@@ -54,7 +54,7 @@ def test_expansion_order_values_and_seeds_do_not_depend_on_the_split():
 
 def test_sweep_table_is_complete_and_rows_replay_exactly(tmp_path, capsys):
     pytest.importorskip("numba")
-    path, stats = run_sweep(parse_spec(RANDOM), tmp_path / "s", workers=1)
+    _, stats = run_sweep(parse_spec(RANDOM), tmp_path / "s", workers=1)
     df = load_runs(tmp_path / "s")
     assert stats["computed"] == len(df) == 12 and list(df["run"]) == list(range(12))
     assert not df["diverged"].any() and (df["engine"] == "compiled").all()
@@ -173,3 +173,16 @@ def _value(v):
 
 def _toml(data):
     return "".join(f"{json.dumps(k)} = {_value(v)}\n" for k, v in data.items())
+
+
+def test_requirement_holds_on_every_joint_and_excludes_diverged_runs():
+    from adaptarm.sweeps.report import meets, metric_column
+
+    df = pd.DataFrame({"diverged": [False, False, True, False], "error": ["", "", "", "bad"],
+                       "rms_error_deg1": [1.0, 3.0, 0.1, 0.1], "rms_error_deg2": [2.5, 1.0, 0.1, 0.1],
+                       "ise1": [0.1, 0.2, float("nan"), 0.0], "ise2": [0.3, 0.4, float("nan"), 0.0]})
+    assert meets(df, {"rms_error_deg": 2.5}).tolist() == [True, False, False, False]
+    assert metric_column(df, "ise").round(12).tolist()[:2] == [0.4, 0.6]
+    assert np.isnan(metric_column(df, "ise")[2])
+    with pytest.raises(ParameterError, match="--metric: unknown metric 'isee'"):
+        meets(df, {"isee": 1.0})

@@ -189,7 +189,13 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
 
 
 def _sweep(args: argparse.Namespace, out: Console) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
 
     from .sweeps import load_spec, run_sweep
 

@@ -174,9 +174,30 @@ def _inline(spec_json: str, chunks: list[tuple[int, int, int]], out: str, worker
         yield k, run_chunk(spec_json, start, stop, out)
 
 
+def _pool_context() -> Any:
+    """Workers forked from a fork server that has imported adaptarm (fast start, no threads inherited,
+    and the caller's script is not re-imported: no ``if __name__ == "__main__"`` needed); spawn where
+    there is no fork server (Windows)."""
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return get_context("spawn")
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload(["adaptarm.sweeps.execute"])
+    return ctx
+
+
 def _processes(spec_json: str, chunks: list[tuple[int, int, int]], out: str, workers: int) -> Iterator[tuple[int, bytes]]:
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        yield from _windowed(lambda c: pool.submit(run_chunk, spec_json, c[1], c[2], out), chunks, 4 * workers, wait)
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+            yield from _windowed(lambda c: pool.submit(run_chunk, spec_json, c[1], c[2], out), chunks, 4 * workers, wait)
+    except BrokenProcessPool:
+        raise RuntimeError(
+            "a sweep worker process died. Called from a script, run_sweep must sit under "
+            "'if __name__ == \"__main__\":' (worker processes import the script); otherwise a worker ran out of "
+            "memory or crashed (try workers=1 to see its error)") from None
 
 
 def _windowed(submit: Callable[[Any], Any], chunks: list[tuple[int, int, int]], window: int, wait_fn: Any) -> Iterator[tuple[int, bytes]]:

@@ -25,19 +25,27 @@ def metric_column(df: pd.DataFrame, metric: str) -> pd.Series:
     """A metric by name: a column (``ise1``), or a per-joint metric summed over the joints (``ise``)."""
     if metric in df.columns:
         return df[metric].astype(float)
-    joints = [c for c in df.columns if c.startswith(metric) and c[len(metric):].isdigit()]
+    joints = _joint_columns(df, metric)
     if not joints:
         valid = sorted({c.rstrip("0123456789") for c in df.columns if df[c].dtype.kind == "f"})
         raise ParameterError("--metric", f"unknown metric {metric!r}; valid: {', '.join(valid)}")
     return df[joints].astype(float).sum(axis=1, min_count=len(joints))
 
 
+def _joint_columns(df: pd.DataFrame, metric: str) -> list[str]:
+    return [c for c in df.columns if c.startswith(metric) and c[len(metric):].isdigit()]
+
+
 def meets(df: pd.DataFrame, requirement: dict[str, float]) -> pd.Series:
-    """Runs that did not diverge and whose every named metric is at most its bound."""
+    """Runs that did not diverge and whose every named metric is at most its bound (a per-joint
+    metric on every joint)."""
     ok = ~df["diverged"].astype(bool) & (df["error"].fillna("") == "")
     for metric, bound in requirement.items():
-        values = metric_column(df, metric)
-        ok &= values.le(float(bound)).fillna(False)
+        cols = [metric] if metric in df.columns else _joint_columns(df, metric)
+        if not cols:
+            metric_column(df, metric)  # raises, naming the valid metrics
+        for col in cols:
+            ok &= df[col].astype(float).le(float(bound)).fillna(False)
     return ok
 
 
@@ -66,9 +74,10 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
     figdir = out / "fig"
     figdir.mkdir(exist_ok=True)
     controllers = list(dict.fromkeys(df["controller"]))
+    error = f"; model error {spec['model_error']}" if spec.get("model_error") else ""
     lines = [f"# Sweep report: {spec['scenario']}", "",
-             f"{len(df)} runs: {', '.join(controllers)}; varied: {', '.join(varied) or 'nothing'}"
-             f"{'; model error ' + str(spec['model_error']) if spec.get('model_error') else ''}; seed {spec['seed']}.", "",
+             (f"{len(df)} runs: {', '.join(controllers)}; varied: {', '.join(varied) or 'nothing'}{error}; "
+              f"seed {spec['seed']}."), "",
              f"Metric: `{metric}` (per-joint metrics summed over the joints).", ""]
 
     # summary per controller
@@ -85,14 +94,15 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
     lines += ["## Per controller", "", table_md(pd.DataFrame(rows)), ""]
     if requirement:
         lines += ["Requirement: " + ", ".join(f"`{k}` <= {v:g}" for k, v in requirement.items())
-                  + " and no divergence.", ""]
+                  + " (a per-joint metric on every joint) and no divergence.", ""]
 
     # maps
     if x is not None and y is not None:
         fig, axes = plt.subplots(1, len(controllers), figsize=(4.6 * len(controllers), 4.0), squeeze=False)
         finite = values[np.isfinite(values)]
         vmin, vmax = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
-        norm = matplotlib.colors.LogNorm(max(vmin, 1e-300), vmax) if vmin > 0 and vmax / max(vmin, 1e-300) > 100 else None
+        # one colour scale for all controllers (comparable maps), logarithmic when it spans a decade or more
+        norm = matplotlib.colors.LogNorm(vmin, vmax) if vmin > 0 and vmax >= 10 * vmin else None
         for ax, c in zip(axes[0], controllers, strict=True):
             sel = df[df["controller"] == c].assign(value=values)
             cell = sel.groupby([y, x]).agg(value=("value", "median"), diverged=("diverged", "mean")).reset_index()

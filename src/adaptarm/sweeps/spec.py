@@ -234,7 +234,7 @@ class Expansion:
                 self.keys.append((dim.key, name, index))
         seen = [k for k, _, _ in self.keys]
         if len(set(seen)) != len(seen):
-            raise ParameterError("grid", f"a key is varied twice: {sorted(k for k in seen if seen.count(k) > 1)[0]}")
+            raise ParameterError("grid", f"a key is varied twice: {min(k for k in seen if seen.count(k) > 1)}")
         names = {n for _, n, i in self.keys if i is None}
         clash = [k for k, n, i in self.keys if i is not None and n in names]
         if clash:

@@ -302,9 +302,6 @@ class Actuation(ABC):
 
     def sample_stages(self, state: FloatArray, t: float, tau: FloatArray, h: float) -> tuple[FloatArray, ...]:
         """(held input, next state, stage outputs (len(output_names), n), flags (len(stage_names), n))."""
-        if type(self).sample is not Actuation.sample:  # a kind that overrides sample: no stage outputs
-            held, state, flags = self.sample(state, t, tau, h)
-            return held, state, np.zeros((0, np.shape(tau)[0])), flags
         fn = self._kernels()[0]
         return fn(self.kernel_parameters(), state, float(t), self.effectiveness.diagonal(t), tau, float(h))
 
@@ -334,6 +331,14 @@ class IdealActuation(Actuation):
     def kernel_parameters(self) -> tuple[Any, ...]:
         return ()
 
+    # the Python methods go through the effectiveness object (its own apply, if a user replaced it)
+    def sample_stages(self, state, t, tau, h):  # type: ignore[override]
+        n = np.shape(tau)[0]
+        return np.array(tau, dtype=float), state, np.zeros((0, n)), np.zeros((0, n))
+
+    def torque(self, t, held, dq):  # type: ignore[override]
+        return self.effectiveness.apply(t, held)
+
     def describe(self) -> dict[str, Any]:
         return {"kind": "ideal", "effectiveness": self.effectiveness.describe()}
 
@@ -360,12 +365,19 @@ class PWMActuation(Actuation):
         return self.rate_limiter.init(self.n_joints)
 
     def _without_kernel(self) -> str | None:
-        """Which stage the kernels do not implement (a user stage, or another torque-to-PWM law), or None."""
+        """Which stage the kernels do not implement (a user stage, another torque-to-PWM law, or a stage
+        method set on the instance), or None."""
         if type(self.conversion) is not LinearTorqueToPWM:
             return f"torque-to-PWM {type(self.conversion).__name__} has no compiled kernel (only the linear law)"
         for part, base in ((self.saturation, Saturation), (self.rate_limiter, RateLimiter), (self.motor, Motor)):
             if type(part) is not base:
                 return f"actuator stage {type(part).__name__} has no compiled kernel"
+        for part, methods in ((self.conversion, ("duty",)), (self.saturation, ("apply",)),
+                              (self.rate_limiter, ("apply", "init")), (self.motor, ("torque",))):
+            own = vars(part) if hasattr(part, "__dict__") else {}
+            hit = next((m for m in methods if m in own), None)
+            if hit:
+                return f"actuator stage {type(part).__name__}.{hit} is set on the instance (no compiled kernel)"
         return None
 
     def kernel_parameters(self) -> tuple[Any, ...]:
@@ -380,9 +392,7 @@ class PWMActuation(Actuation):
                 np.asarray(mo.servos, float), np.array([mo.kt, mo.resistance, mo.supply, mo.effective_ke]))
 
     def sample_stages(self, state, t, tau, h):  # type: ignore[override]
-        if self._without_kernel() is None:
-            return super().sample_stages(state, t, tau, h)
-        # another torque-to-PWM law or a user stage: the stage objects, in the kernel's order
+        # the stage objects, in the order of pwm_sample (the compiled engine's kernel for the standard stages)
         lam_tau = self.effectiveness.apply(t, tau)
         command = self.conversion.duty(lam_tau)
         saturated, sat = self.saturation.apply(command)

@@ -21,7 +21,7 @@ from .._validation import FloatArray
 from ..actuators.chain import Actuation
 from ..actuators.effectiveness import Effectiveness
 from ..errors import SimulationDiverged
-from ..laws.controllers import Controller
+from ..laws.controllers import AdaptiveController, Controller
 from ..models.base import KernelModel
 from ..trajectories.trajectories import Trajectory
 from . import plant as PL
@@ -32,15 +32,20 @@ PLACEHOLDER = ("inertia = coriolis = gravity = friction = reference = measure = 
                "actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound "
                "by the engine")
 
-# role, the kernel attributes a kind provides, and the methods that must not replace them
-KERNEL_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "controller": (("law_kernel", "advance_kernel"), ("evaluate", "advance")),
-    "trajectory": (("trajectory_kernel",), ("evaluate",)),
-    "effectiveness": (("delta_kernel",), ("delta", "diagonal", "apply")),
-    "actuation": (("sample_kernel", "torque_kernel"), ("sample", "sample_stages", "torque")),
-    "sensor": (("measure_kernel",), ("measure", "quantise")),
-    "joint limits": (("limits_kernel",), ("apply",)),
+# Per role: the kernel attributes a kind provides, the methods that wrap one of them (a class may
+# override such a method only where it also sets the kernel it wraps: there the two are the author's
+# pair), and the methods the compiled loop never calls (any override keeps a run on Python).
+KERNEL_ROLES: dict[str, tuple[dict[str, str], tuple[str, ...]]] = {
+    "controller": ({"evaluate": "law_kernel", "advance": "advance_kernel"}, ()),
+    "trajectory": ({"evaluate": "trajectory_kernel"}, ()),
+    "effectiveness": ({"delta": "delta_kernel"}, ("diagonal", "apply")),
+    "actuation": ({"sample_stages": "sample_kernel", "sample": "sample_kernel", "torque": "torque_kernel"}, ()),
+    "sensor": ({"measure": "measure_kernel"}, ("quantise",)),
+    "joint limits": ({"apply": "limits_kernel"}, ()),
 }
+# the base class of each role: where its fixed methods are defined
+ROLE_BASES: dict[str, type] = {"controller": Controller, "trajectory": Trajectory, "effectiveness": Effectiveness,
+                               "actuation": Actuation, "sensor": PL.Sensor, "joint limits": PL.JointLimits}
 
 
 def template_source() -> str:
@@ -110,11 +115,30 @@ class LoopComponents:
                "control": lambda params, x, t, q, dq, qd, dqd, ddqd: ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd),
                "advance": lambda params, x, dx, h, n_bounded: ctrl.advance(x, dx, h),
                "effectiveness_delta": lambda params, t: lam.delta(t),
-               "actuate": lambda params, state, t, lam_t, tau, h: act.sample_stages(state, t, tau, h),
+               "actuate": _actuation_step(act),
                "deliver": lambda params, t, lam_t, held, dq: act.torque(t, held, dq),
                "measure": PL.exact_measure if sensor is None else (lambda params, state, q, dq, h: sensor.measure(state, q, dq, h)),
                "limit": PL.free_joints if limits is None else (lambda params, z: limits.apply(z))}
         return out
+
+
+def _actuation_step(act: Actuation) -> Any:
+    """The actuation's sample as the Python engine calls it: ``sample_stages``, or ``sample`` where a
+    subclass (or the instance) replaced ``sample`` after the class that defines ``sample_stages``
+    (its stage outputs are then unknown: NaN)."""
+    cls = type(act)
+    by_sample, by_stages = _owner(cls, "sample"), _owner(cls, "sample_stages")
+    replaced = "sample" in vars(act) and "sample_stages" not in vars(act)
+    if replaced or (by_sample is not None and by_stages is not None and by_sample is not by_stages
+                    and issubclass(by_sample, by_stages)):
+        n_out = len(act.output_names)
+
+        def step(params: Any, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float) -> Any:
+            held, state, flags = act.sample(state, t, tau, h)
+            return held, state, np.full((n_out, np.shape(tau)[0]), np.nan), flags
+
+        return step
+    return lambda params, state, t, lam, tau, h: act.sample_stages(state, t, tau, h)
 
 
 @lru_cache(maxsize=1)
@@ -140,46 +164,52 @@ def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
     ctrl, act = components.controller, components.actuation
     return (p["plant"], np.concatenate((q0, dq0)), p["reference"], p["measure"], s0, p["control"], x0,
             int(ctrl.n_delta), p["effectiveness"], p["actuation"], a0, len(act.output_names), len(act.stage_names),
-            p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps), float(opts.state_bound))
+            p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps), float(opts.state_bound),
+            isinstance(ctrl, AdaptiveController))
 
 
 def run_loop(loop: Any, args: tuple[Any, ...], opts: Any) -> tuple[np.ndarray, ...]:
     """Call ``loop`` and raise :class:`SimulationDiverged` if it stopped early; returns ``t`` and the records."""
-    records, bad_k, code, peak = loop(*args)
+    records, bad_k, code, value = loop(*args)
     t = np.arange(opts.n_samples + 1) * opts.period
-    if bad_k >= 0:
-        raise SimulationDiverged(float(t[bad_k]), SIGNALS[code], float(peak), opts.state_bound)
+    if bad_k >= 0:  # the torque has no bound, only finiteness
+        raise SimulationDiverged(float(t[bad_k]), SIGNALS[code], float(value), np.inf if code == 0 else opts.state_bound)
     return (t, *records)
 
 
 # -- can it be compiled? ---------------------------------------------------------------------------
 
 
-def _kernel_owner(obj: Any, attrs: tuple[str, ...]) -> type | None:
-    """The nearest class of ``obj`` that sets one of the kernel attributes ``attrs`` (None: none does)."""
-    for cls in type(obj).__mro__:
-        if any(vars(cls).get(a) is not None for a in attrs if a in vars(cls)):
-            return cls
-    return None
+def _owner(cls: type, attr: str) -> type | None:
+    """The nearest class in ``cls``'s MRO whose own namespace defines ``attr`` (None: none does)."""
+    return next((c for c in cls.__mro__ if attr in vars(c)), None)
 
 
-def replaced_method(obj: Any, attrs: tuple[str, ...], methods: tuple[str, ...]) -> str | None:
-    """The first of ``methods`` that ``obj`` replaces after the class that set its kernels (in a
-    subclass, or on the instance), else None.
+def replaced_method(obj: Any, role: str) -> str | None:
+    """The first method of ``obj`` that its kernels do not implement, else None.
 
-    A subclass that overrides a method without setting a kernel of its own has no compiled kernel
-    for it; compiling the parent's kernel instead would run the parent's law without a word.
+    A wrapper method (``evaluate`` around ``law_kernel``) is implemented by the kernel if the class that
+    defines the method is the class that sets that kernel, or one of its bases: a subclass that
+    overrides ``advance`` while inheriting ``advance_kernel`` is not (compiling it would run the
+    parent's update without a word).  A fixed method (``Effectiveness.diagonal``) must be the role
+    base's own.  A method set on the instance is never implemented by a kernel.
     """
+    wrappers, fixed = KERNEL_ROLES[role]
     own = vars(obj) if hasattr(obj, "__dict__") else {}
-    for name in methods:
+    cls = type(obj)
+    for name in (*wrappers, *fixed):
         if name in own:
-            return f"{type(obj).__name__}.{name} (set on the instance)"
-    owner = _kernel_owner(obj, attrs)
-    if owner is None:
-        return None
-    for name in methods:
-        if getattr(type(obj), name, None) is not getattr(owner, name, None):
-            return f"{type(obj).__name__}.{name}"
+            return f"{cls.__name__}.{name} (set on the instance)"
+    for name, attr in wrappers.items():
+        method_owner, kernel_owner = _owner(cls, name), _owner(cls, attr)
+        if method_owner is None or kernel_owner is None:
+            continue
+        if method_owner is not kernel_owner and issubclass(method_owner, kernel_owner):
+            return f"{cls.__name__}.{name}"
+    base = ROLE_BASES.get(role)
+    for name in fixed:
+        if base is not None and getattr(cls, name, None) is not getattr(base, name, None):
+            return f"{cls.__name__}.{name}"
     return None
 
 
@@ -193,15 +223,16 @@ def _importable(fn: Any) -> bool:
 
 def component_reason(role: str, obj: Any) -> str | None:
     """Why the component ``obj`` in ``role`` cannot run compiled, or None."""
-    attrs, methods = KERNEL_ROLES[role]
+    wrappers, _fixed = KERNEL_ROLES[role]
+    attrs = tuple(dict.fromkeys(wrappers.values()))
     name = type(obj).__name__
     label = f"{role} {name}" + (f" ({obj.name!r})" if role == "controller" else "")
     missing = [a for a in attrs if getattr(obj, a, None) is None]
     if missing:
         return f"{label} has no compiled kernel ({', '.join(missing)} not set)"
-    hit = replaced_method(obj, attrs, methods)
+    hit = replaced_method(obj, role)
     if hit:
-        return f"{role} {hit} overrides the kernel-based method without a compiled kernel"
+        return f"{role} {hit} overrides a kernel-based method without a compiled kernel of its own"
     for a in attrs:
         if not _importable(getattr(obj, a)):
             return f"{role} {name}.{a} is not a module-level function (numba cannot cache it)"

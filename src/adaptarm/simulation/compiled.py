@@ -228,7 +228,8 @@ def first_samples_mismatch(python: tuple[np.ndarray, ...], out: tuple[np.ndarray
         if want.size and not np.allclose(got, want, rtol=1e-8, atol=1e-12 * max(scale, 1e-300)):
             gap = float(np.max(np.abs(got - want)))
             return (f"the compiled {name} over the first samples differs from the Python engine's by {gap:.3g} "
-                    "(a stale compiled cache, or a kernel that reads globals changed since it was compiled)")
+                    "(a stale compiled cache, a kernel that reads globals changed since it was compiled, or a "
+                    "component method that does not compute what its kernel does)")
     return None
 
 

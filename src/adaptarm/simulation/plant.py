@@ -50,21 +50,30 @@ def exact_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: f
 
 
 @kernel
-def encoder_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
-    """:class:`Sensor`: ``params = (step, difference, cutoff_hz)``; state = previous quantised angle and
-    filtered velocity.  ``difference`` 0: the speed channel (exact); 1: backward difference of the
-    quantised angle through a first-order low-pass."""
-    step, difference, cutoff_hz = params
-    n = q.shape[0]
-    q_m = quantise(q, step)
+def encoder_velocity(params, state: FloatArray, q_m: FloatArray, dq: FloatArray, h: float):
+    """The velocity channel of :class:`Sensor` for the quantised angle ``q_m``: ``(dq_m, next state)``.
+
+    ``params = (step, difference, cutoff_hz)``; state = previous quantised angle and filtered velocity.
+    ``difference`` 0: the speed channel (exact); 1: backward difference of the quantised angle through
+    a first-order low-pass of ``cutoff_hz``."""
+    difference, cutoff_hz = params[1], params[2]
+    n = q_m.shape[0]
     out = np.empty(2 * n)
     out[:n] = q_m
     if difference == 0.0:
         out[n:] = dq
-        return q_m, dq.copy(), out
-    alpha = np.exp(-2.0 * np.pi * cutoff_hz * h)
-    out[n:] = alpha * state[n:] + (1.0 - alpha) * (q_m - state[:n]) / h
-    return q_m, out[n:].copy(), out
+    else:
+        alpha = np.exp(-2.0 * np.pi * cutoff_hz * h)
+        out[n:] = alpha * state[n:] + (1.0 - alpha) * (q_m - state[:n]) / h
+    return out[n:].copy(), out
+
+
+@kernel
+def encoder_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
+    """:class:`Sensor`: the angle quantised to ``params[0]``, then :func:`encoder_velocity`."""
+    q_m = quantise(q, params[0])
+    dq_m, out = encoder_velocity(params, state, q_m, dq, h)
+    return q_m, dq_m, out
 
 
 @kernel
@@ -120,8 +129,11 @@ class Sensor:
         return quantise(q, self.step)
 
     def measure(self, state: FloatArray, q: FloatArray, dq: FloatArray, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(measured q, measured dq, next state)."""
-        return self.measure_kernel(self.kernel_parameters(), state, q, dq, float(h))
+        """(measured q, measured dq, next state): :meth:`quantise`, then the velocity channel (the
+        compiled engine runs :func:`encoder_measure`, the same two steps)."""
+        q_m = self.quantise(q)
+        dq_m, out = encoder_velocity(self.kernel_parameters(), state, q_m, dq, float(h))
+        return q_m, dq_m, out
 
     def describe(self) -> dict[str, Any]:
         return {"counts_per_rev": self.counts_per_rev, "velocity": self.velocity, "cutoff_hz": self.cutoff_hz}

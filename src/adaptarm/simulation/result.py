@@ -82,7 +82,14 @@ class SimulationResult:
         extra = {"duty": self.duty} if self.duty is not None else {}
         for group in (extra, self.states, self.stage_outputs, self.stage_flags):
             for name, values in group.items():
+                if name in out:
+                    raise ValueError(f"signal name {name!r} is recorded twice (a stage output, stage flag or state "
+                                     "group named like another signal)")
                 out[name] = [f"{name}{j + 1}" for j in range(values.shape[1])]
+        labels = [label for cols in out.values() for label in cols]
+        if len(set(labels)) != len(labels):
+            dup = next(label for label in labels if labels.count(label) > 1)
+            raise ValueError(f"column label {dup!r} would be written twice")
         return out
 
     def stage_fraction(self, stage: str) -> list[float]:

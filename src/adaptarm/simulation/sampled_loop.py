@@ -94,13 +94,15 @@ plant_step = rk4_step_for(plant_rhs) if COMPILE else rk4(plant_rhs)
 
 @_jit
 def loop(plant_params, z0, ref_params, sense_params, s0, ctrl_params, x0, n_bounded, eff_params, act_params, a0,
-         n_outputs, n_flags, lim_params, n_samples, h, substeps, bound):
+         n_outputs, n_flags, lim_params, n_samples, h, substeps, bound, record_inertia):
     """Run ``n_samples`` periods of ``h``.
 
     Returns the records ``(z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
-    outputs, stage flags, joint stops, bound hits)``, one row per sample, and ``(k, code, peak)``:
+    outputs, stage flags, joint stops, bound hits)``, one row per sample (``M(q)`` only when
+    ``record_inertia``, for the Lyapunov function of an adaptive controller), and ``(k, code, value)``:
     ``k = -1`` when the run completed, else the first sample where a signal (``code`` 0: the
-    commanded torque, 1: q, 2: dq, 3: the controller state) was not finite or exceeded ``bound``.
+    commanded torque, not finite; 1: q, 2: dq, 3: the controller state, not finite or beyond
+    ``bound``) failed, with the offending value.
     """
     n = z0.shape[0] // 2
     size = n_samples + 1
@@ -111,7 +113,7 @@ def loop(plant_params, z0, ref_params, sense_params, s0, ctrl_params, x0, n_boun
     delta_rec = np.empty((size, n))
     held_rec = np.empty((size, n))
     applied_rec = np.empty((size, n))
-    m_rec = np.empty((size, n, n))
+    m_rec = np.empty((size if record_inertia else 0, n, n))
     out_rec = np.zeros((size, n_outputs, n))
     flag_rec = np.zeros((size, n_flags, n))
     stop_rec = np.zeros((size, n))
@@ -124,14 +126,16 @@ def loop(plant_params, z0, ref_params, sense_params, s0, ctrl_params, x0, n_boun
         tk = k * h
         z_rec[k] = z
         x_rec[k] = x
-        m_rec[k] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
+        if record_inertia:
+            m_rec[k] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
         q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:], h)
         qd, dqd, ddqd = reference(ref_params, tk)
         ref_rec[k, 0] = qd
         ref_rec[k, 1] = dqd
         tau, dx = control(ctrl_params, x, tk, q_m, dq_m, qd, dqd, ddqd)
-        if not np.all(np.isfinite(tau)):
-            return records, k, 0, np.nan
+        for value in tau:
+            if not np.isfinite(value):
+                return records, k, 0, value
         tau_rec[k] = tau
         d = effectiveness_delta(eff_params, tk)
         delta_rec[k] = d

@@ -36,7 +36,7 @@ from .binding import (
 )
 from .options import SimulationOptions
 from .plant import JointLimits, Sensor
-from .result import SimulationResult
+from .result import MATRIX_SIGNALS, SimulationResult
 
 
 def simulate(
@@ -90,6 +90,9 @@ def simulate(
     for name, obj in (("controller", controller), ("trajectory", trajectory), ("effectiveness", act)):
         if obj.n_joints != n:
             raise ParameterError(name, f"has {obj.n_joints} joints, the model has {n}")
+    if limits is not None and limits.lower.shape[0] != n:
+        raise ParameterError("limits", f"has {limits.lower.shape[0]} joints, the model has {n}")
+    _check_signal_names(controller, act)
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     started = _time.perf_counter()
@@ -117,6 +120,25 @@ def simulate(
     if records is not None:
         return _assemble_sampled(model, controller, trajectory, act, records, info)
     return _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense)
+
+
+RESERVED_NAMES = frozenset((*MATRIX_SIGNALS, "t", "lyapunov", "V", "duty", "joint_limit"))
+
+
+def _check_signal_names(controller: Controller, act: Actuation) -> None:
+    """Stage outputs, stage flags and controller state groups are recorded by name: the names must be
+    distinct from each other and from the result's own signals."""
+    groups = [g for g, _ in controller.state_layout() if g not in ("phi_hat", "delta_hat")]
+    seen: dict[str, str] = {}
+    for role, names in (("controller state group", groups), ("actuation output", act.output_names),
+                        ("actuation stage", act.stage_names)):
+        for name in names:
+            if name in RESERVED_NAMES:
+                raise ParameterError(role, f"name {name!r} is taken by a result signal; reserved: "
+                                           f"{', '.join(sorted(RESERVED_NAMES))}")
+            if name in seen:
+                raise ParameterError(role, f"name {name!r} is used twice (also a {seen[name]})")
+            seen[name] = role
 
 
 def _run_sampled(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: SimulationOptions):

@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import trapezoid
 
 from .._validation import FloatArray
 from ..errors import ParameterError
@@ -80,22 +79,22 @@ def compute_metrics(result: SimulationResult) -> Metrics:
     t = result.t
     e = result.e
     duration = float(t[-1] - t[0])
-    ise = trapezoid(e * e, t, axis=0)
+    ise = np.trapezoid(e * e, t, axis=0)
     if result.mode == "sampled":
         ist = held_integral(t, result.tau**2)
         ist_app = held_integral(t, result.tau_applied**2)
     else:
-        ist = trapezoid(result.tau**2, t, axis=0)
-        ist_app = trapezoid(result.tau_applied**2, t, axis=0)
+        ist = np.trapezoid(result.tau**2, t, axis=0)
+        ist_app = np.trapezoid(result.tau_applied**2, t, axis=0)
     e_deg = np.degrees(e)
     norm_deg = np.sqrt(np.sum(e_deg**2, axis=1))
     return Metrics(
         ise=ise.tolist(),
         ist=ist.tolist(),
         ist_applied=ist_app.tolist(),
-        rms_error_deg=np.sqrt(trapezoid(e_deg**2, t, axis=0) / duration).tolist(),
+        rms_error_deg=np.sqrt(np.trapezoid(e_deg**2, t, axis=0) / duration).tolist(),
         max_error_deg=np.max(np.abs(e_deg), axis=0).tolist(),
-        average_error_deg=float(trapezoid(norm_deg, t) / duration),
-        rms_norm_error_deg=float(np.sqrt(trapezoid(norm_deg**2, t) / duration)),
+        average_error_deg=float(np.trapezoid(norm_deg, t) / duration),
+        rms_norm_error_deg=float(np.sqrt(np.trapezoid(norm_deg**2, t) / duration)),
         duration=duration,
     )

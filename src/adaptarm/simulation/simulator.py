@@ -18,7 +18,6 @@ import time as _time
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .._validation import FloatArray, as_vector
 from ..actuators.chain import Actuation, IdealActuation
@@ -173,6 +172,8 @@ def _run_python(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: Si
 
 
 def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
+    from scipy.integrate import solve_ivp  # here: its import costs a third of a second, sampled runs do not need it
+
     n = model.n_joints
     bound = opts.state_bound
 

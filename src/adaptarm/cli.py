@@ -1,6 +1,7 @@
 """Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | scenarios``.
 
-Exit codes: 0 success, 1 a verification check failed, 2 bad input, 3 the simulation diverged.
+Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped its supervisor), 2 bad
+input, 3 the simulation diverged, 130 a hardware run stopped by Ctrl-C or SIGTERM (arm stopped, log kept).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from rich.table import Table
 from . import __version__
 from .errors import GainConditionWarning, ParameterError, SimulationDiverged
 
-EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 err_console = Console(stderr=True)
 
@@ -75,6 +76,19 @@ def _parser() -> argparse.ArgumentParser:
     swr.add_argument("--y", help="swept setting on the y axis (default: the second grid)")
     swr.add_argument("--require", dest="requirement", action="append", default=[], metavar="METRIC=BOUND",
                      help="tracking requirement, e.g. max_error_deg=2 (repeatable; default: the spec's)")
+
+    hw = sub.add_parser("hw", help="run a controller on an arm (backends: sim; qarm and dynamixel to come)")
+    hw_sub = hw.add_subparsers(dest="hw_command", required=True)
+    hw_run = hw_sub.add_parser("run", help="run a hardware configuration (TOML)")
+    hw_run.add_argument("config", type=Path)
+    hw_run.add_argument("--backend", default="sim", help="sim (default), qarm or dynamixel")
+    hw_run.add_argument("--port", help="serial port of the dynamixel backend")
+    hw_run.add_argument("--duration", type=float, help="seconds (default: the configuration's)")
+    hw_run.add_argument("--out", type=Path, help="log folder (default out/hw-<config name>)")
+    hw_run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    hw_check = hw_sub.add_parser("check", help="pre-flight checks only: nothing moves")
+    hw_check.add_argument("config", type=Path)
+    hw_check.add_argument("--json", action="store_true")
 
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
@@ -243,6 +257,39 @@ def _sweep_report(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _hw(args: argparse.Namespace, out: Console) -> int:
+    from .hardware import build_setup, load_config, preflight, run
+    from .hardware.runner import make_backend
+
+    cfg = load_config(args.config)
+    setup = build_setup(cfg)
+    if args.hw_command == "check":
+        passed = preflight(cfg, setup)
+        if args.json:
+            print(json.dumps({"passed": True, "checks": passed}))
+        else:
+            for line in passed:
+                out.print(f"ok: {line}", markup=False)
+        return EXIT_OK
+    if args.duration is not None and not (0 < args.duration <= 24 * 3600):
+        raise ParameterError("--duration", f"must be in (0, 86400] s, got {args.duration}")
+    backend = make_backend(args.backend, cfg, setup, args.port)
+    folder = args.out or Path("out") / f"hw-{args.config.stem}"
+    paced = cfg.sim.paced if args.backend == "sim" else True
+    outcome = run(cfg, backend, folder, setup=setup, paced=paced, duration=args.duration)
+    summary = {"status": outcome.status, "trip": outcome.trip.to_dict() if outcome.trip else None,
+               "samples": outcome.samples, "timing": outcome.timing, "log": str(folder)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        out.print(f"{outcome.status}: {outcome.samples} samples logged in {folder}" +
+                  (f"; tripped: {outcome.trip}" if outcome.trip else ""), markup=False)
+        t = outcome.timing
+        out.print(f"compute median {t['compute_median_us']:.0f} us, p99 {t['compute_p99_us']:.0f} us; "
+                  f"{t['missed']} missed deadlines", markup=False)
+    return {"completed": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(outcome.status, EXIT_CHECK_FAILED)
+
+
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import SCENARIOS
 
@@ -262,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Console(stderr=bool(getattr(args, "json", False)))  # keep stdout pure JSON with --json
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
-        "sweep": _sweep, "sweep-report": _sweep_report,
+        "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw,
     }
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)

@@ -1,0 +1,173 @@
+"""Backends: a joint-space arm driven in PWM (voltage) mode, behind one protocol.
+
+A backend is opened, read once per cycle (:class:`Reading`), written once per cycle (the signed PWM
+duty of each joint, -1..1), stopped (zero PWM on every joint, torque off) and closed; it is a context
+manager whose exit always stops and closes it.  :class:`SimBackend` is the simulated arm: the plant,
+sensor, motor and joint limits of a scenario, integrated by the simulator's own loop functions
+(:mod:`adaptarm.simulation.sampled_loop`), so a run against it reproduces the offline simulation.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..actuators.chain import PWMActuation
+
+
+class BackendError(RuntimeError):
+    """The arm did not answer, answered wrongly, or reported a fault (the message says which)."""
+
+
+@dataclass
+class Reading:
+    """One sample of the arm: angles [rad], speeds [rad/s], currents [A], the PWM the servos apply,
+    temperatures [C], hardware-error bits per joint (0: none) and the read's wall time [s]."""
+
+    q: FloatArray
+    dq: FloatArray
+    current: FloatArray
+    pwm: FloatArray
+    temperature: FloatArray
+    error_bits: FloatArray
+    stamp: float = field(default_factory=time.perf_counter)
+
+
+class Backend(ABC):
+    """Protocol of a PWM-mode arm.  ``stop`` must be safe to call at any time, more than once."""
+
+    name: str = "backend"
+    n_joints: int
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def read(self) -> Reading: ...
+
+    @abstractmethod
+    def write(self, duty: FloatArray) -> None:
+        """Command the signed PWM duty (-1..1) of each joint."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Zero PWM on every joint, then torque off."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": self.name}
+
+    def __enter__(self) -> Backend:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.stop()
+        finally:
+            self.close()
+
+
+class SimBackend(Backend):
+    """The simulated arm of a scenario's setup (plant, sensor, motor of its PWM chain, joint limits).
+
+    Each :meth:`read` after the first advances the plant by one period ``h`` with the duty last
+    written (RK4 sub-steps and joint stops as in the simulator), then measures it; so a loop that
+    reads, computes and writes once per period reproduces the simulator's sampled-data run.  The
+    wall clock plays no part: pacing is the runner's.  ``record`` keeps what was written (tests).
+    """
+
+    name = "sim"
+
+    def __init__(self, setup: Any, *, substeps: int | None = None, engine: str = "auto") -> None:
+        from ..simulation.binding import (
+            LoopComponents,
+            python_namespace,
+            why_not_compiled,
+        )
+
+        act = setup.effectiveness
+        if not isinstance(act, PWMActuation):
+            raise TypeError("the sim backend needs a PWM actuation chain")
+        self.setup = setup
+        self.act = act
+        self.n_joints = setup.model.n_joints
+        self.h = setup.options.period
+        self.substeps = int(substeps or setup.options.substeps)
+        parts = LoopComponents(setup.model, setup.controller, setup.trajectory, act, setup.sensor, setup.limits)
+        # the loop's own plant step, sensor and joint limits: compiled when every component allows it
+        self.engine = "python"
+        self._params = {"plant": setup.model.theta, "effectiveness": (0.0,), "actuation": (0.0,), "measure": (0.0,),
+                        "limit": (0.0,)}
+        if engine != "python" and why_not_compiled(parts) is None:
+            from ..simulation import compiled
+
+            module, _where = compiled.loop_module(parts)
+            self._ns = {name: getattr(module, name) for name in ("plant_step", "limit", "measure")}
+            self._params = parts.kernel_parameters()
+            self.engine = "compiled"
+        else:
+            self._ns = python_namespace(parts)
+        self.is_open = False
+        self.torque_on = False
+        self.writes: list[FloatArray] = []
+        self.stops = 0
+
+    def open(self) -> None:
+        n = self.n_joints
+        self.z = np.concatenate((np.asarray(self.setup.q0, float), np.asarray(self.setup.dq0, float)))
+        self.sensor_state = self.setup.sensor.init(self.z[:n]) if self.setup.sensor is not None else np.zeros(0)
+        self.held = np.zeros(n)
+        self.k = 0
+        self.is_open = True
+        self.torque_on = True
+        # one throw-away call of each loop function, so loading compiled code never stalls a cycle
+        p, hs = self._params, self.h / self.substeps
+        z = self._ns["plant_step"](0.0, self.z.copy(), hs, self.held, p["plant"], p["effectiveness"], p["actuation"])
+        self._ns["limit"](p["limit"], z)
+        self._ns["measure"](p["measure"], self.sensor_state.copy(), self.z[:n].copy(), self.z[n:].copy(), self.h)
+
+    def read(self) -> Reading:
+        if not self.is_open:
+            raise BackendError("sim backend read while closed")
+        n, h, p = self.n_joints, self.h, self._params
+        if self.k > 0:
+            hs = h / self.substeps
+            t0 = (self.k - 1) * h
+            for j in range(self.substeps):
+                self.z = self._ns["plant_step"](t0 + j * hs, self.z, hs, self.held, p["plant"], p["effectiveness"],
+                                                p["actuation"])
+                self.z, _on = self._ns["limit"](p["limit"], self.z)
+        self.k += 1
+        q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
+        motor = self.act.motor
+        servos = np.asarray(motor.servos, float)
+        current = servos * (self.held * motor.supply - motor.effective_ke * self.z[n:]) / motor.resistance
+        return Reading(q=np.asarray(q_m, float), dq=np.asarray(dq_m, float), current=current, pwm=self.held.copy(),
+                       temperature=np.full(n, 30.0), error_bits=np.zeros(n))
+
+    def write(self, duty: FloatArray) -> None:
+        if not self.is_open:
+            raise BackendError("sim backend written while closed")
+        self.held = np.array(duty, dtype=float) if self.torque_on else np.zeros(self.n_joints)
+        self.writes.append(self.held.copy())
+
+    def stop(self) -> None:
+        if self.is_open:
+            self.held = np.zeros(self.n_joints)
+            self.writes.append(self.held.copy())
+        self.torque_on = False
+        self.stops += 1
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": self.name, "substeps": self.substeps, "period": self.h, "engine": self.engine}

@@ -1,0 +1,93 @@
+"""Hardware run configurations (TOML, validated; unknown keys are rejected with the valid ones).
+
+Example (``examples/qarm-pac-60.toml``)::
+
+    scenario = "qarm-deficiency60"   # what runs: model, controller gains, trajectory, actuator chain
+    controller = "pac"
+    duration = 20.0                  # [s]
+    soft_start = 2.0                 # [s] ramp from the measured pose onto the trajectory (0: off)
+    [settings]                       # scenario settings, as with --set
+    rate_hz = 500.0
+    [supervisor]
+    joint_lower_deg = [-85.0, -95.0]
+    joint_upper_deg = [85.0, 75.0]
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..errors import ParameterError
+from ..scenarios.base import validation_message
+
+
+class SupervisorConfig(BaseModel):
+    """The safety rules (each can be switched off by setting it to None, where it says so)."""
+
+    model_config = ConfigDict(extra="forbid")
+    joint_lower_deg: list[float] = [-85.0, -95.0]  # QArm shoulder, elbow
+    joint_upper_deg: list[float] = [85.0, 75.0]
+    position_margin_deg: float = Field(2.0, ge=0)  # trips this far inside the limits
+    speed_limit: float | None = Field(3.0, gt=0)  # [rad/s] per joint; None: off
+    pwm_cap: float = Field(0.4, gt=0, le=1)  # |duty| above it trips (the chain's saturation keeps below)
+    frozen_cycles: int | None = Field(100, ge=2)  # identical readings in a row while driving; None: off
+    max_missed_in_row: int | None = Field(10, ge=1)  # consecutive missed deadlines; None: off
+    temperature_limit: float | None = Field(70.0, gt=0)  # [C]; None: off
+    check_gain_condition: bool = True  # pre-flight: refuse gains that violate (3.37)
+
+    @model_validator(mode="after")
+    def _limits(self) -> SupervisorConfig:
+        if len(self.joint_lower_deg) != len(self.joint_upper_deg):
+            raise ValueError("joint_lower_deg and joint_upper_deg need the same length")
+        if any(lo >= hi for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg, strict=True)):
+            raise ValueError("each joint_lower_deg must be below its joint_upper_deg")
+        return self
+
+
+class SimConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    paced: bool = True  # follow the wall clock; False: as fast as possible
+
+
+class HwConfig(BaseModel):
+    """A hardware run."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: str = "qarm-deficiency60"
+    controller: str = "pac"
+    settings: dict[str, Any] = {}
+    duration: float = Field(20.0, gt=0, le=24 * 3600)
+    soft_start: float = Field(2.0, ge=0)
+    engine: Literal["auto", "python"] = "auto"  # auto: the compiled controller + chain step when available
+    log_chunk: int = Field(250, ge=1, le=1_000_000)  # samples per flushed log chunk
+    supervisor: SupervisorConfig = SupervisorConfig()
+    sim: SimConfig = SimConfig()
+
+
+def load_config(path: str | Path) -> HwConfig:
+    """Read and validate a configuration; errors name the key."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ParameterError("CONFIG", f"cannot read {p}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("CONFIG", f"{p} is not valid TOML: {exc}") from None
+    return parse_config(data)
+
+
+def parse_config(data: dict[str, Any]) -> HwConfig:
+    try:
+        return HwConfig(**data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        if err["type"] == "extra_forbidden":
+            where = ".".join(str(p) for p in err["loc"])
+            scope = {"supervisor": SupervisorConfig, "sim": SimConfig}.get(str(err["loc"][0]), HwConfig) \
+                if len(err["loc"]) > 1 else HwConfig
+            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
+        raise validation_message(exc) from None

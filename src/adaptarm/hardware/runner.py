@@ -1,0 +1,257 @@
+"""The real-time runner: a fixed-rate loop from backend readings to PWM commands, supervised and logged.
+
+Each cycle ``k`` (scheduled at ``t0 + k h`` on an absolute clock, so lateness never accumulates):
+read the backend, check the reading, evaluate the (soft-started) reference, run the controller and
+the scenario's actuator chain (effectiveness injection, torque-to-PWM, saturation, rate limiter:
+the objects the simulator uses, or their compiled step), check the command, write it, log the
+sample, advance the controller.  On a supervisor trip the zero PWM goes out in the same cycle; on a
+trip, an exception, Ctrl-C or SIGTERM the backend is stopped (zero PWM on every joint, torque off)
+and closed, and the log is closed with the outcome.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..actuators.chain import PWMActuation
+from ..errors import ParameterError
+from ..laws.controllers import AdaptiveController
+from ..scenarios import get_scenario
+from .backends import Backend, BackendError, SimBackend
+from .config import HwConfig
+from .log import RunLog
+from .supervisor import Supervisor, Trip
+
+
+class StopRequested(BaseException):
+    """SIGTERM (or SIGINT) asked the run to stop: raised in the loop's thread, handled by the runner."""
+
+
+@dataclass
+class RunOutcome:
+    status: str  # "completed", "tripped", "interrupted", "error"
+    trip: Trip | None
+    samples: int
+    timing: dict[str, float]
+    folder: Path | None
+
+
+def build_setup(cfg: HwConfig) -> Any:
+    scenario = get_scenario(cfg.scenario)
+    try:
+        scenario.check_controller(cfg.controller)
+    except ParameterError as exc:
+        raise ParameterError("controller", exc.message) from None
+    setup = scenario.build(scenario.settings(cfg.settings), cfg.controller)
+    if not isinstance(setup.effectiveness, PWMActuation):
+        raise ParameterError("settings.fidelity", "a hardware run drives the arm in PWM: the scenario must build the PWM "
+                                                  "actuator chain (QArm scenarios with fidelity motor, sensing or limits)")
+    return setup
+
+
+def preflight(cfg: HwConfig, setup: Any) -> list[str]:
+    """Checks before anything moves: the trajectory inside the limits (minus margin), the supervisor's
+    joints matching the arm, and (optionally) the gain condition (3.37).  Returns what passed;
+    raises ParameterError naming what fails."""
+    n = setup.model.n_joints
+    sup = Supervisor(cfg.supervisor, n)
+    t = np.linspace(0.0, cfg.duration, max(2, int(cfg.duration * 200) + 1))
+    qd = setup.trajectory.evaluate_many(t)[0]
+    for j in range(n):
+        lo, hi = float(qd[:, j].min()), float(qd[:, j].max())
+        if lo < sup.lower[j] or hi > sup.upper[j]:
+            raise ParameterError("trajectory", f"joint {j + 1} reaches [{np.degrees(lo):.1f}, {np.degrees(hi):.1f}] deg, "
+                                               f"outside the limits minus margin [{np.degrees(sup.lower[j]):.1f}, "
+                                               f"{np.degrees(sup.upper[j]):.1f}] deg")
+    q0 = np.asarray(setup.q0, float)
+    if np.any(q0 < sup.lower) or np.any(q0 > sup.upper):
+        raise ParameterError("q0", "the start pose is outside the limits minus margin")
+    passed = [f"trajectory within the limits over {cfg.duration:g} s", f"start pose within the limits"]
+    ctrl = setup.controller
+    if cfg.supervisor.check_gain_condition and isinstance(ctrl, AdaptiveController):
+        if ctrl.gain_margin <= 0:
+            raise ParameterError("kr", f"gain condition (3.37) violated (margin {ctrl.gain_margin:.4g}); set "
+                                       "supervisor.check_gain_condition = false to run anyway")
+        passed.append(f"gain condition (3.37) holds (margin {ctrl.gain_margin:.4g})")
+    return passed
+
+
+def _soft_reference(traj: Any, t: float, q_start: FloatArray, ramp: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``q_start + s (qd - q_start)`` with ``s`` a quintic smoothstep over ``ramp`` seconds (C2 at both ends)."""
+    qd, dqd, ddqd = traj.evaluate(t)
+    if ramp <= 0 or t >= ramp:
+        return qd, dqd, ddqd
+    u = t / ramp
+    s, ds, dds = (10 * u**3 - 15 * u**4 + 6 * u**5, (30 * u**2 - 60 * u**3 + 30 * u**4) / ramp,
+                  (60 * u - 180 * u**2 + 120 * u**3) / ramp**2)
+    gap = qd - q_start
+    return q_start + s * gap, s * dqd + ds * gap, s * ddqd + 2 * ds * dqd + dds * gap
+
+
+@contextmanager
+def _stop_on_sigterm():  # type: ignore[no-untyped-def]
+    """SIGTERM raises StopRequested in the loop (SIGINT raises KeyboardInterrupt as usual)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise StopRequested(signal.Signals(signum).name)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _controller_step(cfg: HwConfig, setup: Any) -> Any:
+    """The compiled controller + chain step when the engine allows it, else None (the objects)."""
+    if cfg.engine == "python":
+        return None
+    from ..simulation.binding import LoopComponents, why_not_compiled
+
+    parts = LoopComponents(setup.model, setup.controller, setup.trajectory, setup.effectiveness)
+    if why_not_compiled(parts) is not None:
+        return None
+    from ..simulation.compiled import controller_step_function
+
+    return controller_step_function(setup.controller, setup.effectiveness)
+
+
+def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None, paced: bool = True,
+        duration: float | None = None) -> RunOutcome:
+    """Run ``cfg`` on ``backend`` (opened and stopped here); log into ``out`` (None: no log)."""
+    setup = setup or build_setup(cfg)
+    preflight(cfg, setup)
+    ctrl, act, traj = setup.controller, setup.effectiveness, setup.trajectory
+    n = setup.model.n_joints
+    h = setup.options.period
+    n_cycles = int(round((duration or cfg.duration) / h)) + 1
+    sup = Supervisor(cfg.supervisor, n)
+    step = _controller_step(cfg, setup)
+    info = {"config": cfg.model_dump(mode="json"), "backend": backend.describe(), "period": h,
+            "engine": "compiled" if step is not None else "python", "paced": paced}
+    log = RunLog(out, info, n, ctrl.n_state, ctrl.n_delta, cfg.log_chunk) if out is not None else None
+    compute = np.zeros(n_cycles)
+    jitter = np.zeros(n_cycles)
+    missed = np.zeros(n_cycles, dtype=bool)
+    status, k = "completed", 0
+    x, a_state = ctrl.init(), act.init()
+    zero = np.zeros(n)
+    try:
+        with _stop_on_sigterm():
+            backend.open()
+            duty = zero
+            _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the clock starts
+            t0 = time.perf_counter()
+            q_start = None
+            for k in range(n_cycles):
+                t = k * h
+                scheduled = t0 + t
+                if paced:
+                    _sleep_until(scheduled)
+                woke = time.perf_counter()
+                jitter[k] = max(0.0, woke - scheduled) if paced else 0.0
+                reading = backend.read()
+                started = time.perf_counter()  # compute time: supervisor, reference, law, chain, log (not the I/O)
+                if q_start is None:
+                    q_start = np.array(reading.q, dtype=float)
+                trip = sup.check_reading(t, reading, driving=bool(np.any(duty != 0.0)))
+                if trip is None:
+                    qd, dqd, ddqd = _soft_reference(traj, t, q_start, cfg.soft_start)
+                    if step is not None:
+                        tau, x_next, hits, duty, a_state, outputs, flags = step(
+                            x, reading.q, reading.dq, qd, dqd, ddqd, h, t, a_state)
+                    else:
+                        tau, dx = ctrl.evaluate(x, t, reading.q, reading.dq, qd, dqd, ddqd)
+                        duty, a_state, outputs, flags = act.sample_stages(a_state, t, tau, h)
+                        x_next, hits = ctrl.advance(x, dx, h)
+                    trip = sup.check_command(t, duty)
+                if trip is not None:
+                    backend.write(zero)  # the same cycle
+                    status = "tripped"
+                    break
+                before_write = time.perf_counter()
+                backend.write(duty)
+                after_write = time.perf_counter()
+                if log is not None:
+                    log.append({"t": t, "compute_us": 1e6 * (before_write - started), "jitter_us": 1e6 * jitter[k],
+                                "missed": float(paced and after_write > scheduled + h), "supervisor_ok": 1.0,
+                                "q": reading.q, "dq": reading.dq,
+                                "qd": qd, "dqd": dqd, "tau": tau, "lambda_tau": outputs[0], "duty_command": outputs[1],
+                                "duty_saturated": outputs[2], "duty": duty, "saturation": flags[0],
+                                "rate_limit": flags[1], "delta": act.effectiveness.delta(t), "current": reading.current,
+                                "temperature": reading.temperature, "pwm_measured": reading.pwm, "x": x,
+                                "bound_hits": hits})
+                done = time.perf_counter()
+                compute[k] = (before_write - started) + (done - after_write)
+                missed[k] = paced and done > scheduled + h
+                x = x_next
+                trip = sup.check_timing(t, bool(missed[k]))
+                if trip is not None:
+                    backend.write(zero)
+                    status = "tripped"
+                    break
+    except (KeyboardInterrupt, StopRequested) as exc:
+        status = "interrupted"
+        sup.external(k * h, "interrupted", f"{type(exc).__name__} {exc}".strip())
+    except BackendError as exc:
+        status = "tripped"
+        sup.external(k * h, "communication", str(exc))
+    except Exception as exc:
+        status = "error"
+        sup.external(k * h, "exception", f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        try:
+            backend.stop()  # zero PWM on every joint, torque off: on every path
+        finally:
+            backend.close()
+            used = compute[: max(k, 1)]
+            timing = {"compute_median_us": float(1e6 * np.median(used)), "compute_p99_us": float(1e6 * np.percentile(used, 99)),
+                      "jitter_p99_us": float(1e6 * np.percentile(jitter[: max(k, 1)], 99)),
+                      "missed": int(missed.sum()), "missed_fraction": float(missed[: max(k, 1)].mean())}
+            outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing}
+            if log is not None:
+                log.close(outcome)
+    return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out)
+
+
+def _warm_up(step: Any, ctrl: Any, act: Any, traj: Any, n: int, h: float) -> None:
+    """One throw-away evaluation of the law and the chain (numba loads or compiles on first call)."""
+    z = np.zeros(n)
+    qd, dqd, ddqd = traj.evaluate(0.0)
+    if step is not None:
+        step(ctrl.init(), z, z, qd, dqd, ddqd, h, 0.0, act.init())
+    else:
+        tau, dx = ctrl.evaluate(ctrl.init(), 0.0, z, z, qd, dqd, ddqd)
+        act.sample_stages(act.init(), 0.0, tau, h)
+        ctrl.advance(ctrl.init(), dx, h)
+
+
+def _sleep_until(deadline: float) -> None:
+    """Sleep most of the way, then spin the last fraction of a millisecond (sleep overshoots)."""
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            return
+        if left > 0.0015:
+            time.sleep(left - 0.001)
+
+
+def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:
+    if name == "sim":
+        return SimBackend(setup)
+    if name in ("qarm", "dynamixel"):
+        raise ParameterError("--backend", f"the {name!r} backend is not available in this version yet; use 'sim'")
+    raise ParameterError("--backend", f"must be sim, qarm or dynamixel, got {name!r}")

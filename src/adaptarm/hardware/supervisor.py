@@ -1,0 +1,118 @@
+"""The safety supervisor between controller and backend.
+
+Every cycle it checks the reading (non-finite values, joint-position limits with a margin, speed,
+temperature, hardware-error bits, frozen readings while driving) and the command (non-finite, above
+the PWM cap), and the runner's timing (consecutive missed deadlines).  The first rule that fails
+trips it: the runner then writes zero PWM in the same cycle, stops the backend and ends the run; the
+trip says which rule, which joint, when and with what value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from .backends import Reading
+from .config import SupervisorConfig
+
+
+@dataclass(frozen=True)
+class Trip:
+    """Why the supervisor stopped the run."""
+
+    rule: str
+    joint: int | None  # 1-based, None when not joint-specific
+    time: float
+    value: float
+    detail: str
+
+    def __str__(self) -> str:
+        where = f" on joint {self.joint}" if self.joint is not None else ""
+        return f"{self.rule}{where} at t = {self.time:.4f} s (value {self.value:.6g}): {self.detail}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (a value that is not a number, as for a signal, is null)."""
+        out = asdict(self)
+        out["value"] = self.value if np.isfinite(self.value) else None
+        return out
+
+
+class Supervisor:
+    def __init__(self, config: SupervisorConfig, n_joints: int) -> None:
+        if len(config.joint_lower_deg) != n_joints:
+            from ..errors import ParameterError
+
+            raise ParameterError("supervisor.joint_lower_deg", f"needs {n_joints} entries, got {len(config.joint_lower_deg)}")
+        self.config = config
+        margin = np.radians(config.position_margin_deg)
+        self.lower = np.radians(config.joint_lower_deg) + margin
+        self.upper = np.radians(config.joint_upper_deg) - margin
+        self.n = n_joints
+        self._last_q: FloatArray | None = None
+        self._same = 0
+        self._missed_in_row = 0
+        self.trip: Trip | None = None
+
+    def _trip(self, rule: str, joint: int | None, t: float, value: float, detail: str) -> Trip:
+        if self.trip is None:
+            self.trip = Trip(rule, joint, float(t), float(value), detail)
+        return self.trip
+
+    def check_reading(self, t: float, r: Reading, driving: bool) -> Trip | None:
+        """The reading's rules; ``driving``: a non-zero PWM was commanded last cycle."""
+        c = self.config
+        for name, values in (("q", r.q), ("dq", r.dq), ("current", r.current), ("temperature", r.temperature)):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                j = int(bad[0])
+                return self._trip("non_finite_reading", j + 1, t, float(values[j]), f"{name} is not finite")
+        bits = np.flatnonzero(np.asarray(r.error_bits) != 0)
+        if bits.size:
+            j = int(bits[0])
+            return self._trip("hardware_error", j + 1, t, float(r.error_bits[j]), "the servo reports a hardware error")
+        for j in range(self.n):
+            if not self.lower[j] <= r.q[j] <= self.upper[j]:
+                return self._trip("position_limit", j + 1, t, float(np.degrees(r.q[j])),
+                                  f"angle outside [{np.degrees(self.lower[j]):.1f}, {np.degrees(self.upper[j]):.1f}] deg "
+                                  "(limits minus margin)")
+        if c.speed_limit is not None:
+            j = int(np.argmax(np.abs(r.dq)))
+            if abs(r.dq[j]) > c.speed_limit:
+                return self._trip("speed_limit", j + 1, t, float(r.dq[j]), f"|speed| above {c.speed_limit} rad/s")
+        if c.temperature_limit is not None:
+            j = int(np.argmax(r.temperature))
+            if r.temperature[j] > c.temperature_limit:
+                return self._trip("temperature", j + 1, t, float(r.temperature[j]), f"above {c.temperature_limit} C")
+        if c.frozen_cycles is not None:
+            same = self._last_q is not None and bool(np.array_equal(r.q, self._last_q))
+            self._same = self._same + 1 if (same and driving) else 0
+            self._last_q = np.array(r.q, dtype=float)
+            if self._same >= c.frozen_cycles:
+                return self._trip("frozen_reading", None, t, float(self._same),
+                                  f"the same angles {self._same} cycles in a row while driving (stale or lost feedback)")
+        return None
+
+    def check_command(self, t: float, duty: FloatArray) -> Trip | None:
+        bad = np.flatnonzero(~np.isfinite(duty))
+        if bad.size:
+            j = int(bad[0])
+            return self._trip("non_finite_command", j + 1, t, float(duty[j]), "the PWM command is not finite")
+        j = int(np.argmax(np.abs(duty)))
+        if abs(duty[j]) > self.config.pwm_cap + 1e-12:
+            return self._trip("pwm_cap", j + 1, t, float(duty[j]), f"|duty| above the cap {self.config.pwm_cap}")
+        return None
+
+    def check_timing(self, t: float, missed: bool) -> Trip | None:
+        self._missed_in_row = self._missed_in_row + 1 if missed else 0
+        limit = self.config.max_missed_in_row
+        if limit is not None and self._missed_in_row >= limit:
+            return self._trip("missed_deadlines", None, t, float(self._missed_in_row),
+                              f"{self._missed_in_row} deadlines missed in a row")
+        return None
+
+    def external(self, t: float, rule: str, detail: str) -> Trip:
+        """A trip from outside the rules: a backend error, an exception, a signal."""
+        return self._trip(rule, None, t, float("nan"), detail)

@@ -1,0 +1,185 @@
+"""The supervised real-time runner against the simulated arm: it reproduces the offline simulation,
+every supervisor rule trips on an injected fault with zero PWM in the same cycle, signals stop it
+cleanly, and the log is written in chunks and loads as a result."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from adaptarm.cli import main
+from adaptarm.errors import ParameterError
+from adaptarm.hardware import (
+    BackendError,
+    SimBackend,
+    build_setup,
+    load_log,
+    parse_config,
+    run,
+)
+from adaptarm.hardware.log import read_log_table
+from adaptarm.scenarios import get_scenario
+
+BASE = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100}
+
+
+def config(**changes):
+    return parse_config({**BASE, **changes})
+
+
+def test_unpaced_sim_run_reproduces_the_offline_simulation(tmp_path):
+    cfg = config(duration=10.0, settings={"t_final": 10.0})
+    out = run(cfg, SimBackend(build_setup(cfg)), tmp_path, paced=False)
+    assert out.status == "completed" and out.trip is None and out.samples == 5001
+    log = load_log(tmp_path)
+    sc = get_scenario("qarm-deficiency60")
+    offline = sc.run(sc.settings({"t_final": 10.0, "engine": "python"}), "pac")
+    for name in ("q", "dq", "tau", "duty", "delta_hat", "phi_hat"):
+        np.testing.assert_allclose(getattr(log, name), getattr(offline, name), rtol=1e-9, atol=1e-12, err_msg=name)
+    for name in ("duty_command", "duty_saturated"):
+        np.testing.assert_allclose(log.stage_outputs[name], offline.stage_outputs[name], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(log.stage_flags["saturation"], offline.stage_flags["saturation"])
+    assert log.metrics.ise == pytest.approx(offline.metrics.ise, rel=1e-9)
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["status"] == "completed" and info["samples"] == 5001 and info["config"]["controller"] == "pac"
+
+
+class Faulty(SimBackend):
+    """The simulated arm with a fault injected from ``at`` seconds on."""
+
+    def __init__(self, setup, fault, at=0.3):
+        super().__init__(setup)
+        self.fault, self.at = fault, at
+
+    def read(self):
+        r = super().read()
+        t = (self.k - 1) * self.h
+        if t >= self.at:
+            if self.fault == "nan":
+                r.q[1] = np.nan
+            elif self.fault == "frozen":
+                self._frozen = getattr(self, "_frozen", r.q.copy())
+                r.q = self._frozen.copy()
+            elif self.fault == "no_reply":
+                raise BackendError("no status packet from servo 2 within 10 ms")
+            elif self.fault == "error_bit":
+                r.error_bits[0] = 32.0  # overload
+            elif self.fault == "hot":
+                r.temperature[1] = 81.0
+            elif self.fault == "slow":
+                time.sleep(3 * self.h)
+        return r
+
+
+@pytest.mark.parametrize(("fault", "rule", "paced"), [
+    ("nan", "non_finite_reading", False), ("frozen", "frozen_reading", False), ("no_reply", "communication", False),
+    ("error_bit", "hardware_error", False), ("hot", "temperature", False), ("slow", "missed_deadlines", True),
+])
+def test_each_supervisor_rule_trips_with_zero_pwm_and_a_loadable_log(tmp_path, fault, rule, paced):
+    cfg = config(supervisor={"frozen_cycles": 20, "max_missed_in_row": 3})
+    backend = Faulty(build_setup(cfg), fault)
+    out = run(cfg, backend, tmp_path, paced=paced)
+    assert out.status == "tripped" and out.trip.rule == rule, out.trip
+    assert out.trip.time >= 0.3 - 1e-9
+    assert np.all(backend.writes[-1] == 0.0) and not backend.torque_on and not backend.is_open
+    assert backend.stops == 1
+    info, table = read_log_table(tmp_path)
+    assert info["status"] == "tripped" and info["trip"]["rule"] == rule and table.num_rows == info["samples"]
+    log = load_log(tmp_path)
+    assert log.t[-1] < 0.3 + 3 * 20 * 0.002 + 1e-9 and np.all(np.isfinite(log.q))
+
+
+def test_position_limit_and_pwm_cap_trip_in_the_same_cycle(tmp_path):
+    cfg = config(settings={"amplitude_deg": [30.0, 45.0]}, supervisor={"joint_upper_deg": [85.0, 75.0]})
+    setup = build_setup(cfg)
+    tight = config(settings={"amplitude_deg": [30.0, 45.0]},
+                   supervisor={"joint_lower_deg": [-85.0, -95.0], "joint_upper_deg": [85.0, 75.0], "pwm_cap": 0.05})
+    backend = SimBackend(setup)
+    out = run(tight, backend, tmp_path / "cap", setup=setup, paced=False)
+    assert out.trip.rule == "pwm_cap" and abs(out.trip.value) > 0.05
+    assert np.all(backend.writes[-2] == 0.0)  # the zero went out in the tripping cycle, before the stop
+    assert np.all(np.abs(np.array(backend.writes[:-2])) <= 0.05 + 1e-12)  # nothing above the cap was ever written
+    backend = Faulty(setup, "none")
+    backend.read_orig = backend.read
+
+    def drifting():
+        r = backend.read_orig()
+        r.q[0] += np.radians(100.0) * max(0.0, (backend.k - 1) * backend.h - 0.2)
+        return r
+
+    backend.read = drifting
+    out = run(cfg, backend, tmp_path / "limit", setup=setup, paced=False)
+    assert out.trip.rule == "position_limit" and out.trip.joint == 1 and out.trip.value > 83.0
+
+
+def test_preflight_refuses_a_trajectory_beyond_the_limits_and_bad_gains(tmp_path, capsys):
+    with pytest.raises(ParameterError, match="trajectory: joint 2 reaches"):
+        run(config(duration=20.0, settings={"amplitude_deg": [10.0, 80.0]}), SimBackend(build_setup(config())), None,
+            paced=False)
+    cfg_file = tmp_path / "bad.toml"
+    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\n[settings]\nkr = [0.01, 0.01]\nmu = 0.01\n')
+    assert main(["hw", "check", str(cfg_file)]) == 2
+    assert "gain condition (3.37) violated" in capsys.readouterr().err
+    cfg_file.write_text('scenario = "qarm-deficiency60"\ncolour = "red"\n')
+    assert main(["hw", "check", str(cfg_file)]) == 2
+    assert "colour: unknown key" in capsys.readouterr().err
+    cfg_file.write_text('scenario = "qarm-deficiency60"\n[settings]\nfidelity = "ideal"\n')
+    assert main(["hw", "check", str(cfg_file)]) == 2
+    assert "settings.fidelity" in capsys.readouterr().err
+
+
+def test_soft_start_begins_at_the_measured_pose(tmp_path):
+    cfg = config(soft_start=1.0, settings={"q0_deg": [10.0, -20.0]})
+    run(cfg, SimBackend(build_setup(cfg)), tmp_path, paced=False)
+    log = load_log(tmp_path)
+    np.testing.assert_allclose(log.qd[0], np.radians([10.0, -20.0]), atol=1e-12)
+    np.testing.assert_allclose(log.dqd[0], 0.0, atol=1e-12)
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings({"q0_deg": [10.0, -20.0]}), "pac")
+    after = log.t >= 1.0
+    np.testing.assert_allclose(log.qd[after], setup.trajectory.evaluate_many(log.t[after])[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals_stop_the_arm_and_keep_a_complete_log(tmp_path, sig):
+    cfg_file = tmp_path / "run.toml"
+    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 60.0\nlog_chunk = 50\n')
+    out = tmp_path / "log"
+    proc = subprocess.Popen([sys.executable, "-m", "adaptarm", "hw", "run", str(cfg_file), "--out", str(out), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and not ((out / "log.arrow").exists() and (out / "log.arrow").stat().st_size > 20_000):
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    summary = json.loads(stdout)
+    assert summary["status"] == "interrupted" and summary["trip"]["rule"] == "interrupted"
+    info, table = read_log_table(out)
+    assert info["status"] == "interrupted" and table.num_rows == info["samples"] > 0
+    assert load_log(out).t.shape[0] == info["samples"]
+
+
+def test_a_log_cut_mid_chunk_loads_up_to_its_last_complete_chunk(tmp_path):
+    cfg = config(duration=1.0)
+    run(cfg, SimBackend(build_setup(cfg)), tmp_path, paced=False)
+    full = load_log(tmp_path)
+    data = (tmp_path / "log.arrow").read_bytes()
+    (tmp_path / "log.arrow").write_bytes(data[: int(len(data) * 0.7)])
+    info, table = read_log_table(tmp_path)
+    assert info.get("truncated") and 0 < table.num_rows < full.t.shape[0] and table.num_rows % 100 == 0
+    np.testing.assert_array_equal(load_log(tmp_path).q, full.q[: table.num_rows])
+
+
+def test_unknown_backends_and_missing_sdks_are_clear_errors(tmp_path, capsys):
+    cfg_file = tmp_path / "run.toml"
+    cfg_file.write_text('scenario = "qarm-deficiency60"\n')
+    assert main(["hw", "run", str(cfg_file), "--backend", "lego", "--out", str(tmp_path / "o")]) == 2
+    assert "--backend" in capsys.readouterr().err
+    assert os.path.exists(cfg_file)

@@ -16,6 +16,7 @@ from adaptarm.cli import main
 from adaptarm.errors import ParameterError
 from adaptarm.hardware import (
     BackendError,
+    Reading,
     SimBackend,
     build_setup,
     load_log,
@@ -62,9 +63,9 @@ class Faulty(SimBackend):
         if t >= self.at:
             if self.fault == "nan":
                 r.q[1] = np.nan
-            elif self.fault == "frozen":
-                self._frozen = getattr(self, "_frozen", r.q.copy())
-                r.q = self._frozen.copy()
+            elif self.fault == "frozen":  # a stale read-out: the whole reading repeats
+                self._frozen = getattr(self, "_frozen", r)
+                r = Reading(**{k: np.copy(v) for k, v in vars(self._frozen).items()})
             elif self.fault == "no_reply":
                 raise BackendError("no status packet from servo 2 within 10 ms")
             elif self.fault == "error_bit":

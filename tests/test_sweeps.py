@@ -153,13 +153,25 @@ def test_bad_specs_exit_2_naming_the_key(tmp_path, capsys, change, named):
     assert not (tmp_path / "o" / "runs.parquet").exists()
 
 
-def test_shipped_examples_are_valid_specs():
-    for path in sorted(Path(__file__).parents[1].glob("examples/*.toml")):
-        from adaptarm.sweeps import load_spec
+def test_shipped_examples_are_valid():
+    import tomllib
 
-        exp = Expansion(load_spec(path))
-        exp.check_all()
-        assert exp.n_runs >= 100, path
+    from adaptarm.hardware import build_setup, load_config, preflight
+    from adaptarm.sweeps import load_spec
+
+    paths = sorted(Path(__file__).parents[1].glob("examples/*.toml"))
+    kinds = set()
+    for path in paths:
+        if "controllers" in tomllib.loads(path.read_text()):  # a sweep specification
+            exp = Expansion(load_spec(path))
+            exp.check_all()
+            assert exp.n_runs >= 100, path
+            kinds.add("sweep")
+        else:  # a hardware configuration
+            cfg = load_config(path)
+            assert preflight(cfg, build_setup(cfg)), path
+            kinds.add("hardware")
+    assert kinds == {"sweep", "hardware"} and len(paths) >= 5
 
 
 def _value(v):

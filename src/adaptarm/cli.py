@@ -86,6 +86,12 @@ def _parser() -> argparse.ArgumentParser:
     hw_run.add_argument("--duration", type=float, help="seconds (default: the configuration's)")
     hw_run.add_argument("--out", type=Path, help="log folder (default out/hw-<config name>)")
     hw_run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    hw_emu = hw_sub.add_parser("emulate", help="emulate the configuration's Dynamixel servos on a pseudo-terminal")
+    hw_emu.add_argument("config", type=Path)
+    hw_emu.add_argument("--fault", action="append", default=[], metavar="KIND:ID:T",
+                        help="inject a fault on servo ID at T seconds: no_reply, bad_crc, frozen, overload, "
+                             "overheating, slow (repeatable)")
+    hw_emu.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     hw_check = hw_sub.add_parser("check", help="pre-flight checks only: nothing moves")
     hw_check.add_argument("config", type=Path)
     hw_check.add_argument("--json", action="store_true")
@@ -262,6 +268,8 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     from .hardware.runner import make_backend
 
     cfg = load_config(args.config)
+    if args.hw_command == "emulate":
+        return _hw_emulate(args, cfg, out)
     setup = build_setup(cfg)
     if args.hw_command == "check":
         passed = preflight(cfg, setup)
@@ -288,6 +296,42 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
         out.print(f"compute median {t['compute_median_us']:.0f} us, p99 {t['compute_p99_us']:.0f} us; "
                   f"{t['missed']} missed deadlines", markup=False)
     return {"completed": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(outcome.status, EXIT_CHECK_FAILED)
+
+
+def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
+    import time
+
+    from .hardware.emulator import FAULTS, BusEmulator
+
+    faults = []
+    for item in args.fault:
+        parts = item.split(":")
+        try:
+            kind, dxl_id, at = parts[0], int(parts[1]), float(parts[2])
+        except (IndexError, ValueError):
+            raise ParameterError("--fault", f"expected KIND:ID:T, got {item!r}") from None
+        if kind not in FAULTS:
+            raise ParameterError("--fault", f"kind must be one of {', '.join(FAULTS)}, got {kind!r}")
+        faults.append((at, kind, dxl_id))
+    with BusEmulator(cfg) as emu:
+        ids = [i for ids in cfg.dynamixel.ids for i in ids]
+        unknown = [i for _, _, i in faults if i not in ids]
+        if unknown:
+            raise ParameterError("--fault", f"servo {unknown[0]} is not on the bus (ids {ids})")
+        print(emu.port, flush=True)
+        out.print(f"emulating servos {ids} on {emu.port}; Ctrl-C stops", markup=False)
+        start = time.perf_counter()
+        try:
+            while args.duration is None or time.perf_counter() - start < args.duration:
+                now = time.perf_counter() - start
+                for fault in [f for f in faults if f[0] <= now]:
+                    emu.inject(fault[1], fault[2])
+                    faults.remove(fault)
+                    out.print(f"t = {now:.2f} s: {fault[1]} on servo {fault[2]}", markup=False)
+                time.sleep(0.01)
+        except KeyboardInterrupt:
+            pass
+    return EXIT_OK
 
 
 def _scenarios(args: argparse.Namespace, out: Console) -> int:

@@ -53,6 +53,29 @@ class SimConfig(BaseModel):
     paced: bool = True  # follow the wall clock; False: as fast as possible
 
 
+class DynamixelConfig(BaseModel):
+    """The servos of the ``dynamixel`` backend (Protocol 2.0, PWM control mode)."""
+
+    model_config = ConfigDict(extra="forbid")
+    port: str = "/dev/ttyUSB0"
+    baudrate: int = 1_000_000
+    ids: list[list[int]] = [[1], [2]]  # servo IDs per joint (a joint may have several, e.g. the QArm shoulder)
+    directions: list[float] = [1.0, 1.0]  # +1 or -1 per joint
+    offsets: list[float] = [0.0, 0.0]  # [rad] servo angle at joint angle zero, per joint
+
+    @model_validator(mode="after")
+    def _shape(self) -> DynamixelConfig:
+        n = len(self.ids)
+        if len(self.directions) != n or len(self.offsets) != n:
+            raise ValueError(f"ids, directions and offsets need one entry per joint ({n})")
+        flat = [i for ids in self.ids for i in ids]
+        if not all(ids for ids in self.ids) or len(set(flat)) != len(flat) or not all(0 <= i <= 252 for i in flat):
+            raise ValueError("each joint needs servo IDs in 0..252, none used twice")
+        if any(d not in (1.0, -1.0) for d in self.directions):
+            raise ValueError("directions must be +1 or -1")
+        return self
+
+
 class HwConfig(BaseModel):
     """A hardware run."""
 
@@ -66,6 +89,7 @@ class HwConfig(BaseModel):
     log_chunk: int = Field(250, ge=1, le=1_000_000)  # samples per flushed log chunk
     supervisor: SupervisorConfig = SupervisorConfig()
     sim: SimConfig = SimConfig()
+    dynamixel: DynamixelConfig = DynamixelConfig()
 
 
 def load_config(path: str | Path) -> HwConfig:
@@ -87,7 +111,8 @@ def parse_config(data: dict[str, Any]) -> HwConfig:
         err = exc.errors()[0]
         if err["type"] == "extra_forbidden":
             where = ".".join(str(p) for p in err["loc"])
-            scope = {"supervisor": SupervisorConfig, "sim": SimConfig}.get(str(err["loc"][0]), HwConfig) \
+            scope = {"supervisor": SupervisorConfig, "sim": SimConfig, "dynamixel": DynamixelConfig}.get(
+                str(err["loc"][0]), HwConfig) \
                 if len(err["loc"]) > 1 else HwConfig
             raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
         raise validation_message(exc) from None

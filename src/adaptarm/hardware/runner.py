@@ -75,7 +75,7 @@ def preflight(cfg: HwConfig, setup: Any) -> list[str]:
     q0 = np.asarray(setup.q0, float)
     if np.any(q0 < sup.lower) or np.any(q0 > sup.upper):
         raise ParameterError("q0", "the start pose is outside the limits minus margin")
-    passed = [f"trajectory within the limits over {cfg.duration:g} s", f"start pose within the limits"]
+    passed = [f"trajectory within the limits over {cfg.duration:g} s", "start pose within the limits"]
     ctrl = setup.controller
     if cfg.supervisor.check_gain_condition and isinstance(ctrl, AdaptiveController):
         if ctrl.gain_margin <= 0:
@@ -137,7 +137,7 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
     n = setup.model.n_joints
     h = setup.options.period
     n_cycles = int(round((duration or cfg.duration) / h)) + 1
-    sup = Supervisor(cfg.supervisor, n)
+    sup = Supervisor(cfg.supervisor, n, h)
     step = _controller_step(cfg, setup)
     info = {"config": cfg.model_dump(mode="json"), "backend": backend.describe(), "period": h,
             "engine": "compiled" if step is not None else "python", "paced": paced}
@@ -252,6 +252,13 @@ def _sleep_until(deadline: float) -> None:
 def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:
     if name == "sim":
         return SimBackend(setup)
-    if name in ("qarm", "dynamixel"):
-        raise ParameterError("--backend", f"the {name!r} backend is not available in this version yet; use 'sim'")
+    if name == "dynamixel":
+        from .dynamixel import DynamixelBackend
+
+        if len(cfg.dynamixel.ids) != setup.model.n_joints:
+            raise ParameterError("dynamixel.ids", f"needs one entry per joint ({setup.model.n_joints})")
+        return DynamixelBackend(cfg.dynamixel, cfg.supervisor.pwm_cap, port)
+    if name == "qarm":
+        raise ParameterError("--backend", "the 'qarm' (Quanser SDK) backend is not available in this version yet; "
+                                          "use 'sim' or 'dynamixel'")
     raise ParameterError("--backend", f"must be sim, qarm or dynamixel, got {name!r}")

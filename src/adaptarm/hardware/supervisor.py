@@ -40,8 +40,11 @@ class Trip:
         return out
 
 
+STILL_RAD = 3 * 2.0 * np.pi / 4096  # three encoder counts
+
+
 class Supervisor:
-    def __init__(self, config: SupervisorConfig, n_joints: int) -> None:
+    def __init__(self, config: SupervisorConfig, n_joints: int, period: float = 0.002) -> None:
         if len(config.joint_lower_deg) != n_joints:
             from ..errors import ParameterError
 
@@ -51,8 +54,11 @@ class Supervisor:
         self.lower = np.radians(config.joint_lower_deg) + margin
         self.upper = np.radians(config.joint_upper_deg) - margin
         self.n = n_joints
-        self._last_q: FloatArray | None = None
-        self._same = 0
+        self.period = float(period)
+        self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._same = np.zeros(n_joints, dtype=int)  # cycles with the same angle while driving, per joint
+        self._same_all = np.zeros(n_joints, dtype=int)  # ... the same angle, speed and current
+        self._moved = np.zeros(n_joints)  # what the speed channel says the joint moved meanwhile [rad]
         self._missed_in_row = 0
         self.trip: Trip | None = None
 
@@ -87,12 +93,26 @@ class Supervisor:
             if r.temperature[j] > c.temperature_limit:
                 return self._trip("temperature", j + 1, t, float(r.temperature[j]), f"above {c.temperature_limit} C")
         if c.frozen_cycles is not None:
-            same = self._last_q is not None and bool(np.array_equal(r.q, self._last_q))
-            self._same = self._same + 1 if (same and driving) else 0
-            self._last_q = np.array(r.q, dtype=float)
-            if self._same >= c.frozen_cycles:
-                return self._trip("frozen_reading", None, t, float(self._same),
-                                  f"the same angles {self._same} cycles in a row while driving (stale or lost feedback)")
+            # stale feedback, per joint: its whole reading repeats, or its angle stands still while its
+            # speed channel says it moved by more than a few encoder counts
+            last = self._last
+            if last is None or not driving:
+                self._same[:] = 0
+                self._same_all[:] = 0
+                self._moved[:] = 0.0
+            else:
+                same_q = r.q == last[0]
+                same_all = same_q & (r.dq == last[1]) & (r.current == last[2])
+                self._same = np.where(same_q, self._same + 1, 0)
+                self._same_all = np.where(same_all, self._same_all + 1, 0)
+                self._moved = np.where(same_q, self._moved + np.abs(r.dq) * self.period, 0.0)
+            self._last = (np.array(r.q, dtype=float), np.array(r.dq, dtype=float), np.array(r.current, dtype=float))
+            stale = (self._same_all >= c.frozen_cycles) | ((self._same >= c.frozen_cycles) & (self._moved > STILL_RAD))
+            if np.any(stale):
+                j = int(np.flatnonzero(stale)[0])
+                return self._trip("frozen_reading", j + 1, t, float(self._same[j]),
+                                  f"the same reading {int(self._same[j])} cycles in a row while driving (stale or lost "
+                                  "feedback)")
         return None
 
     def check_command(self, t: float, duty: FloatArray) -> Trip | None:

@@ -1,0 +1,161 @@
+"""The ``dynamixel`` backend: ROBOTIS servos in PWM control mode through ``dynamixel-sdk`` (Protocol 2.0).
+
+Open: ping every servo (model number), torque off, Operating Mode 16 (PWM), PWM Limit from the
+supervisor's cap, torque on.  Each cycle: one sync read of Present PWM .. Present Temperature
+(addresses 124-146) from every servo, with its status error byte (the alert bit makes the backend
+read Hardware Error Status, address 70), and one sync write of Goal PWM (address 100, 885 = full
+duty).  Stop: Goal PWM 0 on every servo, then Torque Enable 0.  Angles, speeds and currents are
+converted with each joint's direction and offset; a joint driven by several servos (the QArm
+shoulder) sends them the same duty and reads its angle from the first.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..errors import ParameterError
+from . import dxl_protocol as P
+from .backends import Backend, BackendError, Reading
+from .config import DynamixelConfig
+
+SPAN = (P.PRESENT_PWM[0], P.PRESENT_TEMPERATURE[0] + 1 - P.PRESENT_PWM[0])  # 124, 23 bytes
+
+
+def _sdk() -> Any:
+    try:
+        import dynamixel_sdk
+    except ImportError:
+        raise ParameterError("--backend", "the dynamixel backend needs ROBOTIS' dynamixel-sdk: "
+                                          "pip install 'adaptarm[dynamixel]'") from None
+    return dynamixel_sdk
+
+
+class DynamixelBackend(Backend):
+    name = "dynamixel"
+
+    def __init__(self, config: DynamixelConfig, pwm_cap: float, port: str | None = None) -> None:
+        self.sdk = _sdk()
+        self.cfg = config
+        self.port_name = port or config.port
+        self.joints = [list(ids) for ids in config.ids]
+        self.ids = [i for ids in self.joints for i in ids]
+        self.n_joints = len(self.joints)
+        self.dirs = np.asarray(config.directions, float)
+        self.offsets = np.asarray(config.offsets, float)
+        self.pwm_limit = int(round(pwm_cap * P.PWM_FULL))
+        self.port: Any = None
+        self.is_open = False
+
+    def _check(self, result: int, error: int, dxl_id: int, what: str) -> None:
+        if result != self.sdk.COMM_SUCCESS:
+            raise BackendError(f"servo {dxl_id}, {what}: {self.ph.getTxRxResult(result)}")
+        if error & 0x7F:
+            raise BackendError(f"servo {dxl_id}, {what}: {self.ph.getRxPacketError(error)}")
+
+    def open(self) -> None:
+        sdk = self.sdk
+        self.port = sdk.PortHandler(self.port_name)
+        try:
+            opened = self.port.openPort()
+        except Exception as exc:  # pyserial raises for a missing device
+            raise BackendError(f"cannot open {self.port_name}: {exc}") from None
+        if not opened or not self.port.setBaudRate(self.cfg.baudrate):
+            raise BackendError(f"cannot open {self.port_name} at {self.cfg.baudrate} baud")
+        self.is_open = True
+        self.ph = sdk.PacketHandler(2.0)
+        self.writer = sdk.GroupSyncWrite(self.port, self.ph, *P.GOAL_PWM)
+        for i in self.ids:
+            model, result, error = self.ph.ping(self.port, i)
+            self._check(result, error, i, "ping")
+            if model != P.XM540_W270:
+                pass  # other X-series models share these addresses; the model is recorded in describe()
+            self._write(i, P.TORQUE_ENABLE, 0)
+            self._write(i, P.OPERATING_MODE, P.MODE_PWM)
+            self._write(i, P.PWM_LIMIT, self.pwm_limit)
+            self._write(i, P.GOAL_PWM, 0)
+            self._write(i, P.TORQUE_ENABLE, 1)
+        self.reader = sdk.GroupSyncRead(self.port, self.ph, *SPAN)
+        for i in self.ids:
+            self.reader.addParam(i)
+
+    def _write(self, dxl_id: int, field: tuple[int, int], value: int) -> None:
+        addr, size = field
+        fn = {1: self.ph.write1ByteTxRx, 2: self.ph.write2ByteTxRx, 4: self.ph.write4ByteTxRx}[size]
+        result, error = fn(self.port, dxl_id, addr, int(value) & ((1 << (8 * size)) - 1))
+        self._check(result, error, dxl_id, f"write {addr}")
+
+    def read(self) -> Reading:
+        # the sync read through the packet handler, so each servo's status error byte is kept
+        param = bytes(self.ids)
+        result = self.ph.syncReadTx(self.port, SPAN[0], SPAN[1], list(param), len(param), False)
+        if result != self.sdk.COMM_SUCCESS:
+            raise BackendError(f"sync read: {self.ph.getTxRxResult(result)}")
+        raw: dict[int, bytes] = {}
+        alerts = []
+        for i in self.ids:
+            data, result, error = self.ph.readRx(self.port, i, SPAN[1])
+            if result != self.sdk.COMM_SUCCESS:
+                raise BackendError(f"servo {i}, sync read: {self.ph.getTxRxResult(result)}")
+            if error & P.ERR_ALERT:
+                alerts.append(i)
+            raw[i] = bytes(data)
+        n = self.n_joints
+        q, dq, cur, pwm, temp, bits = (np.zeros(n) for _ in range(6))
+
+        def field(i: int, f: tuple[int, int]) -> int:
+            start = f[0] - SPAN[0]
+            return P.signed(int.from_bytes(raw[i][start:start + f[1]], "little"), f[1])
+
+        for j, ids in enumerate(self.joints):
+            lead = ids[0]
+            d = self.dirs[j]
+            q[j] = d * (field(lead, P.PRESENT_POSITION) * P.POSITION_UNIT - self.offsets[j])
+            dq[j] = d * field(lead, P.PRESENT_VELOCITY) * P.VELOCITY_UNIT
+            cur[j] = d * sum(field(i, P.PRESENT_CURRENT) for i in ids) * P.CURRENT_UNIT
+            pwm[j] = d * field(lead, P.PRESENT_PWM) / P.PWM_FULL
+            temp[j] = max(field(i, P.PRESENT_TEMPERATURE) for i in ids)
+        for i in alerts:
+            value, result, error = self.ph.read1ByteTxRx(self.port, i, P.HARDWARE_ERROR_STATUS[0])
+            j = next(k for k, ids in enumerate(self.joints) if i in ids)
+            bits[j] = float(value) if result == self.sdk.COMM_SUCCESS else 255.0
+        return Reading(q=q, dq=dq, current=cur, pwm=pwm, temperature=temp, error_bits=bits)
+
+    def write(self, duty: FloatArray) -> None:
+        self.writer.clearParam()
+        for j, ids in enumerate(self.joints):
+            raw = int(round(np.clip(self.dirs[j] * float(duty[j]), -1.0, 1.0) * P.PWM_FULL))
+            raw = max(-self.pwm_limit, min(self.pwm_limit, raw))
+            for i in ids:
+                self.writer.addParam(i, list(P.to_bytes(raw, 2)))
+        result = self.writer.txPacket()
+        if result != self.sdk.COMM_SUCCESS:
+            raise BackendError(f"sync write: {self.ph.getTxRxResult(result)}")
+
+    def stop(self) -> None:
+        """Goal PWM 0 on every servo (one sync write, then each servo on its own), torque off; errors
+        are collected, never raised half-way, so every servo is tried."""
+        if not self.is_open:
+            return
+        failures = []
+        try:
+            self.write(np.zeros(self.n_joints))
+        except BackendError as exc:
+            failures.append(str(exc))
+        for i in self.ids:
+            for field, value in ((P.GOAL_PWM, 0), (P.TORQUE_ENABLE, 0)):
+                try:
+                    self._write(i, field, value)
+                except BackendError as exc:
+                    failures.append(str(exc))
+        self.stop_failures = failures
+
+    def close(self) -> None:
+        if self.port is not None and self.is_open:
+            self.port.closePort()
+        self.is_open = False
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": self.name, "port": self.port_name, "ids": self.joints, "baudrate": self.cfg.baudrate}

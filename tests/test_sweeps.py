@@ -140,6 +140,22 @@ BAD_SPECS = [
     ({"settings": {"t_finall": 1.0}}, "t_finall"),
     ({"grid": [{"key": "kr", "values": [0.1, -1.0]}]}, "kr"),
     ({"model_error": {"relative": 0.1, "parameters": ["g"]}}, "model_error.parameters"),
+    ({"model_error": {"relative": 0.1, "parameters": []}}, "model_error.parameters"),
+    ({"model_error": {"relative": 0.1}, "settings": {**BASE["settings"], "plant_error": {"p1": 0.1}}},
+     "settings.plant_error"),
+    ({"grid": [{"key": "mode[0]", "values": [0.1]}]}, "mode[0]"),
+    ({"settings": {**BASE["settings"], "delta": [0.1, 0.2, 0.3]}, "grid": [{"key": "delta[0]", "values": [0.1]}]},
+     "delta[0]"),
+    ({"grid": [{"key": "delta[0]", "values": ["abc"]}]}, "delta[0]"),
+    ({"grid": [{"key": "delta[0]", "values": [True]}]}, "delta[0]"),
+    ({"grid": [{"key": "delta_after[0]", "values": [0.1]}]}, "no per-joint default"),
+    ({"grid": [{"key": "delta[0]", "linspace": [0.1, 1.0, 2_000_000_000]}]}, "grid.0"),
+    ({"grid": [{"key": "delta[00]", "values": [0.1]}]}, "grid[0].key"),
+    ({"settings": {**BASE["settings"], "kn": 1.0}, "grid": [{"key": "kn", "values": [0.5]}]}, "also set in [settings]"),
+    ({"metric": "isee"}, "metric: unknown metric"),
+    ({"requirement": {"foo": 1.0}}, "requirement.foo"),
+    ({"draws": 3}, "SPEC: draws > 1 needs a [[random]]"),
+    ({"controllers": ["pac", "pac"]}, "listed twice"),
 ]
 
 
@@ -198,3 +214,43 @@ def test_requirement_holds_on_every_joint_and_excludes_diverged_runs():
     assert np.isnan(metric_column(df, "ise")[2])
     with pytest.raises(ParameterError, match="--metric: unknown metric 'isee'"):
         meets(df, {"isee": 1.0})
+
+
+def test_a_step_fault_of_fixed_time_and_varied_size_runs(tmp_path):
+    pytest.importorskip("numba")
+    spec = {**BASE, "controllers": ["pac"], "settings": {**BASE["settings"], "delta": 0.0, "t_fault": 0.5},
+            "grid": [{"key": "delta_after", "values": [-0.6, -0.3]}]}
+    run_sweep(parse_spec(spec), tmp_path, workers=1)
+    df = load_runs(tmp_path)
+    assert df["delta_after"].tolist() == [-0.6, -0.3] and (df["error"] == "").all() and not df["diverged"].any()
+    assert df["delta_hat_final1"][0] < df["delta_hat_final1"][1]  # each run saw its own fault
+
+
+def test_chunks_of_another_spec_are_never_reused(tmp_path):
+    pytest.importorskip("numba")
+    one = {**BASE, "controllers": ["pac"], "grid": BASE["grid"][:1]}
+    other = {**one, "settings": {**BASE["settings"], "kn": 0.7}}
+    run_sweep(parse_spec(one), tmp_path / "s", workers=1)
+    (tmp_path / "s" / "sweep.json").unlink()  # the folder no longer says which sweep it holds
+    _, stats = run_sweep(parse_spec(other), tmp_path / "s", workers=1)
+    assert stats["computed"] == stats["runs"]  # every chunk recomputed
+    run_sweep(parse_spec(other), tmp_path / "fresh", workers=1)
+    pd.testing.assert_frame_equal(table(tmp_path / "s"), table(tmp_path / "fresh"))
+    (tmp_path / "s" / "sweep.json").write_text("{broken")
+    with pytest.raises(ParameterError, match="damaged"):
+        run_sweep(parse_spec(other), tmp_path / "s", workers=1)
+
+
+def test_report_on_a_string_grid_and_a_random_dimension_and_bracketed_messages(tmp_path, capsys):
+    pytest.importorskip("numba")
+    spec = {**BASE, "controllers": ["pac"], "grid": [{"key": "update_sign", "values": ["proof", "as_printed"]}],
+            "random": [{"key": "kn", "dist": "uniform", "low": 0.5, "high": 2.0}], "draws": 3}
+    run_sweep(parse_spec(spec), tmp_path, workers=1)
+    md = write_sweep_report(tmp_path, x="update_sign", y="kn").read_text()
+    assert "Every run as a point" in md and (tmp_path / "fig" / "map.png").exists()
+    with pytest.raises(ParameterError, match="--y: must differ"):
+        write_sweep_report(tmp_path, x="kn", y="kn")
+    spec_file = tmp_path / "bad.toml"
+    spec_file.write_text(_toml({**BASE, "grid": [{"key": "plant_error", "values": [0.1]}]}))
+    assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o")]) == 2
+    assert "use [model_error] to vary" in capsys.readouterr().err  # rich markup does not eat the brackets

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
@@ -254,7 +255,11 @@ def _sweep_report(args: argparse.Namespace, out: Console) -> int:
     requirement = None
     if args.requirement:
         requirement = {}
-        for key, value in parse_assignments(args.requirement).items():
+        try:
+            pairs = parse_assignments(args.requirement)
+        except ParameterError as exc:
+            raise ParameterError("--require", exc.message.replace("key=value", "METRIC=BOUND")) from None
+        for key, value in pairs.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError("--require", f"{key} needs a number bound, got {value!r}")
             requirement[key] = float(value)
@@ -357,14 +362,14 @@ def main(argv: list[str] | None = None) -> int:
     }
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)
-        warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {msg}")  # type: ignore[assignment]
+        warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {escape(str(msg))}")  # type: ignore[assignment]
         try:
             return int(handlers[args.command](args, out))
         except ParameterError as exc:
-            err_console.print(f"[red]error:[/] {exc}")
+            err_console.print(f"[red]error:[/] {escape(str(exc))}")  # user text: no markup (e.g. "kr[0]")
             return EXIT_BAD_INPUT
         except SimulationDiverged as exc:
-            err_console.print(f"[red]diverged:[/] {exc}")
+            err_console.print(f"[red]diverged:[/] {escape(str(exc))}")
             if getattr(args, "json", False):
                 print(json.dumps({"diverged": True, "time": exc.time, "signal": exc.signal, "message": str(exc)}))
             return EXIT_DIVERGED

@@ -28,7 +28,7 @@ from ..models.qarm import qarm_shoulder_elbow
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, perturbed_plant
+from .base import Scenario, Setup, per_joint, perturbed_plant
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
 FIDELITY_DOC = {
@@ -138,7 +138,7 @@ class QArmScenario(Scenario):
         plant = perturbed_plant(plant, s.plant_error, self.uncertain_parameters())
         nominal = qarm_shoulder_elbow(friction=False, regressor=s.regressor)  # what the controller knows
         ctrl = _controller(controller, nominal, s)
-        effect = ConstantEffectiveness(np.broadcast_to(np.asarray(s.delta, float), (2,)))
+        effect = ConstantEffectiveness(per_joint("delta", s.delta, 2))
         actuation: Any = effect
         if level >= 2:
             actuation = PWMActuation(

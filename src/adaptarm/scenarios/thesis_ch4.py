@@ -32,7 +32,7 @@ from ..laws.controllers import BAC, PAC, PD, SAC, ComputedTorque, Controller
 from ..models.two_link import THESIS_VALUES, two_link_imi
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, perturbed_plant
+from .base import Scenario, Setup, per_joint, perturbed_plant
 
 Vector = float | list[float]
 
@@ -125,13 +125,13 @@ class ThesisCh4(Scenario):
 
 def _effectiveness(s: ThesisCh4Settings, n: int) -> Effectiveness:
     """Constant ``delta``, or a step from ``delta`` to ``delta_after`` at ``t_fault``."""
-    before = np.broadcast_to(np.asarray(s.delta, float), (n,))
+    before = per_joint("delta", s.delta, n)
     if (s.delta_after is None) != (s.t_fault is None):
         raise ParameterError("t_fault" if s.t_fault is None else "delta_after",
                              "a step fault needs both delta_after and t_fault")
     if s.delta_after is None:
         return ConstantEffectiveness(before)
-    return StepFault(before, np.broadcast_to(np.asarray(s.delta_after, float), (n,)), t_fault=float(s.t_fault))
+    return StepFault(before, per_joint("delta_after", s.delta_after, n), t_fault=float(s.t_fault))
 
 
 def make_controller(name: str, model: Any, s: ThesisCh4Settings) -> Controller:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .._io import atomic_write_bytes, atomic_write_text
@@ -116,14 +117,24 @@ def _expansion(spec_json: str) -> Expansion:
     return Expansion(SweepSpec.model_validate_json(spec_json))
 
 
+def chunk_tag(spec: SweepSpec) -> bytes:
+    """What a chunk file is stamped with: the spec's hash and the adaptarm version that computed it."""
+    from .. import __version__
+
+    return f"{spec_hash(spec)} {__version__}".encode()
+
+
 def run_chunk(spec_json: str, start: int, stop: int, out: str | None) -> bytes:
-    """Run ``start <= index < stop`` of the sweep and return the rows as parquet bytes (the task of
-    every executor; module level so that process pools and Dask can ship it)."""
+    """Run ``start <= index < stop`` of the sweep and return the rows as parquet bytes, stamped with
+    :func:`chunk_tag` (the task of every executor; module level so that process pools and Dask can
+    ship it)."""
     exp = _expansion(spec_json)
     folder = Path(out) if out is not None else None
     rows = [_row(exp, exp.run(i), folder) for i in range(start, stop)]
+    table = pa.Table.from_pandas(frame(exp, rows), preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"adaptarm_chunk": chunk_tag(exp.spec)})
     buf = io.BytesIO()
-    frame(exp, rows).to_parquet(buf, index=False)
+    pq.write_table(table, buf)
     return buf.getvalue()
 
 
@@ -134,9 +145,14 @@ def _chunk_path(out: Path, k: int) -> Path:
     return out / "chunks" / f"chunk-{k:06d}.parquet"
 
 
-def _chunk_ok(path: Path, expected: int) -> bool:
+def _chunk_ok(path: Path, expected: int, tag: bytes) -> bool:
+    """A chunk is reused only if it is readable, complete, and was computed for this spec by this
+    adaptarm version (anything else is recomputed)."""
+    if not path.exists():
+        return False
     try:
-        return pq.ParquetFile(path).metadata.num_rows == expected
+        meta = pq.ParquetFile(path)
+        return meta.metadata.num_rows == expected and (meta.schema_arrow.metadata or {}).get(b"adaptarm_chunk") == tag
     except Exception:  # noqa: BLE001 - any unreadable file is recomputed
         return False
 
@@ -159,8 +175,13 @@ def prepare_folder(out: Path, spec: SweepSpec, exp: Expansion) -> None:
         except (OSError, ValueError):
             old = {}
         if old.get("spec_hash") != digest:
-            raise ParameterError("--out", f"{out} holds another sweep (spec hash {old.get('spec_hash')!r}, this one "
-                                          f"{digest!r}); use another folder or remove it")
+            if not old:
+                detail = "its sweep.json is damaged"
+            else:
+                before, now = old.get("spec", {}), spec.model_dump(mode="json")
+                changed = sorted(k for k in {*before, *now} if before.get(k) != now.get(k))
+                detail = f"spec hash {old.get('spec_hash')!r}, this one {digest!r}; differs in: {', '.join(changed)}"
+            raise ParameterError("--out", f"{out} holds another sweep ({detail}); use another folder or remove it")
         return
     atomic_write_text(meta_path, json.dumps({"spec_hash": digest, "spec": spec.model_dump(mode="json"),
                                              "n_runs": exp.n_runs, "chunk_size": spec.chunk_size}, indent=2) + "\n")
@@ -175,9 +196,9 @@ def _inline(spec_json: str, chunks: list[tuple[int, int, int]], out: str, worker
 
 
 def _pool_context() -> Any:
-    """Workers forked from a fork server that has imported adaptarm (fast start, no threads inherited,
-    and the caller's script is not re-imported: no ``if __name__ == "__main__"`` needed); spawn where
-    there is no fork server (Windows)."""
+    """Workers forked from a fork server that has imported adaptarm (fast start, no threads inherited);
+    spawn where there is no fork server (Windows).  Either way the workers import the caller's main
+    module, so a script must call :func:`run_sweep` under ``if __name__ == "__main__":``."""
     import multiprocessing
 
     if "forkserver" not in multiprocessing.get_all_start_methods():
@@ -232,8 +253,9 @@ def _dask(address: str) -> Callable[..., Iterator[tuple[int, bytes]]]:
         else:
             try:
                 client = Client(address, timeout="10s")
-            except OSError as exc:
-                raise ParameterError("--dask", f"cannot reach the scheduler at {address}: {exc}") from None
+            except (OSError, ValueError, TypeError) as exc:
+                raise ParameterError("--dask", f"cannot reach a scheduler at {address!r} ('local' or tcp://host:port): "
+                                               f"{exc}") from None
         try:
             n = max(1, len(client.scheduler_info().get("workers", {})) or workers)
 
@@ -266,17 +288,31 @@ def warm_up(exp: Expansion) -> None:
             pass  # the run itself will report it
 
 
+def _check_report_keys(exp: Expansion) -> None:
+    """``metric`` and ``requirement`` name columns of the table: checked before the work, not after."""
+    from .report import metric_column
+
+    empty = pd.DataFrame({name: pd.Series(dtype=kind) for name, kind in columns(exp).items()})
+    for key, metric in (("metric", exp.spec.metric), *((f"requirement.{m}", m) for m in exp.spec.requirement)):
+        try:
+            metric_column(empty, metric)
+        except ParameterError as exc:
+            raise ParameterError(key, exc.message) from None
+
+
 def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None, dask: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> tuple[Path, dict[str, Any]]:
     """Run (or resume) a sweep into ``out``; returns the path of ``runs.parquet`` and run statistics."""
     exp = Expansion(spec)
+    _check_report_keys(exp)
     for message in exp.check_all():
         warnings.warn(message, GainConditionWarning, stacklevel=2)
     prepare_folder(out, spec, exp)
     size = spec.chunk_size
     n_chunks = math.ceil(exp.n_runs / size)
     ranges = [(k, k * size, min(exp.n_runs, (k + 1) * size)) for k in range(n_chunks)]
-    todo = [c for c in ranges if not _chunk_ok(_chunk_path(out, c[0]), c[2] - c[1])]
+    tag = chunk_tag(spec)
+    todo = [c for c in ranges if not _chunk_ok(_chunk_path(out, c[0]), c[2] - c[1], tag)]
     n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
     executor = _dask(dask) if dask else (_processes if n_workers > 1 and len(todo) > 1 else _inline)
     started = time.perf_counter()

@@ -49,6 +49,15 @@ def meets(df: pd.DataFrame, requirement: dict[str, float]) -> pd.Series:
     return ok
 
 
+def _axis(column: pd.Series) -> tuple[np.ndarray, list[str] | None]:
+    """Positions of a varied setting on a map axis, and tick labels when it is not a number."""
+    if column.dtype.kind in "fiu":
+        return column.to_numpy(float), None
+    labels = sorted(column.astype(str).unique())
+    codes = {label: i for i, label in enumerate(labels)}
+    return column.astype(str).map(codes).to_numpy(float), labels
+
+
 def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None = None, y: str | None = None,
                        requirement: dict[str, float] | None = None, worst: int = 10) -> Path:
     """Write ``report.md`` and ``report.html`` (and ``fig/*.png``) into ``folder``; returns the Markdown path."""
@@ -59,7 +68,10 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
 
     out = Path(folder)
     df = load_runs(out)
-    info = json.loads((out / "sweep.json").read_text())
+    try:
+        info = json.loads((out / "sweep.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ParameterError("DIR", f"{out / 'sweep.json'} cannot be read ({exc}); is {out} a sweep folder?") from None
     spec = info["spec"]
     metric = metric or spec.get("metric", "ise")
     requirement = requirement if requirement is not None else dict(spec.get("requirement") or {})
@@ -71,6 +83,8 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
     for name, key in (("--x", x), ("--y", y)):
         if key is not None and key not in df.columns:
             raise ParameterError(name, f"not a varied setting of this sweep; valid: {', '.join(varied)}")
+    if x is not None and x == y:
+        raise ParameterError("--y", f"must differ from --x ({x!r})")
     figdir = out / "fig"
     figdir.mkdir(exist_ok=True)
     controllers = list(dict.fromkeys(df["controller"]))
@@ -102,15 +116,30 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
         finite = values[np.isfinite(values)]
         vmin, vmax = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
         # one colour scale for all controllers (comparable maps), logarithmic when it spans a decade or more
-        norm = matplotlib.colors.LogNorm(vmin, vmax) if vmin > 0 and vmax >= 10 * vmin else None
+        norm = (matplotlib.colors.LogNorm(vmin, vmax) if vmin > 0 and vmax >= 10 * vmin
+                else matplotlib.colors.Normalize(vmin, vmax))
+        axis = {key: _axis(df[key]) for key in (x, y)}
+        on_grid = x in grid_keys and y in grid_keys
         for ax, c in zip(axes[0], controllers, strict=True):
-            sel = df[df["controller"] == c].assign(value=values)
-            cell = sel.groupby([y, x]).agg(value=("value", "median"), diverged=("diverged", "mean")).reset_index()
-            piv = cell.pivot(index=y, columns=x, values="value")
-            mesh = ax.pcolormesh(piv.columns.astype(float), piv.index.astype(float), piv.to_numpy(float),
-                                 shading="nearest", norm=norm, vmin=None if norm else vmin, vmax=None if norm else vmax)
-            bad = cell[cell["diverged"] > 0]
-            ax.scatter(bad[x].astype(float), bad[y].astype(float), marker="x", color="red", s=30, label="diverged")
+            sel = df["controller"] == c
+            xs, ys = axis[x][0][sel], axis[y][0][sel]
+            if on_grid:
+                cell = pd.DataFrame({"x": xs, "y": ys, "value": values[sel], "diverged": df.loc[sel, "diverged"]})
+                cell = cell.groupby(["y", "x"]).agg(value=("value", "median"), diverged=("diverged", "mean")).reset_index()
+                piv = cell.pivot(index="y", columns="x", values="value")
+                mesh = ax.pcolormesh(piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.to_numpy(float),
+                                     shading="nearest", norm=norm)
+                bad = cell[cell["diverged"] > 0]
+                ax.scatter(bad["x"], bad["y"], marker="x", color="red", s=30)
+            else:  # a random dimension: every run as a point
+                ok = ~df.loc[sel, "diverged"].to_numpy(bool)
+                mesh = ax.scatter(xs[ok], ys[ok], c=values[sel][ok], norm=norm, s=14)
+                ax.scatter(xs[~ok], ys[~ok], marker="x", color="red", s=30)
+            for key, set_ticks in ((x, (ax.set_xticks, ax.set_xticklabels)), (y, (ax.set_yticks, ax.set_yticklabels))):
+                labels = axis[key][1]
+                if labels is not None:
+                    set_ticks[0](range(len(labels)))
+                    set_ticks[1](labels)
             ax.set_title(c.upper())
             ax.set_xlabel(x)
             ax.set_ylabel(y)
@@ -118,20 +147,20 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
         fig.tight_layout()
         save_figure(fig, figdir / "map.png")
         plt.close(fig)
-        lines += [f"## Map of `{metric}` over `{x}` x `{y}`", "",
-                  "Median over the draws at each point; red crosses: at least one run diverged there.", "",
-                  "![map](fig/map.png)", ""]
+        how = ("Median over the draws at each point" if on_grid else "Every run as a point") + \
+            "; red crosses: diverged."
+        lines += [f"## Map of `{metric}` over `{x}` x `{y}`", "", how, "", "![map](fig/map.png)", ""]
 
-    # distributions
+    # distributions: one scale for the whole figure
     fig, ax = plt.subplots(figsize=(7, 3.6))
+    kept = values[~df["diverged"].to_numpy(bool) & np.isfinite(values)]
+    log_scale = len(kept) > 0 and bool((kept > 0).all()) and float(kept.max()) >= 10 * float(kept.min())
     for c in controllers:
         v = values[(df["controller"] == c) & ~df["diverged"]]
         v = v[np.isfinite(v)]
         if len(v):
-            positive = v[v > 0]
-            data = np.log10(positive) if len(positive) == len(v) else v
-            ax.hist(data, bins=40, histtype="step", label=c.upper())
-    ax.set_xlabel(f"log10 {metric}" if (values.dropna() > 0).all() else metric)
+            ax.hist(np.log10(v) if log_scale else v, bins=40, histtype="step", label=c.upper())
+    ax.set_xlabel(f"log10 {metric}" if log_scale else metric)
     ax.set_ylabel("runs")
     ax.legend()
     fig.tight_layout()

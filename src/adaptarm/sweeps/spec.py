@@ -33,6 +33,7 @@ Example (``examples/ch4-deficiency-map.toml``)::
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 import re
 import tomllib
@@ -47,7 +48,7 @@ from ..errors import ParameterError
 from ..scenarios import get_scenario
 from ..scenarios.base import Scenario, validation_message
 
-_KEY = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(\[(?P<index>[0-9]+)\])?$")
+_KEY = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(\[(?P<index>0|[1-9][0-9]*)\])?$")
 MAX_RUNS = 5_000_000
 
 
@@ -67,8 +68,8 @@ class Grid(BaseModel):
             raise ValueError("'values' is empty")
         if self.linspace is not None:
             start, stop, count = self.linspace
-            if count < 1:
-                raise ValueError(f"linspace count must be >= 1, got {count}")
+            if not 1 <= count <= MAX_RUNS:
+                raise ValueError(f"linspace count must be in [1, {MAX_RUNS}], got {count}")
             if not (np.isfinite(start) and np.isfinite(stop)):
                 raise ValueError("linspace start and stop must be finite")
         return self
@@ -120,8 +121,14 @@ class ModelError(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     relative: float = Field(gt=0, lt=1)
-    dist: Literal["uniform", "normal"] = "uniform"
-    parameters: list[str] | None = None  # default: every one the scenario names uncertain
+    dist: Literal["uniform", "normal"] = "uniform"  # normal: clipped at -0.95 so that no parameter changes sign
+    parameters: list[str] | None = Field(None, min_length=1)  # default: every one the scenario names uncertain
+
+    @model_validator(mode="after")
+    def _distinct(self) -> ModelError:
+        if self.parameters is not None and len(set(self.parameters)) != len(self.parameters):
+            raise ValueError("parameters are listed twice")
+        return self
 
     def draw(self, rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, float]:
         if self.dist == "uniform":
@@ -153,6 +160,8 @@ class SweepSpec(BaseModel):
     def _draws(self) -> SweepSpec:
         if self.draws > 1 and not self.random and self.model_error is None:
             raise ValueError("draws > 1 needs a [[random]] dimension or [model_error] (the draws would be identical)")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ValueError("controllers are listed twice")
         return self
 
 
@@ -185,6 +194,8 @@ def parse_spec(data: dict[str, Any]) -> SweepSpec:
         return SweepSpec(**data)
     except ValidationError as exc:
         err = exc.errors()[0]
+        if not err["loc"]:  # a rule across keys
+            raise ParameterError("SPEC", str(err["msg"]).removeprefix("Value error, ")) from None
         if err["type"] == "extra_forbidden":
             where = ".".join(str(p) for p in err["loc"])
             scope = SweepSpec if len(err["loc"]) == 1 else {"grid": Grid, "random": RandomDimension,
@@ -229,8 +240,11 @@ class Expansion:
                 if name not in valid:
                     raise ParameterError(where, f"unknown setting {name!r} for scenario {self.scenario.name!r}; "
                                                 f"valid keys: {', '.join(valid)}")
-                if name == "plant_error" or (spec.model_error is not None and name in spec.settings.get("plant_error", {})):
+                if name == "plant_error":
                     raise ParameterError(where, "use [model_error] to vary plant parameters")
+                if index is None and name in spec.settings:
+                    raise ParameterError(where, f"{name!r} is also set in [settings]; a varied setting takes its values "
+                                                "from the dimension only")
                 self.keys.append((dim.key, name, index))
         seen = [k for k, _, _ in self.keys]
         if len(set(seen)) != len(seen):
@@ -239,10 +253,26 @@ class Expansion:
         clash = [k for k, n, i in self.keys if i is not None and n in names]
         if clash:
             raise ParameterError(clash[0], "varies one entry of a setting that is also varied as a whole")
-        self.n_joints = self.scenario.build(self.base, spec.controllers[0]).model.n_joints
-        for key, name, index in self.keys:
-            if index is not None and index >= self.n_joints:
+        # the arm's joints, from the scenario's own defaults (the base alone may be incomplete, e.g. a step
+        # fault whose size the sweep varies)
+        self.n_joints = self.scenario.build(self.scenario.settings(), self.scenario.controllers[0]).model.n_joints
+        for (key, name, index), dim in zip(self.keys, [*spec.grid, *spec.random], strict=True):
+            if index is None:
+                continue
+            if index >= self.n_joints:
                 raise ParameterError(key, f"joint index must be < {self.n_joints}, got {index}")
+            current = spec.settings.get(name, getattr(self.base, name))
+            if current is None:
+                raise ParameterError(key, f"{name!r} has no per-joint default; set {name} = [...] in [settings]")
+            entries = current if isinstance(current, list) else [current]
+            numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in entries)
+            if not numeric or len(entries) not in (1, self.n_joints):
+                raise ParameterError(key, f"{name!r} is not a per-joint setting of {self.n_joints} numbers "
+                                          f"(its value: {current!r})")
+            if isinstance(dim, Grid):
+                bad = [v for v in dim.points() if isinstance(v, bool) or not isinstance(v, (int, float))]
+                if bad:
+                    raise ParameterError(key, f"one joint's entry takes numbers, got {bad[0]!r}")
         self.uncertain: tuple[str, ...] = ()
         if spec.model_error is not None:
             allowed = self.scenario.uncertain_parameters()
@@ -252,9 +282,13 @@ class Expansion:
             bad = [p for p in chosen if p not in allowed]
             if bad:
                 raise ParameterError("model_error.parameters", f"unknown parameter {bad[0]!r}; valid: {', '.join(allowed)}")
+            both = sorted(set(chosen) & set(spec.settings.get("plant_error") or {}))
+            if both:
+                raise ParameterError("settings.plant_error", f"{both[0]!r} is also drawn by [model_error]; set it in one "
+                                                             "place only")
             self.uncertain = chosen
         self.grid_points = [g.points() for g in spec.grid]
-        self.n_points = int(np.prod([len(p) for p in self.grid_points])) if self.grid_points else 1
+        self.n_points = math.prod(len(p) for p in self.grid_points)  # exact integers, no overflow
         self.n_runs = self.n_points * spec.draws * len(spec.controllers)
         if self.n_runs > MAX_RUNS:
             raise ParameterError("grid", f"{self.n_runs} runs is more than the {MAX_RUNS} a sweep accepts")

@@ -149,13 +149,16 @@ def test_soft_start_begins_at_the_measured_pose(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals_stop_the_arm_and_keep_a_complete_log(tmp_path, sig):
     cfg_file = tmp_path / "run.toml"
-    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 60.0\nlog_chunk = 50\n')
+    # the Python engine: nothing to compile in the child, so the signal reaches a running loop
+    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 60.0\nlog_chunk = 50\n'
+                        'engine = "python"\n')
     out = tmp_path / "log"
     proc = subprocess.Popen([sys.executable, "-m", "adaptarm", "hw", "run", str(cfg_file), "--out", str(out), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
+    deadline = time.time() + 120
     while time.time() < deadline and not ((out / "log.arrow").exists() and (out / "log.arrow").stat().st_size > 20_000):
         time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130, stderr

@@ -76,6 +76,15 @@ class DynamixelConfig(BaseModel):
         return self
 
 
+class QArmConfig(BaseModel):
+    """The ``qarm`` backend: ``identifier`` "0" is the USB arm; the virtual QArm is
+    "0@tcpip://localhost:18900?nagle='off'" (``--port`` overrides it)."""
+
+    model_config = ConfigDict(extra="forbid")
+    board: str = "qarm_usb"
+    identifier: str = "0"
+
+
 class HwConfig(BaseModel):
     """A hardware run."""
 
@@ -90,6 +99,7 @@ class HwConfig(BaseModel):
     supervisor: SupervisorConfig = SupervisorConfig()
     sim: SimConfig = SimConfig()
     dynamixel: DynamixelConfig = DynamixelConfig()
+    qarm: QArmConfig = QArmConfig()
 
 
 def load_config(path: str | Path) -> HwConfig:
@@ -111,7 +121,8 @@ def parse_config(data: dict[str, Any]) -> HwConfig:
         err = exc.errors()[0]
         if err["type"] == "extra_forbidden":
             where = ".".join(str(p) for p in err["loc"])
-            scope = {"supervisor": SupervisorConfig, "sim": SimConfig, "dynamixel": DynamixelConfig}.get(
+            scope = {"supervisor": SupervisorConfig, "sim": SimConfig, "dynamixel": DynamixelConfig,
+                     "qarm": QArmConfig}.get(
                 str(err["loc"][0]), HwConfig) \
                 if len(err["loc"]) > 1 else HwConfig
             raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None

@@ -43,6 +43,12 @@ class RunLog:
         folder.mkdir(parents=True, exist_ok=True)
         self.cols = columns(n_joints, n_state, n_bounded)
         self.index = {c: i for i, c in enumerate(self.cols)}
+        # where each appended key goes in a row: a column for a scalar, a slice for a group
+        self.slots: dict[str, int | slice] = {c: self.index[c] for c in SCALARS}
+        for group, width in [*((g, n_joints) for g in GROUPS_PER_JOINT), ("x", n_state), ("bound_hits", n_bounded)]:
+            if width:
+                start = self.index[f"{group}1"]
+                self.slots[group] = slice(start, start + width)
         self.n, self.chunk = n_joints, int(chunk)
         self.buf = np.full((self.chunk, len(self.cols)), np.nan)
         self.rows = 0
@@ -61,12 +67,11 @@ class RunLog:
     def append(self, values: dict[str, Any]) -> None:
         row = self.buf[self.rows]
         row[:] = np.nan
+        slots = self.slots
         for key, value in values.items():
-            if np.ndim(value) == 0:
-                row[self.index[key]] = value
-            else:
-                start = self.index[f"{key}1"]
-                row[start:start + np.size(value)] = value
+            slot = slots.get(key)
+            if slot is not None:  # an empty group (no bounded estimates) has no slot
+                row[slot] = value
         self.rows += 1
         if self.rows == self.chunk:
             self.flush()
@@ -124,7 +129,6 @@ def load_log(folder: str | Path) -> SimulationResult:
     """
     from ..actuators.chain import PWMActuation
     from ..scenarios import get_scenario
-    from .config import HwConfig
 
     info, table = read_log_table(folder)
     df = table.to_pandas()
@@ -133,9 +137,13 @@ def load_log(folder: str | Path) -> SimulationResult:
     def group(name: str, width: int = n) -> np.ndarray:
         return df[[f"{name}{j + 1}" for j in range(width)]].to_numpy(dtype=float).reshape(len(df), width)
 
-    cfg = HwConfig(**info["config"])
-    scenario = get_scenario(cfg.scenario)
-    setup = scenario.build(scenario.settings(cfg.settings), cfg.controller)
+    # only what rebuilds the run's objects (a log from another adaptarm version may hold other keys)
+    try:
+        cfg = info["config"]
+        scenario = get_scenario(cfg["scenario"])
+        setup = scenario.build(scenario.settings(cfg.get("settings") or {}), cfg["controller"])
+    except (KeyError, TypeError) as exc:
+        raise ParameterError("DIR", f"{Path(folder) / 'run.json'} lacks the run's configuration ({exc})") from None
     ctrl = setup.controller
     x = group("x", ns)
     q, dq, qd, dqd = group("q"), group("dq"), group("qd"), group("dqd")

@@ -150,9 +150,9 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
     zero = np.zeros(n)
     try:
         with _stop_on_sigterm():
+            _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the arm is taken
             backend.open()
             duty = zero
-            _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the clock starts
             t0 = time.perf_counter()
             q_start = None
             for k in range(n_cycles):
@@ -251,7 +251,7 @@ def _sleep_until(deadline: float) -> None:
 
 def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:
     if name == "sim":
-        return SimBackend(setup)
+        return SimBackend(setup, engine=cfg.engine)
     if name == "dynamixel":
         from .dynamixel import DynamixelBackend
 
@@ -259,6 +259,9 @@ def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) 
             raise ParameterError("dynamixel.ids", f"needs one entry per joint ({setup.model.n_joints})")
         return DynamixelBackend(cfg.dynamixel, cfg.supervisor.pwm_cap, port)
     if name == "qarm":
-        raise ParameterError("--backend", "the 'qarm' (Quanser SDK) backend is not available in this version yet; "
-                                          "use 'sim' or 'dynamixel'")
+        from .quanser import QArmBackend
+
+        if setup.model.n_joints != 2:
+            raise ParameterError("scenario", "the qarm backend drives the shoulder and elbow: a 2-joint QArm scenario")
+        return QArmBackend(identifier=port or cfg.qarm.identifier, board=cfg.qarm.board)
     raise ParameterError("--backend", f"must be sim, qarm or dynamixel, got {name!r}")

@@ -70,20 +70,21 @@ class Supervisor:
     def check_reading(self, t: float, r: Reading, driving: bool) -> Trip | None:
         """The reading's rules; ``driving``: a non-zero PWM was commanded last cycle."""
         c = self.config
-        for name, values in (("q", r.q), ("dq", r.dq), ("current", r.current), ("temperature", r.temperature)):
-            bad = np.flatnonzero(~np.isfinite(values))
-            if bad.size:
-                j = int(bad[0])
-                return self._trip("non_finite_reading", j + 1, t, float(values[j]), f"{name} is not finite")
-        bits = np.flatnonzero(np.asarray(r.error_bits) != 0)
-        if bits.size:
-            j = int(bits[0])
+        n = self.n
+        stacked = np.concatenate((r.q, r.dq, r.current, r.temperature))
+        if not np.isfinite(stacked).all():  # one test in the common case; name the value only on a failure
+            k = int(np.flatnonzero(~np.isfinite(stacked))[0])
+            name, j = ("q", "dq", "current", "temperature")[k // n], k % n
+            return self._trip("non_finite_reading", j + 1, t, float(stacked[k]), f"{name} is not finite")
+        if np.any(r.error_bits):
+            j = int(np.flatnonzero(np.asarray(r.error_bits) != 0)[0])
             return self._trip("hardware_error", j + 1, t, float(r.error_bits[j]), "the servo reports a hardware error")
-        for j in range(self.n):
-            if not self.lower[j] <= r.q[j] <= self.upper[j]:
-                return self._trip("position_limit", j + 1, t, float(np.degrees(r.q[j])),
-                                  f"angle outside [{np.degrees(self.lower[j]):.1f}, {np.degrees(self.upper[j]):.1f}] deg "
-                                  "(limits minus margin)")
+        outside = (r.q < self.lower) | (r.q > self.upper)
+        if outside.any():
+            j = int(np.flatnonzero(outside)[0])
+            return self._trip("position_limit", j + 1, t, float(np.degrees(r.q[j])),
+                              f"angle outside [{np.degrees(self.lower[j]):.1f}, {np.degrees(self.upper[j]):.1f}] deg "
+                              "(limits minus margin)")
         if c.speed_limit is not None:
             j = int(np.argmax(np.abs(r.dq)))
             if abs(r.dq[j]) > c.speed_limit:
@@ -116,9 +117,8 @@ class Supervisor:
         return None
 
     def check_command(self, t: float, duty: FloatArray) -> Trip | None:
-        bad = np.flatnonzero(~np.isfinite(duty))
-        if bad.size:
-            j = int(bad[0])
+        if not np.isfinite(duty).all():
+            j = int(np.flatnonzero(~np.isfinite(duty))[0])
             return self._trip("non_finite_command", j + 1, t, float(duty[j]), "the PWM command is not finite")
         j = int(np.argmax(np.abs(duty)))
         if abs(duty[j]) > self.config.pwm_cap + 1e-12:

@@ -64,14 +64,16 @@ def test_the_emulator_speaks_protocol_2_to_the_sdk(emulator):
     port.closePort()
 
 
-def test_a_paced_run_through_the_sdk_tracks_and_agrees_with_the_offline_simulation(emulator, tmp_path):
-    cfg = parse_config(CFG)
-    setup = build_setup(cfg)
-    out = run(cfg, make_backend("dynamixel", cfg, setup, emulator.port), tmp_path, setup=setup)
+def test_a_paced_run_through_the_sdk_tracks_and_agrees_with_the_offline_simulation(tmp_path):
+    cfg = parse_config({**CFG, "duration": 10.0, "dynamixel": {**CFG["dynamixel"], "gear": [1.0, 2.0]}})
+    with BusEmulator(cfg) as emulator:
+        setup = build_setup(cfg)
+        out = run(cfg, make_backend("dynamixel", cfg, setup, emulator.port), tmp_path, setup=setup)
+        state = emulator.state()
     assert out.status == "completed", out.trip
     log = load_log(tmp_path)
     sc = get_scenario("qarm-deficiency60")
-    offline = sc.run(sc.settings({"t_final": 2.0, "servos": [2.0, 1.0]}), "pac")
+    offline = sc.run(sc.settings({"t_final": 10.0, "servos": [2.0, 1.0]}), "pac")
     # the same plant, integrated in real time at 1 kHz, read through the servos' registers (4096
     # counts per turn, speed in steps of 0.229 rev/min = 0.024 rad/s) with the loop's timing jitter:
     # what differs from the offline run is within a fraction of a degree, and tracking is alike
@@ -79,7 +81,6 @@ def test_a_paced_run_through_the_sdk_tracks_and_agrees_with_the_offline_simulati
     assert gap < np.radians(0.6), np.degrees(gap)
     rms, rms_offline = np.sqrt(np.mean(log.e**2, axis=0)), np.sqrt(np.mean(offline.e**2, axis=0))
     assert np.all(rms < np.radians(1.0)) and np.all(rms < 2.0 * rms_offline), (rms, rms_offline)
-    state = emulator.state()
     assert all(s["torque"] == 0 and s["goal_pwm"] == 0 and s["mode"] == P.MODE_PWM for s in state.values())
     assert out.timing["missed_fraction"] < 0.2
 

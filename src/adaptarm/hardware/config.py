@@ -62,12 +62,15 @@ class DynamixelConfig(BaseModel):
     ids: list[list[int]] = [[1], [2]]  # servo IDs per joint (a joint may have several, e.g. the QArm shoulder)
     directions: list[float] = [1.0, 1.0]  # +1 or -1 per joint
     offsets: list[float] = [0.0, 0.0]  # [rad] servo angle at joint angle zero, per joint
+    gear: list[float] = [1.0, 1.0]  # servo turns per joint turn (a belt or gear after the servo's horn)
 
     @model_validator(mode="after")
     def _shape(self) -> DynamixelConfig:
         n = len(self.ids)
-        if len(self.directions) != n or len(self.offsets) != n:
-            raise ValueError(f"ids, directions and offsets need one entry per joint ({n})")
+        if len(self.directions) != n or len(self.offsets) != n or len(self.gear) != n:
+            raise ValueError(f"ids, directions, offsets and gear need one entry per joint ({n})")
+        if any(not g > 0 for g in self.gear):
+            raise ValueError("gear ratios must be > 0")
         flat = [i for ids in self.ids for i in ids]
         if not all(ids for ids in self.ids) or len(set(flat)) != len(flat) or not all(0 <= i <= 252 for i in flat):
             raise ValueError("each joint needs servo IDs in 0..252, none used twice")

@@ -5,7 +5,7 @@ supervisor's cap, torque on.  Each cycle: one sync read of Present PWM .. Presen
 (addresses 124-146) from every servo, with its status error byte (the alert bit makes the backend
 read Hardware Error Status, address 70), and one sync write of Goal PWM (address 100, 885 = full
 duty).  Stop: Goal PWM 0 on every servo, then Torque Enable 0.  Angles, speeds and currents are
-converted with each joint's direction and offset; a joint driven by several servos (the QArm
+converted with each joint's direction, offset and gear ratio (servo turns per joint turn); a joint driven by several servos (the QArm
 shoulder) sends them the same duty and reads its angle from the first.
 """
 
@@ -45,6 +45,7 @@ class DynamixelBackend(Backend):
         self.n_joints = len(self.joints)
         self.dirs = np.asarray(config.directions, float)
         self.offsets = np.asarray(config.offsets, float)
+        self.gear = np.asarray(config.gear, float)
         self.pwm_limit = int(round(pwm_cap * P.PWM_FULL))
         self.port: Any = None
         self.is_open = False
@@ -112,8 +113,8 @@ class DynamixelBackend(Backend):
         for j, ids in enumerate(self.joints):
             lead = ids[0]
             d = self.dirs[j]
-            q[j] = d * (field(lead, P.PRESENT_POSITION) * P.POSITION_UNIT - self.offsets[j])
-            dq[j] = d * field(lead, P.PRESENT_VELOCITY) * P.VELOCITY_UNIT
+            q[j] = d * (field(lead, P.PRESENT_POSITION) * P.POSITION_UNIT - self.offsets[j]) / self.gear[j]
+            dq[j] = d * field(lead, P.PRESENT_VELOCITY) * P.VELOCITY_UNIT / self.gear[j]
             cur[j] = d * sum(field(i, P.PRESENT_CURRENT) for i in ids) * P.CURRENT_UNIT
             pwm[j] = d * field(lead, P.PRESENT_PWM) / P.PWM_FULL
             temp[j] = max(field(i, P.PRESENT_TEMPERATURE) for i in ids)

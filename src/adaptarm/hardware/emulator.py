@@ -88,6 +88,7 @@ class BusEmulator:
         self.joints = [list(ids) for ids in dxl.ids]
         self.directions = np.asarray(dxl.directions, float)
         self.offsets = np.asarray(dxl.offsets, float)
+        self.gear = np.asarray(dxl.gear, float)
         self.servos = {i: Servo(i) for ids in self.joints for i in ids}
         self.step = step
         self.lock = threading.Lock()
@@ -128,8 +129,9 @@ class BusEmulator:
                 s = self.servos[i]
                 if i in self.frozen:  # a stale read-out: every present value stays as it was
                     continue
-                s.set(P.PRESENT_POSITION, int(round((d * r.q[j] + self.offsets[j]) / P.POSITION_UNIT)))
-                s.set(P.PRESENT_VELOCITY, int(round(d * r.dq[j] / P.VELOCITY_UNIT)))
+                g = self.gear[j]
+                s.set(P.PRESENT_POSITION, int(round((d * g * r.q[j] + self.offsets[j]) / P.POSITION_UNIT)))
+                s.set(P.PRESENT_VELOCITY, int(round(d * g * r.dq[j] / P.VELOCITY_UNIT)))
                 share = r.current[j] / len(ids)
                 s.set(P.PRESENT_CURRENT, int(round(d * share / P.CURRENT_UNIT)))
                 s.set(P.PRESENT_PWM, s.get(P.GOAL_PWM, signed=True) if s.driving else 0)

@@ -93,3 +93,18 @@ def test_reproduce_writes_both_chapters(tmp_path, capsys):
     assert len(list((tmp_path / "ch4" / "figures").glob("*.png"))) == 9
     assert len(list((tmp_path / "ch5" / "figures").glob("*.png"))) == 15
     assert main(["reproduce", "--out", str(tmp_path), "--set", "colour=red"]) == 2
+
+
+def test_json_output_is_strict_json(capsys):
+    import json
+
+    from adaptarm._io import dumps_strict
+
+    assert dumps_strict({"a": float("nan"), "b": [1.0, float("inf")], "c": (2.0,)}) == '{"a": null, "b": [1.0, null], "c": [2.0]}'
+
+    def refuse(constant):
+        raise ValueError(f"not JSON: {constant}")
+
+    assert main(["run", "thesis-ch4", "--controller", "pd", "--set", "t_final=0.05", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert summary["bound_enforcements"] == [0, 0]

@@ -25,3 +25,23 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _finite(obj: object) -> object:
+    """``obj`` with every non-finite float (NaN, inf) replaced by None, recursively."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def dumps_strict(obj: object, **kwargs: object) -> str:
+    """Strict JSON (RFC 8259): a number that is not finite is written as ``null``, never ``NaN``."""
+    import json
+
+    return json.dumps(_finite(obj), allow_nan=False, **kwargs)  # type: ignore[arg-type]

@@ -18,6 +18,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
+from ._io import dumps_strict
 from .errors import GainConditionWarning, ParameterError, SimulationDiverged
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -115,7 +116,7 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     if args.out:
         result.save(args.out)
     if args.json:
-        print(json.dumps(summary))
+        print(dumps_strict(summary))
         return EXIT_OK
     m = result.metrics
     table = Table(title=f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)")
@@ -147,7 +148,7 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
     checks = run_verification(scenario, settings, args.controller, seed=args.seed, horizon=args.horizon)
     passed = all(c.passed for c in checks)
     if args.json:
-        print(json.dumps({"scenario": scenario.name, "controller": args.controller, "passed": passed,
+        print(dumps_strict({"scenario": scenario.name, "controller": args.controller, "passed": passed,
                           "checks": [c.to_dict() for c in checks]}))
     else:
         table = Table(title=f"verification: {scenario.name} / {args.controller.upper()}")
@@ -183,7 +184,7 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
     )
     summary = campaign_summary(outcomes, args.fidelity)
     if args.json:
-        print(json.dumps(summary))
+        print(dumps_strict(summary))
     else:
         table = Table(title=f"thesis-ch5, fidelity {args.fidelity}")
         for col in ("case", "controller", "int e1^2", "int e2^2", "avg error [deg]", "saturated [%]"):
@@ -241,7 +242,7 @@ def _sweep(args: argparse.Namespace, out: Console) -> int:
 
         path, stats = run_sweep(spec, folder, workers=args.workers, dask=args.dask, progress=progress)
     if args.json:
-        print(json.dumps({"table": str(path), **stats}))
+        print(dumps_strict({"table": str(path), **stats}))
     else:
         out.print(f"{stats['runs']} runs ({stats['computed']} computed now, {stats['executor']}, {stats['workers']} "
                   f"workers) in {stats['wall_s']:.1f} s: {path}", markup=False)
@@ -279,7 +280,7 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     if args.hw_command == "check":
         passed = preflight(cfg, setup)
         if args.json:
-            print(json.dumps({"passed": True, "checks": passed}))
+            print(dumps_strict({"passed": True, "checks": passed}))
         else:
             for line in passed:
                 out.print(f"ok: {line}", markup=False)
@@ -293,7 +294,7 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     summary = {"status": outcome.status, "trip": outcome.trip.to_dict() if outcome.trip else None,
                "samples": outcome.samples, "timing": outcome.timing, "log": str(folder)}
     if args.json:
-        print(json.dumps(summary))
+        print(dumps_strict(summary))
     else:
         out.print(f"{outcome.status}: {outcome.samples} samples logged in {folder}" +
                   (f"; tripped: {outcome.trip}" if outcome.trip else ""), markup=False)
@@ -371,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         except SimulationDiverged as exc:
             err_console.print(f"[red]diverged:[/] {escape(str(exc))}")
             if getattr(args, "json", False):
-                print(json.dumps({"diverged": True, "time": exc.time, "signal": exc.signal, "message": str(exc)}))
+                print(dumps_strict({"diverged": True, "time": exc.time, "signal": exc.signal, "message": str(exc)}))
             return EXIT_DIVERGED
 
 

@@ -67,11 +67,11 @@ def run_or_load(
     try:
         result = scenario.run(settings, controller)
     except SimulationDiverged as exc:
-        from .._io import atomic_write_text
+        from .._io import dumps_strict, atomic_write_text
 
         record = {"scenario": scenario.name, "controller": controller, "settings_hash": digest,
                   "settings": settings.model_dump(mode="json"), "diverged": True, "message": str(exc)}
-        atomic_write_text(summary_path, json.dumps(record, indent=2) + "\n")
+        atomic_write_text(summary_path, dumps_strict(record, indent=2) + "\n")
         return RunOutcome(label, controller, overrides, None, str(exc))
     result.save(folder)
     return RunOutcome(label, controller, overrides, result)

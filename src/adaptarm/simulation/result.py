@@ -8,7 +8,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .._io import atomic_write_bytes, atomic_write_text
+from .._io import atomic_write_bytes, atomic_write_text, dumps_strict
 from .._validation import FloatArray
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -188,7 +188,7 @@ class SimulationResult:
         buf = io.BytesIO()
         pq.write_table(table, buf)
         atomic_write_bytes(d / "trace.parquet", buf.getvalue())
-        atomic_write_text(d / "summary.json", json.dumps(self.summary(), indent=2) + "\n")
+        atomic_write_text(d / "summary.json", dumps_strict(self.summary(), indent=2) + "\n")
         return d
 
     @classmethod

@@ -336,17 +336,32 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None, dask: s
     return table_path, stats
 
 
-def _concatenate(out: Path, ranges: list[tuple[int, int, int]], target: Path) -> None:
-    """Stream the chunks into ``runs.parquet`` (written to a temporary file, then renamed)."""
+def _concatenate(out: Path, ranges: list[tuple[int, int, int]], target: Path, group_rows: int = 65_536) -> None:
+    """Stream the chunks into ``runs.parquet`` (written to a temporary file, then renamed), in row
+    groups of about ``group_rows`` rows (one per chunk would make the footer grow with the sweep)."""
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     writer = None
+    pending: list[Any] = []
+    rows = 0
+
+    def flush() -> None:
+        nonlocal rows
+        if pending:
+            writer.write_table(pa.concat_tables(pending))  # type: ignore[union-attr]
+            pending.clear()
+            rows = 0
+
     try:
         for k, _start, _stop in ranges:
             table = pq.read_table(_chunk_path(out, k))
             if writer is None:
                 writer = pq.ParquetWriter(tmp, table.schema)
-            writer.write_table(table.cast(writer.schema))
+            pending.append(table.cast(writer.schema))
+            rows += table.num_rows
+            if rows >= group_rows:
+                flush()
         if writer is not None:
+            flush()
             writer.close()
             writer = None
             os.replace(tmp, target)

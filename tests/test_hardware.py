@@ -46,6 +46,11 @@ def test_unpaced_sim_run_reproduces_the_offline_simulation(tmp_path):
         np.testing.assert_allclose(log.stage_outputs[name], offline.stage_outputs[name], rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(log.stage_flags["saturation"], offline.stage_flags["saturation"])
     assert log.metrics.ise == pytest.approx(offline.metrics.ise, rel=1e-9)
+    # the delivered torque the currents imply: the held duty of the previous sample at this sample's speed
+    servos = np.asarray(SimBackend(build_setup(cfg)).act.motor.servos)
+    motor = SimBackend(build_setup(cfg)).act.motor
+    implied = servos * motor.kt * (offline.duty[:-1] * motor.supply - motor.effective_ke * offline.dq[1:]) / motor.resistance
+    np.testing.assert_allclose(log.tau_applied[1:], implied, rtol=1e-9, atol=1e-9)
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["status"] == "completed" and info["samples"] == 5001 and info["config"]["controller"] == "pac"
 

@@ -65,7 +65,14 @@ class Backend(ABC):
         return {"backend": self.name}
 
     def __enter__(self) -> Backend:
-        self.open()
+        try:
+            self.open()
+        except BaseException:  # __exit__ does not run when __enter__ raises: stop what open() started
+            try:
+                self.stop()
+            finally:
+                self.close()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -124,7 +124,7 @@ def read_log_table(folder: str | Path) -> tuple[dict[str, Any], Any]:
 def load_log(folder: str | Path) -> SimulationResult:
     """A run log as a :class:`SimulationResult` (metrics, plots and reports work on it).
 
-    ``tau_applied`` is the torque the measured currents imply (``servos Kt i``); ``lyapunov`` is left
+    ``tau_applied`` is the torque the measured currents imply (``Kt i``, ``i`` the joint's total current); ``lyapunov`` is left
     out (it needs the true plant).  ``meta`` holds the configuration, the outcome and the timing.
     """
     from ..actuators.chain import PWMActuation
@@ -149,9 +149,9 @@ def load_log(folder: str | Path) -> SimulationResult:
     q, dq, qd, dqd = group("q"), group("dq"), group("qd"), group("dqd")
     e = qd - q
     act = setup.effectiveness
-    applied = group("current")
+    applied = group("current")  # every backend reports a joint's total current (all its servos)
     if isinstance(act, PWMActuation):
-        applied = applied * np.asarray(act.motor.servos, float) * act.motor.kt
+        applied = applied * act.motor.kt
     res = SimulationResult(
         t=df["t"].to_numpy(float), q=q, dq=dq, qd=qd, dqd=dqd, e=e, r=ctrl.filtered_error(e, dqd - dq),
         tau=group("tau"), tau_applied=applied, delta=group("delta"), phi_hat=ctrl.phi_hat(x),

@@ -18,8 +18,8 @@ from adaptarm.scenarios import get_scenario  # noqa: E402
 CFG = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100,
        "settings": {"servos": [2.0, 1.0]},
        "dynamixel": {"ids": [[1, 2], [3]], "directions": [1.0, -1.0], "offsets": [3.14159265, 3.14159265]},
-       # the emulator shares this process (and its GIL) with the loop: allow a few late cycles in a row
-       "supervisor": {"max_missed_in_row": 50, "frozen_cycles": 25}}
+       # the emulator shares this process (and its GIL) with the loop: late cycles are not what is tested here
+       "supervisor": {"max_missed_in_row": None, "frozen_cycles": 25}}
 
 
 @pytest.fixture
@@ -109,3 +109,20 @@ def test_each_bus_fault_trips_the_supervisor_and_leaves_the_servos_off(emulator,
     assert all(s["goal_pwm"] == 0 and s["torque"] == 0 for s in state.values()), state
     log = load_log(tmp_path)
     assert log.t[-1] >= 0.45 and log.meta["status"] == "tripped"
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_signal_mid_transfer_still_leaves_every_servo_off(emulator, tmp_path, sig):
+    import os
+    import signal
+    import threading
+
+    cfg = parse_config({**CFG, "duration": 5.0})
+    setup = build_setup(cfg)
+    timer = threading.Timer(0.4, os.kill, (os.getpid(), getattr(signal, sig)))
+    timer.start()
+    out = run(cfg, make_backend("dynamixel", cfg, setup, emulator.port), tmp_path, setup=setup)
+    timer.join()
+    assert out.status == "interrupted" and out.stop_errors == [] and out.trip.rule == "interrupted"
+    assert all(s["goal_pwm"] == 0 and s["torque"] == 0 for s in emulator.state().values()), emulator.state()
+    assert load_log(tmp_path).meta["status"] == "interrupted"

@@ -97,7 +97,12 @@ def test_each_supervisor_rule_trips_with_zero_pwm_and_a_loadable_log(tmp_path, f
     info, table = read_log_table(tmp_path)
     assert info["status"] == "tripped" and info["trip"]["rule"] == rule and table.num_rows == info["samples"]
     log = load_log(tmp_path)
-    assert log.t[-1] < 0.3 + 3 * 20 * 0.002 + 1e-9 and np.all(np.isfinite(log.q))
+    assert log.t[-1] < 0.3 + 3 * 20 * 0.002 + 1e-9 and np.all(np.isfinite(log.q[:-1]))
+    ok = table.column("supervisor_ok").to_numpy()
+    if rule in ("missed_deadlines", "communication"):  # tripped after the write, or no reading to log
+        assert np.all(ok == 1.0)
+    else:  # the last row is the reading that tripped it, with the zero PWM that went out
+        assert np.all(ok[:-1] == 1.0) and ok[-1] == 0.0 and np.all(log.duty[-1] == 0.0)
 
 
 def test_position_limit_and_pwm_cap_trip_in_the_same_cycle(tmp_path):
@@ -192,3 +197,13 @@ def test_unknown_backends_and_missing_sdks_are_clear_errors(tmp_path, capsys):
     assert main(["hw", "run", str(cfg_file), "--backend", "lego", "--out", str(tmp_path / "o")]) == 2
     assert "--backend" in capsys.readouterr().err
     assert os.path.exists(cfg_file)
+
+
+def test_preflight_checks_the_duration_that_runs_and_limits_must_be_finite():
+    cfg = config(duration=2.0, settings={"amplitude_deg": [10.0, 80.0]})  # fine for 2 s, not for 20 s
+    with pytest.raises(ParameterError, match="trajectory: joint 2 reaches"):
+        run(cfg, SimBackend(build_setup(cfg)), None, paced=False, duration=20.0)
+    with pytest.raises(ParameterError, match="finite"):
+        config(supervisor={"joint_upper_deg": [float("nan"), 75.0]})
+    with pytest.raises(ParameterError, match="gear"):
+        config(dynamixel={"gear": [1.0, float("inf")]})

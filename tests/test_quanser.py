@@ -95,9 +95,10 @@ def test_call_sequence_channels_and_board_options_follow_qarm_md(fake_sdk, tmp_p
     assert reads[0][7] == (1000, 1001, 1002, 1003, 1004, 3000, 3001, 3002, 3003, 3004, 10000, 10001, 10002, 10003,
                            10004, 11000, 11001, 11002, 11003, 11004) and reads[0][8] == 20
     assert writes[0][1:3] == ((1000, 1003, 11001, 11002), 4)
-    # one read then one write per cycle, from the first cycle on
+    assert writes[0][3][:2] == (0.0, 0.0)  # the fake arm's base and wrist angles at open
+    # at open one read (the base and wrist hold where they are), then one read and one write per cycle
     kinds = [c[0] for c in calls[3:-2]]
-    assert kinds[:6] == ["read", "write"] * 3 and len(reads) == 101
+    assert kinds[:7] == ["read"] + ["read", "write"] * 3 and len(reads) == 102
     assert any(abs(w[3][2]) > 0 for w in writes[:-1])  # the arm was driven
     # the end: zero PWM on every PWM channel, then close
     assert calls[-2] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0)) and calls[-1] == ("close",)

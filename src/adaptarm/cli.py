@@ -79,12 +79,13 @@ def _parser() -> argparse.ArgumentParser:
     swr.add_argument("--require", dest="requirement", action="append", default=[], metavar="METRIC=BOUND",
                      help="tracking requirement, e.g. max_error_deg=2 (repeatable; default: the spec's)")
 
-    hw = sub.add_parser("hw", help="run a controller on an arm (backends: sim; qarm and dynamixel to come)")
+    hw = sub.add_parser("hw", help="run a controller on an arm (backends: sim, dynamixel, qarm) or emulate a servo bus")
     hw_sub = hw.add_subparsers(dest="hw_command", required=True)
     hw_run = hw_sub.add_parser("run", help="run a hardware configuration (TOML)")
     hw_run.add_argument("config", type=Path)
     hw_run.add_argument("--backend", default="sim", help="sim (default), qarm or dynamixel")
-    hw_run.add_argument("--port", help="serial port of the dynamixel backend")
+    hw_run.add_argument("--port", help="dynamixel: the serial port (e.g. the emulator's pseudo-terminal); "
+                                        "qarm: the board identifier (e.g. the virtual QArm's URI)")
     hw_run.add_argument("--duration", type=float, help="seconds (default: the configuration's)")
     hw_run.add_argument("--out", type=Path, help="log folder (default out/hw-<config name>)")
     hw_run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
@@ -292,7 +293,11 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     paced = cfg.sim.paced if args.backend == "sim" else True
     outcome = run(cfg, backend, folder, setup=setup, paced=paced, duration=args.duration)
     summary = {"status": outcome.status, "trip": outcome.trip.to_dict() if outcome.trip else None,
-               "samples": outcome.samples, "timing": outcome.timing, "log": str(folder)}
+               "samples": outcome.samples, "timing": outcome.timing, "log": str(folder),
+               "stop_errors": outcome.stop_errors}
+    if outcome.stop_errors:  # the arm may still be driven: say so loudly, whatever else is printed
+        err_console.print("[red]STOP FAILED:[/] " + escape("; ".join(outcome.stop_errors)) +
+                          " -- the arm may not be at zero PWM: cut its power")
     if args.json:
         print(dumps_strict(summary))
     else:

@@ -36,13 +36,19 @@ class SupervisorConfig(BaseModel):
     pwm_cap: float = Field(0.4, gt=0, le=1)  # |duty| above it trips (the chain's saturation keeps below)
     frozen_cycles: int | None = Field(100, ge=2)  # identical readings in a row while driving; None: off
     max_missed_in_row: int | None = Field(10, ge=1)  # consecutive missed deadlines; None: off
-    temperature_limit: float | None = Field(70.0, gt=0)  # [C]; None: off
+    temperature_limit: float | None = Field(50.0, gt=0)  # [C] (qarm.md: keep the motors below 50 C); None: off
     check_gain_condition: bool = True  # pre-flight: refuse gains that violate (3.37)
 
     @model_validator(mode="after")
     def _limits(self) -> SupervisorConfig:
         if len(self.joint_lower_deg) != len(self.joint_upper_deg):
             raise ValueError("joint_lower_deg and joint_upper_deg need the same length")
+        import math
+
+        values = [*self.joint_lower_deg, *self.joint_upper_deg, self.position_margin_deg, self.pwm_cap,
+                  *(v for v in (self.speed_limit, self.temperature_limit) if v is not None)]
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("limits, margin, caps and thresholds must be finite numbers")
         if any(lo >= hi for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg, strict=True)):
             raise ValueError("each joint_lower_deg must be below its joint_upper_deg")
         return self
@@ -69,8 +75,12 @@ class DynamixelConfig(BaseModel):
         n = len(self.ids)
         if len(self.directions) != n or len(self.offsets) != n or len(self.gear) != n:
             raise ValueError(f"ids, directions, offsets and gear need one entry per joint ({n})")
-        if any(not g > 0 for g in self.gear):
-            raise ValueError("gear ratios must be > 0")
+        import math
+
+        if any(not (g > 0 and math.isfinite(g)) for g in self.gear) or not all(math.isfinite(o) for o in self.offsets):
+            raise ValueError("gear ratios must be finite and > 0, offsets finite")
+        if self.baudrate not in (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000):
+            raise ValueError(f"baudrate must be one the X series supports (57600 ... 4500000), got {self.baudrate}")
         flat = [i for ids in self.ids for i in ids]
         if not all(ids for ids in self.ids) or len(set(flat)) != len(flat) or not all(0 <= i <= 252 for i in flat):
             raise ValueError("each joint needs servo IDs in 0..252, none used twice")

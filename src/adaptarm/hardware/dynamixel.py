@@ -49,6 +49,7 @@ class DynamixelBackend(Backend):
         self.pwm_limit = int(round(pwm_cap * P.PWM_FULL))
         self.port: Any = None
         self.is_open = False
+        self.stop_failures: list[str] = []
 
     def _check(self, result: int, error: int, dxl_id: int, what: str) -> None:
         if result != self.sdk.COMM_SUCCESS:
@@ -64,6 +65,7 @@ class DynamixelBackend(Backend):
         except Exception as exc:  # pyserial raises for a missing device
             raise BackendError(f"cannot open {self.port_name}: {exc}") from None
         if not opened or not self.port.setBaudRate(self.cfg.baudrate):
+            self.port.closePort()
             raise BackendError(f"cannot open {self.port_name} at {self.cfg.baudrate} baud")
         self.is_open = True
         self.ph = sdk.PacketHandler(2.0)
@@ -89,6 +91,12 @@ class DynamixelBackend(Backend):
         self._check(result, error, dxl_id, f"write {addr}")
 
     def read(self) -> Reading:
+        try:
+            return self._read()
+        except OSError as exc:  # pyserial's SerialException: a pulled cable, a vanished device
+            raise BackendError(f"serial port {self.port_name}: {exc}") from None
+
+    def _read(self) -> Reading:
         # the sync read through the packet handler, so each servo's status error byte is kept
         param = bytes(self.ids)
         result = self.ph.syncReadTx(self.port, SPAN[0], SPAN[1], list(param), len(param), False)
@@ -125,6 +133,12 @@ class DynamixelBackend(Backend):
         return Reading(q=q, dq=dq, current=cur, pwm=pwm, temperature=temp, error_bits=bits)
 
     def write(self, duty: FloatArray) -> None:
+        try:
+            self._write_duty(duty)
+        except OSError as exc:
+            raise BackendError(f"serial port {self.port_name}: {exc}") from None
+
+    def _write_duty(self, duty: FloatArray) -> None:
         self.writer.clearParam()
         for j, ids in enumerate(self.joints):
             raw = int(round(np.clip(self.dirs[j] * float(duty[j]), -1.0, 1.0) * P.PWM_FULL))
@@ -141,6 +155,12 @@ class DynamixelBackend(Backend):
         if not self.is_open:
             return
         failures = []
+        # a transfer cut short (a signal, a serial error) leaves the SDK's port marked busy: free it
+        self.port.is_using = False
+        try:
+            self.port.clearPort()
+        except OSError as exc:
+            failures.append(f"clear port: {exc}")
         try:
             self.write(np.zeros(self.n_joints))
         except BackendError as exc:
@@ -149,7 +169,7 @@ class DynamixelBackend(Backend):
             for field, value in ((P.GOAL_PWM, 0), (P.TORQUE_ENABLE, 0)):
                 try:
                     self._write(i, field, value)
-                except BackendError as exc:
+                except (BackendError, OSError) as exc:
                     failures.append(str(exc))
         self.stop_failures = failures
 

@@ -50,11 +50,12 @@ class QArmBackend(Backend):
     name = "qarm"
     n_joints = 2
 
-    def __init__(self, identifier: str = "0", board: str = "qarm_usb", hold: tuple[float, float] = (0.0, 0.0)) -> None:
+    def __init__(self, identifier: str = "0", board: str = "qarm_usb") -> None:
         self.hw = _sdk()
         self.identifier, self.board = identifier, board
-        self.hold = np.asarray(hold, dtype=float)  # base and wrist angles held in position mode [rad]
+        self.hold = np.zeros(2)  # base and wrist angles held in position mode [rad]: read at open
         self.card: Any = None
+        self.stop_failures: list[str] = []
         self.analog = np.zeros(len(READ_ANALOG))
         self.other = np.zeros(len(READ_OTHER))
         self.out = np.zeros(len(WRITE_OTHER))
@@ -72,6 +73,8 @@ class QArmBackend(Backend):
         if not self.card.is_valid():
             raise BackendError(f"QArm open: no valid card {self.board!r} at {self.identifier!r}")
         self._call("board options", self.card.set_card_specific_options, BOARD_OPTIONS, self.hw.MAX_STRING_LENGTH)
+        self.read()  # the base and wrist hold the angles they are at now
+        self.hold = self.other[[0, 3]].copy()
 
     def read(self) -> Reading:
         self._call("read", self.card.read, READ_ANALOG, len(READ_ANALOG), None, 0, None, 0, READ_OTHER, len(READ_OTHER),
@@ -95,7 +98,7 @@ class QArmBackend(Backend):
         try:
             self.card.write(None, 0, None, 0, None, 0, ZERO_PWM, len(ZERO_PWM), None, None, None, np.zeros(len(ZERO_PWM)))
         except Exception as exc:  # noqa: BLE001 - stopping must not stop half-way
-            self.stop_failure = str(exc)
+            self.stop_failures = [f"zero PWM: {exc}"]
 
     def close(self) -> None:
         if self.card is not None:

@@ -15,7 +15,7 @@ import signal
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,17 +32,18 @@ from .log import RunLog
 from .supervisor import Supervisor, Trip
 
 
-class StopRequested(BaseException):
-    """SIGTERM (or SIGINT) asked the run to stop: raised in the loop's thread, handled by the runner."""
+class StopRequested(Exception):
+    """SIGINT or SIGTERM asked the run to stop (raised by the loop between cycles, handled by the runner)."""
 
 
 @dataclass
 class RunOutcome:
-    status: str  # "completed", "tripped", "interrupted", "error"
+    status: str  # "completed", "tripped", "interrupted", "error", "stop_failed"
     trip: Trip | None
     samples: int
     timing: dict[str, float]
     folder: Path | None
+    stop_errors: list[str] = field(default_factory=list)  # what the stop or close could not do
 
 
 def build_setup(cfg: HwConfig) -> Any:
@@ -58,16 +59,20 @@ def build_setup(cfg: HwConfig) -> Any:
     return setup
 
 
-def preflight(cfg: HwConfig, setup: Any) -> list[str]:
+def preflight(cfg: HwConfig, setup: Any, duration: float | None = None) -> list[str]:
     """Checks before anything moves: the trajectory inside the limits (minus margin), the supervisor's
     joints matching the arm, and (optionally) the gain condition (3.37).  Returns what passed;
     raises ParameterError naming what fails."""
     n = setup.model.n_joints
     sup = Supervisor(cfg.supervisor, n)
-    t = np.linspace(0.0, cfg.duration, max(2, int(cfg.duration * 200) + 1))
-    qd = setup.trajectory.evaluate_many(t)[0]
+    run_duration = float(duration or cfg.duration)
+    t_all = np.linspace(0.0, run_duration, max(2, int(run_duration * 200) + 1))
+    lo_q, hi_q = np.full(n, np.inf), np.full(n, -np.inf)
+    for start in range(0, t_all.shape[0], 100_000):  # in blocks: memory bounded however long the run
+        block = setup.trajectory.evaluate_many(t_all[start:start + 100_000])[0]
+        lo_q, hi_q = np.minimum(lo_q, block.min(axis=0)), np.maximum(hi_q, block.max(axis=0))
     for j in range(n):
-        lo, hi = float(qd[:, j].min()), float(qd[:, j].max())
+        lo, hi = float(lo_q[j]), float(hi_q[j])
         if lo < sup.lower[j] or hi > sup.upper[j]:
             raise ParameterError("trajectory", f"joint {j + 1} reaches [{np.degrees(lo):.1f}, {np.degrees(hi):.1f}] deg, "
                                                f"outside the limits minus margin [{np.degrees(sup.lower[j]):.1f}, "
@@ -98,20 +103,23 @@ def _soft_reference(traj: Any, t: float, q_start: FloatArray, ramp: float) -> tu
 
 
 @contextmanager
-def _stop_on_sigterm():  # type: ignore[no-untyped-def]
-    """SIGTERM raises StopRequested in the loop (SIGINT raises KeyboardInterrupt as usual)."""
+def _signals_as_flag():  # type: ignore[no-untyped-def]
+    """While the run lasts (its stop included), SIGINT and SIGTERM append their name to the yielded
+    list instead of raising; the loop checks it between cycles."""
+    requested: list[str] = []
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield requested
         return
 
     def handler(signum: int, frame: Any) -> None:
-        raise StopRequested(signal.Signals(signum).name)
+        requested.append(signal.Signals(signum).name)
 
-    old = signal.signal(signal.SIGTERM, handler)
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield requested
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
 
 
 def _controller_step(cfg: HwConfig, setup: Any) -> Any:
@@ -130,32 +138,45 @@ def _controller_step(cfg: HwConfig, setup: Any) -> Any:
 
 def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None, paced: bool = True,
         duration: float | None = None) -> RunOutcome:
-    """Run ``cfg`` on ``backend`` (opened and stopped here); log into ``out`` (None: no log)."""
+    """Run ``cfg`` on ``backend`` (opened and stopped here); log into ``out`` (None: no log).
+
+    Ctrl-C and SIGTERM only set a flag, checked once per cycle: they never interrupt a transfer on the
+    bus (which could leave the SDK's port unusable for the stop) nor the stop itself.
+    """
     setup = setup or build_setup(cfg)
-    preflight(cfg, setup)
+    run_duration = float(duration or cfg.duration)
+    preflight(cfg, setup, run_duration)
     ctrl, act, traj = setup.controller, setup.effectiveness, setup.trajectory
     n = setup.model.n_joints
     h = setup.options.period
-    n_cycles = int(round((duration or cfg.duration) / h)) + 1
+    n_cycles = int(round(run_duration / h)) + 1
     sup = Supervisor(cfg.supervisor, n, h)
     step = _controller_step(cfg, setup)
     info = {"config": cfg.model_dump(mode="json"), "backend": backend.describe(), "period": h,
-            "engine": "compiled" if step is not None else "python", "paced": paced}
-    log = RunLog(out, info, n, ctrl.n_state, ctrl.n_delta, cfg.log_chunk) if out is not None else None
+            "engine": "compiled" if step is not None else "python", "paced": paced, "duration": run_duration}
+    try:
+        log = RunLog(out, info, n, ctrl.n_state, ctrl.n_delta, cfg.log_chunk) if out is not None else None
+    except OSError as exc:
+        raise ParameterError("--out", f"cannot write the log to {out}: {exc.strerror or exc}") from None
     compute = np.zeros(n_cycles)
     jitter = np.zeros(n_cycles)
     missed = np.zeros(n_cycles, dtype=bool)
     status, k = "completed", 0
     x, a_state = ctrl.init(), act.init()
     zero = np.zeros(n)
-    try:
-        with _stop_on_sigterm():
+    stop_errors: list[str] = []
+    with _signals_as_flag() as requested:
+        try:
             _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the arm is taken
+            if requested:
+                raise StopRequested(requested[0])
             backend.open()
             duty = zero
             t0 = time.perf_counter()
             q_start = None
             for k in range(n_cycles):
+                if requested:
+                    raise StopRequested(requested[0])
                 t = k * h
                 scheduled = t0 + t
                 if paced:
@@ -180,13 +201,18 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
                 if trip is not None:
                     backend.write(zero)  # the same cycle
                     status = "tripped"
+                    if log is not None:  # the reading that tripped it, with the zero that went out
+                        log.append({"t": t, "supervisor_ok": 0.0, "q": reading.q, "dq": reading.dq, "duty": zero,
+                                    "current": reading.current, "temperature": reading.temperature,
+                                    "pwm_measured": reading.pwm, "x": x})
                     break
                 before_write = time.perf_counter()
                 backend.write(duty)
                 after_write = time.perf_counter()
+                late = paced and after_write > scheduled + h  # the command went out after the next deadline
                 if log is not None:
                     log.append({"t": t, "compute_us": 1e6 * (before_write - started), "jitter_us": 1e6 * jitter[k],
-                                "missed": float(paced and after_write > scheduled + h), "supervisor_ok": 1.0,
+                                "missed": float(late), "supervisor_ok": 1.0,
                                 "q": reading.q, "dq": reading.dq,
                                 "qd": qd, "dqd": dqd, "tau": tau, "lambda_tau": outputs[0], "duty_command": outputs[1],
                                 "duty_saturated": outputs[2], "duty": duty, "saturation": flags[0],
@@ -195,36 +221,47 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
                                 "bound_hits": hits})
                 done = time.perf_counter()
                 compute[k] = (before_write - started) + (done - after_write)
-                missed[k] = paced and done > scheduled + h
+                missed[k] = late
                 x = x_next
                 trip = sup.check_timing(t, bool(missed[k]))
                 if trip is not None:
                     backend.write(zero)
                     status = "tripped"
                     break
-    except (KeyboardInterrupt, StopRequested) as exc:
-        status = "interrupted"
-        sup.external(k * h, "interrupted", f"{type(exc).__name__} {exc}".strip())
-    except BackendError as exc:
-        status = "tripped"
-        sup.external(k * h, "communication", str(exc))
-    except Exception as exc:
-        status = "error"
-        sup.external(k * h, "exception", f"{type(exc).__name__}: {exc}")
-        raise
-    finally:
-        try:
-            backend.stop()  # zero PWM on every joint, torque off: on every path
+        except StopRequested as exc:
+            status = "interrupted"
+            sup.external(k * h, "interrupted", f"{exc} received")
+        except KeyboardInterrupt:  # raised by code rather than delivered to our handler
+            status = "interrupted"
+            sup.external(k * h, "interrupted", "KeyboardInterrupt")
+        except BackendError as exc:
+            status = "tripped"
+            sup.external(k * h, "communication", str(exc))
+        except Exception as exc:
+            status = "error"
+            sup.external(k * h, "exception", f"{type(exc).__name__}: {exc}")
+            raise
         finally:
-            backend.close()
+            # zero PWM on every joint, torque off, close: on every path, each step tried whatever the
+            # previous one did, and what failed is reported (signals only set the flag meanwhile)
+            for what, fn in (("stop", backend.stop), ("close", backend.close)):
+                try:
+                    fn()
+                except Exception as exc:  # noqa: BLE001 - keep going: the log must still be closed
+                    stop_errors.append(f"{what}: {type(exc).__name__}: {exc}")
+            stop_errors += list(getattr(backend, "stop_failures", []) or [])
+            if stop_errors and status in ("completed", "interrupted"):
+                status = "stop_failed"
             used = compute[: max(k, 1)]
-            timing = {"compute_median_us": float(1e6 * np.median(used)), "compute_p99_us": float(1e6 * np.percentile(used, 99)),
+            timing = {"compute_median_us": float(1e6 * np.median(used)),
+                      "compute_p99_us": float(1e6 * np.percentile(used, 99)),
                       "jitter_p99_us": float(1e6 * np.percentile(jitter[: max(k, 1)], 99)),
                       "missed": int(missed.sum()), "missed_fraction": float(missed[: max(k, 1)].mean())}
-            outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing}
+            outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing,
+                       "stop_errors": stop_errors}
             if log is not None:
                 log.close(outcome)
-    return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out)
+    return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out, stop_errors)
 
 
 def _warm_up(step: Any, ctrl: Any, act: Any, traj: Any, n: int, h: float) -> None:

@@ -108,3 +108,20 @@ def test_json_output_is_strict_json(capsys):
     assert main(["run", "thesis-ch4", "--controller", "pd", "--set", "t_final=0.05", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out, parse_constant=refuse)
     assert summary["bound_enforcements"] == [0, 0]
+
+
+@pytest.mark.parametrize(("setting", "named"), [
+    ("t_final=1e9", "t_final"), ("rate_hz=1e9", "rate_hz"), ("t_final=0.0001", "t_final"),
+    ("substeps=100000", "substeps"),
+])
+def test_simulation_limits_are_clean_errors_naming_the_setting(capsys, setting, named):
+    assert main(["run", "thesis-ch4", "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {named}:") and "Traceback" not in err and "ValidationError" not in err
+
+
+def test_an_unwritable_out_fails_before_the_run(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["run", "thesis-ch4", "--out", str(blocker / "sub"), "--set", "t_final=0.01"]) == 2
+    assert "--out: cannot write" in capsys.readouterr().err

@@ -109,6 +109,8 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     scenario = get_scenario(args.scenario)
     scenario.check_controller(args.controller)
     settings = scenario.settings(parse_assignments(args.assignments))
+    if args.out:
+        _check_writable("--out", args.out)  # before the work, not after it
     result = scenario.run(settings, args.controller)
     summary = result.summary()
     reason = result.meta.get("engine_reason")
@@ -135,6 +137,17 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     if args.out:
         out.print(f"wrote {args.out / 'trace.parquet'} and {args.out / 'summary.json'}")
     return EXIT_OK
+
+
+def _check_writable(name: str, folder: Path) -> None:
+    """``folder`` exists (or is created) and takes a file; else a ParameterError naming the option."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".adaptarm-write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ParameterError(name, f"cannot write to {folder}: {exc.strerror or exc}") from None
 
 
 def _verify(args: argparse.Namespace, out: Console) -> int:

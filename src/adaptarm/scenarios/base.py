@@ -117,6 +117,17 @@ class Scenario(ABC):
         )
 
 
+def simulation_options(**values: Any) -> SimulationOptions:
+    """``SimulationOptions`` from a scenario's settings; a rule it enforces (at most 5e7 samples, at
+    least one) is a ParameterError naming the setting, as any other bad setting."""
+    try:
+        return SimulationOptions(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        name = ".".join(str(p) for p in err["loc"]) or "t_final"  # the cross-field rules are about t_final * rate_hz
+        raise ParameterError(name, str(err["msg"]).removeprefix("Value error, ")) from None
+
+
 def per_joint(name: str, value: Any, n: int) -> Any:
     """A setting given as one number for all joints or one per joint, as an array of ``n``."""
     import numpy as np

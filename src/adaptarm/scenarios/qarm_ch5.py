@@ -28,7 +28,7 @@ from ..models.qarm import qarm_shoulder_elbow
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, per_joint, perturbed_plant
+from .base import Scenario, Setup, per_joint, perturbed_plant, simulation_options
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
 FIDELITY_DOC = {
@@ -150,7 +150,7 @@ class QArmScenario(Scenario):
             )
         sensor = Sensor(counts_per_rev=4096, velocity=s.velocity) if level >= 3 else None
         limits = JointLimits(np.radians([-85.0, -95.0]), np.radians([85.0, 75.0])) if level >= 4 else None
-        options = SimulationOptions(
+        options = simulation_options(
             t_final=s.t_final, mode=s.mode, rate_hz=s.rate_hz, substeps=s.substeps, method=s.method,
             rtol=s.rtol, atol=s.atol, state_bound=s.state_bound, engine=s.engine,
         )

@@ -32,7 +32,7 @@ from ..laws.controllers import BAC, PAC, PD, SAC, ComputedTorque, Controller
 from ..models.two_link import THESIS_VALUES, two_link_imi
 from ..simulation.options import SimulationOptions, SolverMethod
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, per_joint, perturbed_plant
+from .base import Scenario, Setup, per_joint, perturbed_plant, simulation_options
 
 Vector = float | list[float]
 
@@ -90,7 +90,7 @@ class ThesisCh4Settings(BaseModel):
     kd: Vector = 10.0
 
     def simulation_options(self) -> SimulationOptions:
-        return SimulationOptions(
+        return simulation_options(
             t_final=self.t_final, mode=self.mode, rate_hz=self.rate_hz, substeps=self.substeps,
             method=self.method, rtol=self.rtol, atol=self.atol, record_dt=self.record_dt,
             state_bound=self.state_bound, engine=self.engine,

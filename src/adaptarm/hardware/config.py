@@ -15,14 +15,12 @@ Example (``examples/qarm-pac-60.toml``)::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..errors import ParameterError
-from ..scenarios.base import validation_message
+from ..scenarios.base import parse_model, read_toml
 
 
 class SupervisorConfig(BaseModel):
@@ -117,26 +115,9 @@ class HwConfig(BaseModel):
 
 def load_config(path: str | Path) -> HwConfig:
     """Read and validate a configuration; errors name the key."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ParameterError("CONFIG", f"cannot read {p}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("CONFIG", f"{p} is not valid TOML: {exc}") from None
-    return parse_config(data)
+    return parse_config(read_toml(path, "CONFIG"))
 
 
 def parse_config(data: dict[str, Any]) -> HwConfig:
-    try:
-        return HwConfig(**data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        if err["type"] == "extra_forbidden":
-            where = ".".join(str(p) for p in err["loc"])
-            scope = {"supervisor": SupervisorConfig, "sim": SimConfig, "dynamixel": DynamixelConfig,
-                     "qarm": QArmConfig}.get(
-                str(err["loc"][0]), HwConfig) \
-                if len(err["loc"]) > 1 else HwConfig
-            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
-        raise validation_message(exc) from None
+    sections = {"supervisor": SupervisorConfig, "sim": SimConfig, "dynamixel": DynamixelConfig, "qarm": QArmConfig}
+    return parse_model(HwConfig, data, "CONFIG", sections)

@@ -6,6 +6,7 @@ import hashlib
 import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 from pydantic import BaseModel, ValidationError
@@ -64,6 +65,36 @@ def validation_message(exc: ValidationError) -> ParameterError:
     err = exc.errors()[0]
     name = ".".join(str(p) for p in err["loc"]) or "settings"
     return ParameterError(name, err["msg"] + (f" (got {err['input']!r})" if "input" in err else ""))
+
+
+def read_toml(path: str | Path, name: str) -> dict[str, Any]:
+    """The table of a TOML file; an unreadable or invalid file is a ParameterError named ``name``."""
+    import tomllib
+
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ParameterError(name, f"cannot read {p}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(name, f"{p} is not valid TOML: {exc}") from None
+
+
+def parse_model(model: type[BaseModel], data: dict[str, Any], name: str,
+                sections: dict[str, type[BaseModel]] | None = None) -> Any:
+    """``model(**data)`` with its first error as a ParameterError: an unknown key lists the valid keys
+    of its table (``sections`` maps a table's key to its model), a rule across keys is named ``name``."""
+    try:
+        return model(**data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        if not err["loc"]:  # a rule across keys
+            raise ParameterError(name, str(err["msg"]).removeprefix("Value error, ")) from None
+        if err["type"] == "extra_forbidden":
+            where = ".".join(str(p) for p in err["loc"])
+            scope = (sections or {}).get(str(err["loc"][0]), model) if len(err["loc"]) > 1 else model
+            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
+        raise validation_message(exc) from None
 
 
 class Scenario(ABC):

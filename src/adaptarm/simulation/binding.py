@@ -213,12 +213,16 @@ def replaced_method(obj: Any, role: str) -> str | None:
     return None
 
 
-def _importable(fn: Any) -> bool:
+def import_line(fn: Any, alias: str) -> str | None:
+    """``from module import name as alias`` if ``fn`` is importable by its name, else None (the
+    compiled engine imports kernels so; numba caches only what it can import)."""
     import sys
 
     module = sys.modules.get(getattr(fn, "__module__", "") or "")
     name = getattr(fn, "__qualname__", "")
-    return module is not None and "." not in name and "<" not in name and getattr(module, name, None) is fn
+    if module is None or "." in name or "<" in name or getattr(module, name, None) is not fn:
+        return None
+    return f"from {module.__name__} import {name} as {alias}"
 
 
 def component_reason(role: str, obj: Any) -> str | None:
@@ -234,7 +238,7 @@ def component_reason(role: str, obj: Any) -> str | None:
     if hit:
         return f"{role} {hit} overrides a kernel-based method without a compiled kernel of its own"
     for a in attrs:
-        if not _importable(getattr(obj, a)):
+        if import_line(getattr(obj, a), a) is None:
             return f"{role} {name}.{a} is not a module-level function (numba cannot cache it)"
     try:
         obj.kernel_parameters()

@@ -63,15 +63,6 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "adaptarm"
 
 
-def _import_line(fn: Any, alias: str) -> str | None:
-    """``from module import name as alias`` if ``fn`` is importable by its name, else None."""
-    module = sys.modules.get(getattr(fn, "__module__", "") or "")
-    name = getattr(fn, "__qualname__", "")
-    if module is None or "." in name or "<" in name or getattr(module, name, None) is not fn:
-        return None
-    return f"from {module.__name__} import {name} as {alias}"
-
-
 def _source_of(fn: Any) -> str:
     try:
         return inspect.getsource(fn)
@@ -129,7 +120,7 @@ def _compile_cached(named_items: tuple[tuple[str, Any], ...]) -> tuple[Any, str]
     that cannot be imported by name (closures, lambdas) are compiled in memory, once per process.
     """
     named = dict(named_items)
-    lines = [_import_line(fn, alias) for alias, fn in named.items()]
+    lines = [B.import_line(fn, alias) for alias, fn in named.items()]
     template = B.template_source().replace("COMPILE = False", "COMPILE = True")
     if all(lines):
         digest = hashlib.sha256()

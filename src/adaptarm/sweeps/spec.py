@@ -33,20 +33,19 @@ Example (``examples/ch4-deficiency-map.toml``)::
 from __future__ import annotations
 
 import hashlib
-import math
 import json
+import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..errors import ParameterError
 from ..scenarios import get_scenario
-from ..scenarios.base import Scenario, validation_message
+from ..scenarios.base import Scenario, parse_model, read_toml
 
 _KEY = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(\[(?P<index>0|[1-9][0-9]*)\])?$")
 MAX_RUNS = 5_000_000
@@ -179,29 +178,11 @@ class PlannedRun:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep specification; errors name the key."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ParameterError("SPEC", f"cannot read {p}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("SPEC", f"{p} is not valid TOML: {exc}") from None
-    return parse_spec(data)
+    return parse_spec(read_toml(path, "SPEC"))
 
 
 def parse_spec(data: dict[str, Any]) -> SweepSpec:
-    try:
-        return SweepSpec(**data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        if not err["loc"]:  # a rule across keys
-            raise ParameterError("SPEC", str(err["msg"]).removeprefix("Value error, ")) from None
-        if err["type"] == "extra_forbidden":
-            where = ".".join(str(p) for p in err["loc"])
-            scope = SweepSpec if len(err["loc"]) == 1 else {"grid": Grid, "random": RandomDimension,
-                                                            "model_error": ModelError}.get(str(err["loc"][0]), SweepSpec)
-            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
-        raise validation_message(exc) from None
+    return parse_model(SweepSpec, data, "SPEC", {"grid": Grid, "random": RandomDimension, "model_error": ModelError})
 
 
 def spec_hash(spec: SweepSpec) -> str:

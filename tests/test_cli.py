@@ -32,7 +32,9 @@ def test_run_out_writes_trace_and_summary(capsys, tmp_path):
     code, out, _ = run_cli(capsys, "run", "thesis-ch4", "--controller", "pac", *SHORT, "--out", str(tmp_path), "--json")
     assert code == 0
     assert (tmp_path / "trace.parquet").stat().st_size > 0
-    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(out)
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert len(saved.pop("trace_sha256")) == 64  # the trace's checksum, for a resumed study
+    assert saved == json.loads(out)
 
 
 def test_unknown_set_key_lists_valid_keys(capsys):
@@ -60,7 +62,7 @@ def test_bad_controller_and_scenario(capsys):
 
 
 def test_diverged_run_exits_3(capsys):
-    code, out, err = run_cli(capsys, "run", "thesis-ch4", "--set", "state_bound=0.1", "--json")
+    code, out, err = run_cli(capsys, "run", "thesis-ch4", "--set", "state_bound=0.6", "--set", "t_final=5", "--json")
     assert code == 3
     assert json.loads(out)["diverged"] is True and "diverged at t" in err
 

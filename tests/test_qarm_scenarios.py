@@ -18,7 +18,7 @@ def test_every_case_is_registered():
     s = get_scenario("qarm-overdrive40").settings()
     assert (s.delta, s.delta_min, s.delta_max, s.delta_hat0, s.gamma_delta) == (0.4, 0.2, 0.6, 0.5, 5.0)
     s = get_scenario("qarm-deficiency20").settings()
-    assert (s.delta, s.delta_max, s.gamma_phi_bac, s.gamma_phi_pac) == (-0.2, -0.1, 3.0, 1.0)
+    assert (s.delta, s.delta_max, s.gamma_phi_for("bac"), s.gamma_phi_for("pac")) == (-0.2, -0.1, 3.0, 1.0)
 
 
 @pytest.mark.parametrize(("overrides", "name"), [

@@ -359,9 +359,9 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
 
 
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
-    from .scenarios import SCENARIOS
+    from .scenarios import all_scenarios
 
-    for sc in SCENARIOS.values():
+    for sc in all_scenarios().values():
         table = Table(title=f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})")
         table.add_column("setting")
         table.add_column("default")

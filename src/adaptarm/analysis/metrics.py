@@ -98,3 +98,21 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         rms_norm_error_deg=float(np.sqrt(np.trapezoid(norm_deg**2, t) / duration)),
         duration=duration,
     )
+
+
+def metrics_from_totals(totals: dict[str, Any]) -> Metrics:
+    """The same metrics from what the sampled loop accumulated at every sample (``result.totals``):
+    the trapezoidal error integrals, the held torque integrals, the peak errors and the integral of
+    ``||e||``, whatever the trace's ``record_every``.  At ``record_every = 1`` they equal
+    :func:`compute_metrics` of the trace to round-off (tested)."""
+    duration = float(totals["duration"])
+    ise = np.asarray(totals["ise"], dtype=float)
+    to_deg = np.degrees(1.0)
+    return Metrics(
+        ise=ise.tolist(), ist=list(totals["ist"]), ist_applied=list(totals["ist_applied"]),
+        rms_error_deg=(to_deg * np.sqrt(ise / duration)).tolist(),
+        max_error_deg=np.degrees(np.asarray(totals["max_abs_error"], dtype=float)).tolist(),
+        average_error_deg=float(to_deg * totals["error_norm_integral"] / duration),
+        rms_norm_error_deg=float(to_deg * np.sqrt(np.sum(ise) / duration)),
+        duration=duration,
+    )

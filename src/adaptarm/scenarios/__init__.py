@@ -1,24 +1,58 @@
-"""Named studies (``adaptarm run SCENARIO``)."""
+"""Named studies (``adaptarm run SCENARIO``), their settings blocks, and the registries of scenarios
+and controllers that user code and plugins extend (:mod:`.registry`, :mod:`.controllers`)."""
 
 from __future__ import annotations
 
-from ..errors import ParameterError
 from .base import Scenario, Setup, parse_assignments, settings_hash
+from .blocks import (
+    ControllerBlock,
+    EffectivenessBlock,
+    SettingsBlock,
+    SettingsWarning,
+    SimulationBlock,
+)
+from .controllers import (
+    build_controller,
+    controller_names,
+    register_controller,
+    unregister_controller,
+)
 from .qarm_ch5 import CASES, FIDELITY_LEVELS, QArmScenario, QArmSettings
+from .registry import (
+    SCENARIOS,
+    all_scenarios,
+    get_scenario,
+    register_scenario,
+    unregister_scenario,
+)
 from .thesis_ch4 import ThesisCh4, ThesisCh4Settings
 
-SCENARIOS: dict[str, Scenario] = {s.name: s for s in (ThesisCh4(), *(QArmScenario(c) for c in CASES))}
-
-
-def get_scenario(name: str) -> Scenario:
-    """The registered scenario called ``name``."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise ParameterError("scenario", f"unknown scenario {name!r}; available: {', '.join(SCENARIOS)}") from None
-
+for _scenario in (ThesisCh4(), *(QArmScenario(c) for c in CASES)):
+    register_scenario(_scenario)
 
 __all__ = [
-    "CASES", "FIDELITY_LEVELS", "QArmScenario", "QArmSettings", "SCENARIOS", "Scenario", "Setup", "ThesisCh4", "ThesisCh4Settings", "get_scenario", "parse_assignments",
+    "CASES",
+    "FIDELITY_LEVELS",
+    "SCENARIOS",
+    "ControllerBlock",
+    "EffectivenessBlock",
+    "QArmScenario",
+    "QArmSettings",
+    "Scenario",
+    "SettingsBlock",
+    "SettingsWarning",
+    "Setup",
+    "SimulationBlock",
+    "ThesisCh4",
+    "ThesisCh4Settings",
+    "all_scenarios",
+    "build_controller",
+    "controller_names",
+    "get_scenario",
+    "parse_assignments",
+    "register_controller",
+    "register_scenario",
     "settings_hash",
+    "unregister_controller",
+    "unregister_scenario",
 ]

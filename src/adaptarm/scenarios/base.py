@@ -60,11 +60,53 @@ def parse_assignments(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
+_TYPE_ERRORS = ("float_type", "int_type", "list_type", "string_type", "bool_type", "dict_type", "literal_error",
+                "none_required", "is_instance_of", "finite_number")
+
+
+def _setting_name(loc: tuple[Any, ...]) -> str:
+    """The setting as the user types it: the field, and a list index (``kr[1]``), without pydantic's
+    union-branch tags (``kr.list[...]``)."""
+    if not loc:
+        return "settings"
+    name = str(loc[0])
+    for part in loc[1:]:
+        if isinstance(part, int):
+            name += f"[{part}]"
+        elif str(part).isidentifier() and part not in _BRANCH_TAGS:  # a nested table's key
+            name += f".{part}"
+    return name
+
+
+_BRANCH_TAGS = frozenset(("float", "int", "str", "bool", "none", "list", "dict", "tuple"))
+
+
 def validation_message(exc: ValidationError) -> ParameterError:
-    """A ParameterError naming the first offending setting."""
-    err = exc.errors()[0]
-    name = ".".join(str(p) for p in err["loc"]) or "settings"
-    return ParameterError(name, err["msg"] + (f" (got {err['input']!r})" if "input" in err else ""))
+    """A ParameterError naming the offending setting: a rule a validator raised as a ParameterError
+    is passed on as it is; of the errors of a union (``float | list[float]``) the most specific one."""
+    errors = exc.errors()
+    for err in errors:
+        inner = (err.get("ctx") or {}).get("error")
+        if isinstance(inner, ParameterError):
+            return inner
+    first_loc = errors[0]["loc"][:1]
+    same = [e for e in errors if e["loc"][:1] == first_loc]
+    specific = [e for e in same if e["type"] not in _TYPE_ERRORS] or same
+    err = max(specific, key=lambda e: len(e["loc"])) if specific is not same else specific[0]
+    name = _setting_name(tuple(err["loc"]))
+    message = str(err["msg"]).removeprefix("Value error, ")
+    if err["type"] in ("float_type", "int_type") and isinstance(err.get("input"), bool):
+        message = f"expected a number, not a boolean ({err['input']!r})"
+    elif err["type"] == "finite_number":
+        message = "must be a finite number"
+    elif "input" in err and not isinstance(err["input"], dict):
+        message += f" (got {_short_repr(err['input'])})"
+    return ParameterError(name, message)
+
+
+def _short_repr(value: Any, limit: int = 80) -> str:
+    text = repr(value) if not isinstance(value, (list, tuple)) or len(value) < 50 else f"a list of {len(value)} items"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_toml(path: str | Path, name: str) -> dict[str, Any]:
@@ -83,17 +125,21 @@ def read_toml(path: str | Path, name: str) -> dict[str, Any]:
 def parse_model(model: type[BaseModel], data: dict[str, Any], name: str,
                 sections: dict[str, type[BaseModel]] | None = None) -> Any:
     """``model(**data)`` with its first error as a ParameterError: an unknown key lists the valid keys
-    of its table (``sections`` maps a table's key to its model), a rule across keys is named ``name``."""
+    of its table (``sections`` maps a table's key to its model), a rule across keys is named ``name``
+    unless the rule names its setting."""
     try:
         return model(**data)
     except ValidationError as exc:
         err = exc.errors()[0]
+        inner = (err.get("ctx") or {}).get("error")
+        if isinstance(inner, ParameterError):
+            raise inner from None
         if not err["loc"]:  # a rule across keys
             raise ParameterError(name, str(err["msg"]).removeprefix("Value error, ")) from None
         if err["type"] == "extra_forbidden":
             where = ".".join(str(p) for p in err["loc"])
             scope = (sections or {}).get(str(err["loc"][0]), model) if len(err["loc"]) > 1 else model
-            raise ParameterError(where, f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
+            raise ParameterError(where[:100], f"unknown key; valid keys: {', '.join(scope.model_fields)}") from None
         raise validation_message(exc) from None
 
 
@@ -103,7 +149,14 @@ class Scenario(ABC):
     name: ClassVar[str]
     description: ClassVar[str]
     settings_model: ClassVar[type[BaseModel]]
-    controllers: ClassVar[tuple[str, ...]]
+
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        """The controllers this scenario runs: every registered one
+        (:mod:`adaptarm.scenarios.controllers`)."""
+        from .controllers import controller_names
+
+        return controller_names()
 
     def settings(self, overrides: dict[str, Any] | None = None) -> BaseModel:
         """Default settings with ``overrides`` applied; unknown keys list the valid ones."""
@@ -112,13 +165,12 @@ class Scenario(ABC):
         valid = [k for k in self.settings_model.model_fields if k not in fixed]
         unknown = [k for k in overrides if k not in valid]
         if unknown:
+            key = str(unknown[0])
+            shown = key if len(key) <= 60 else key[:57] + "..."
             raise ParameterError(
-                unknown[0], f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
+                shown, f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
             )
-        try:
-            return self.settings_model(**{**fixed, **self.default_settings(), **overrides})
-        except ValidationError as exc:
-            raise validation_message(exc) from None
+        return parse_model(self.settings_model, {**fixed, **self.default_settings(), **overrides}, "settings")
 
     def fixed_settings(self) -> dict[str, Any]:
         """Settings the scenario itself determines (not overridable)."""
@@ -136,8 +188,15 @@ class Scenario(ABC):
         return ()
 
     def check_controller(self, controller: str) -> None:
-        if controller not in self.controllers:
-            raise ParameterError("controller", f"must be one of {', '.join(self.controllers)}, got {controller!r}")
+        names = self.controllers
+        if controller not in names:
+            raise ParameterError("controller", f"must be one of {', '.join(names)}, got {str(controller)[:60]!r}")
+
+    def controller(self, name: str, model: KernelModel, settings: BaseModel) -> Controller:
+        """The registered controller ``name`` for ``model`` (the one the controller knows)."""
+        from .controllers import build_controller
+
+        return build_controller(name, model, settings)
 
     def run(self, settings: BaseModel, controller: str) -> SimulationResult:
         setup = self.build(settings, controller)
@@ -146,17 +205,6 @@ class Scenario(ABC):
             setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
             setup.options, meta=meta, sensor=setup.sensor, limits=setup.limits,
         )
-
-
-def simulation_options(**values: Any) -> SimulationOptions:
-    """``SimulationOptions`` from a scenario's settings; a rule it enforces (at most 5e7 samples, at
-    least one) is a ParameterError naming the setting, as any other bad setting."""
-    try:
-        return SimulationOptions(**values)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        name = ".".join(str(p) for p in err["loc"]) or "t_final"  # the cross-field rules are about t_final * rate_hz
-        raise ParameterError(name, str(err["msg"]).removeprefix("Value error, ")) from None
 
 
 def per_joint(name: str, value: Any, n: int) -> Any:

@@ -15,20 +15,24 @@ torque; fidelity ``motor`` (friction, PWM chain, back-EMF, rotor inertia).
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
-from ..actuators.chain import LinearTorqueToPWM, Motor, PWMActuation, RateLimiter, Saturation
-from ..actuators.effectiveness import ConstantEffectiveness
+from ..actuators.chain import (
+    LinearTorqueToPWM,
+    Motor,
+    PWMActuation,
+    RateLimiter,
+    Saturation,
+)
 from ..errors import ParameterError
-from ..laws.controllers import BAC, PAC, PD, SAC, ComputedTorque, Controller
 from ..models.qarm import qarm_shoulder_elbow
-from ..simulation.options import SimulationOptions, SolverMethod
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, per_joint, perturbed_plant, simulation_options
+from .base import Scenario, Setup, perturbed_plant
+from .blocks import ControllerBlock, EffectivenessBlock, SimulationBlock
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
 FIDELITY_DOC = {
@@ -49,67 +53,48 @@ CASES: dict[str, dict[str, Any]] = {
 Vector = float | list[float]
 
 
-class QArmSettings(BaseModel):
-    """Every setting of a chapter 5 QArm run (names as used by ``--set``)."""
+class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
+    """Every setting of a chapter 5 QArm run (names as used by ``--set``): the shared simulation,
+    effectiveness and controller blocks, and the QArm plant, PWM chain and trajectory."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    n_joints = 2
+    n_parameters = 6
 
     case: str
     fidelity: Literal["ideal", "friction", "motor", "sensing", "limits"] = "motor"
-    # simulation
-    t_final: float = Field(100.0, gt=0)
-    rate_hz: float = Field(500.0, gt=0)
-    substeps: int = Field(2, ge=1)
-    mode: Literal["sampled", "continuous"] = "sampled"
-    method: SolverMethod = "RK45"
-    rtol: float = Field(1e-8, gt=0, lt=1)
-    atol: float = Field(1e-10, gt=0, lt=1)
-    state_bound: float = Field(1e3, gt=0)
-    engine: Literal["python", "compiled", "auto"] = "auto"
     # plant
-    delta: Vector = -0.6
     m_L: float = Field(0.0, ge=0)
-    q0_deg: list[float] = [0.0, 0.0]
+    q0_deg: list[float] = Field([0.0, 0.0], min_length=2, max_length=2)
     friction_width: float = Field(0.01, ge=0)
     plant_error: dict[str, float] | None = Field(
         None, description="relative error of the plant's inertial, friction and rotor parameters, e.g. {\"m2\": 0.1}")
     # actuator chain
     pwm_limit: float = Field(0.4, gt=0, le=1)
     pwm_rate: float = Field(0.5, gt=0)
-    pwm_scale: list[float] = [1.0, 1.0]
-    servos: list[float] = [2.0, 1.0]
+    pwm_scale: list[Annotated[float, Field(gt=0)]] = Field([1.0, 1.0], min_length=2, max_length=2)
+    servos: list[Annotated[float, Field(gt=0)]] = Field([2.0, 1.0], min_length=2, max_length=2)
     back_emf: bool = True
     velocity: Literal["speed", "difference"] = "speed"
     # trajectory
-    amplitude_deg: list[float] = [10.0, 15.0]
+    amplitude_deg: list[float] = Field([10.0, 15.0], min_length=2, max_length=2)
     omega: float = Field(1.0, gt=0)
     c: float = Field(0.3, gt=0)
-    # controllers
-    kr: Vector = [40.0, 60.0]
-    mu: Vector = 3.0
-    kn: float = 1.0
-    rho: float = 1.0
-    gamma_phi_sac: Vector = 1.0
-    gamma_phi_bac: Vector = 3.0
-    gamma_phi_pac: Vector = 1.0
-    gamma_delta: Vector = 0.5
-    delta_min: Vector = -0.9
-    delta_max: Vector = -0.4
-    delta_hat0: Vector = -0.5
-    epsilon: float = 0.1
-    phi_hat0: Literal["true", "zero"] | list[float] = "true"
-    update_sign: Literal["proof", "as_printed"] = "proof"
     regressor: Literal["derived", "as_printed"] = "derived"
-    strict: bool = False
-    kp: Vector = [40.0, 60.0]
-    kd: Vector = [4.0, 4.0]
+
+
+# The campaign's values of the shared blocks' settings (section 5.1; our choices where it is silent).
+CAMPAIGN_DEFAULTS: dict[str, Any] = {
+    "t_final": 100.0, "rate_hz": 500.0, "substeps": 2, "state_bound": 1e3, "delta": -0.6,
+    "kr": [40.0, 60.0], "mu": 3.0, "kn": 1.0, "rho": 1.0, "gamma_phi": 1.0, "gamma_phi_bac": 3.0,
+    "gamma_delta": 0.5, "delta_min": -0.9, "delta_max": -0.4, "delta_hat0": -0.5, "epsilon": 0.1,
+    "kp": [40.0, 60.0], "kd": [4.0, 4.0],
+}
 
 
 class QArmScenario(Scenario):
     """One chapter 5 case on the simulated QArm (shoulder/elbow)."""
 
     settings_model = QArmSettings
-    controllers = ("sac", "bac", "pac", "pd", "ct")
     description: ClassVar[str] = "QArm shoulder/elbow, chapter 5 case"
 
     def __init__(self, case: str) -> None:
@@ -122,7 +107,7 @@ class QArmScenario(Scenario):
         return {"case": self.case}
 
     def default_settings(self) -> dict[str, Any]:
-        return dict(CASES[self.case])
+        return {**CAMPAIGN_DEFAULTS, **CASES[self.case]}
 
     def uncertain_parameters(self) -> tuple[str, ...]:
         return ("m2", "m3", "m4", "lc2", "lc3", "lc4", "I2A", "I2L", "I3A", "I3L", "I4A", "I4L", "bv2", "bv3", "bc2",
@@ -137,8 +122,8 @@ class QArmScenario(Scenario):
         )
         plant = perturbed_plant(plant, s.plant_error, self.uncertain_parameters())
         nominal = qarm_shoulder_elbow(friction=False, regressor=s.regressor)  # what the controller knows
-        ctrl = _controller(controller, nominal, s)
-        effect = ConstantEffectiveness(per_joint("delta", s.delta, 2))
+        ctrl = self.controller(controller, nominal, s)
+        effect = s.effectiveness()
         actuation: Any = effect
         if level >= 2:
             actuation = PWMActuation(
@@ -150,30 +135,10 @@ class QArmScenario(Scenario):
             )
         sensor = Sensor(counts_per_rev=4096, velocity=s.velocity) if level >= 3 else None
         limits = JointLimits(np.radians([-85.0, -95.0]), np.radians([85.0, 75.0])) if level >= 4 else None
-        options = simulation_options(
-            t_final=s.t_final, mode=s.mode, rate_hz=s.rate_hz, substeps=s.substeps, method=s.method,
-            rtol=s.rtol, atol=s.atol, state_bound=s.state_bound, engine=s.engine,
-        )
+        options = s.simulation_options()
         return Setup(
             model=plant, controller=ctrl,
             trajectory=SmoothSine(amplitude=np.radians(s.amplitude_deg), omega=s.omega, c=s.c),
             effectiveness=actuation, q0=np.radians(s.q0_deg), dq0=[0.0, 0.0], options=options,
             sensor=sensor, limits=limits,
         )
-
-
-def _controller(name: str, nominal: Any, s: QArmSettings) -> Controller:
-    if name == "pd":
-        return PD(nominal, kp=s.kp, kd=s.kd)
-    if name == "ct":
-        return ComputedTorque(nominal, kp=s.kp, kd=s.kd)
-    phi0 = {"true": nominal.parameters, "zero": np.zeros(6)}.get(s.phi_hat0, s.phi_hat0)  # type: ignore[arg-type]
-    gamma_phi = {"sac": s.gamma_phi_sac, "bac": s.gamma_phi_bac, "pac": s.gamma_phi_pac}[name]
-    gains: dict[str, Any] = dict(kr=s.kr, mu=s.mu, kn=s.kn, rho=s.rho, gamma_phi=gamma_phi, phi_hat0=phi0, strict=s.strict)
-    if name == "sac":
-        return SAC(nominal, **gains)
-    est = dict(gamma_delta=s.gamma_delta, delta_min=s.delta_min, delta_max=s.delta_max, delta_hat0=s.delta_hat0,
-               update_sign=s.update_sign, **gains)
-    if name == "bac":
-        return BAC(nominal, **est)
-    return PAC(nominal, epsilon=s.epsilon, **est)

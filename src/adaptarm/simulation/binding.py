@@ -154,7 +154,7 @@ def python_namespace(components: LoopComponents) -> dict[str, Any]:
 
 
 def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, opts: Any,
-                   params: dict[str, Any] | None = None) -> tuple[Any, ...]:
+                   params: dict[str, Any] | None = None) -> LoopArguments:
     """The arguments of :func:`adaptarm.simulation.sampled_loop.loop` for one run (``params``: the
     components' kernel parameters; placeholders for the Python engine, whose methods read their own)."""
     x0, s0, a0 = components.initial_states(q0)
@@ -162,19 +162,74 @@ def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
     p = params or {"plant": components.model.theta, **{name: (0.0,) for name in (
         "reference", "measure", "control", "effectiveness", "actuation", "limit")}}
     ctrl, act = components.controller, components.actuation
-    return (p["plant"], np.concatenate((q0, dq0)), p["reference"], p["measure"], s0, p["control"], x0,
-            int(ctrl.n_delta), p["effectiveness"], p["actuation"], a0, len(act.output_names), len(act.stage_names),
-            p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps), float(opts.state_bound),
-            isinstance(ctrl, AdaptiveController))
+    fixed = (p["plant"], p["reference"], p["measure"], p["control"], int(ctrl.n_delta), p["effectiveness"],
+             p["actuation"], p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps),
+             float(opts.state_bound), isinstance(ctrl, AdaptiveController), int(opts.record_every))
+    state = (np.concatenate((q0, dq0)).astype(float), np.asarray(x0, dtype=float).copy(),
+             np.asarray(s0, dtype=float).copy(), np.asarray(a0, dtype=float).copy())
+    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names))
 
 
-def run_loop(loop: Any, args: tuple[Any, ...], opts: Any) -> tuple[np.ndarray, ...]:
-    """Call ``loop`` and raise :class:`SimulationDiverged` if it stopped early; returns ``t`` and the records."""
-    records, bad_k, code, value = loop(*args)
-    t = np.arange(opts.n_samples + 1) * opts.period
-    if bad_k >= 0:  # the torque has no bound, only finiteness
-        raise SimulationDiverged(float(t[bad_k]), SIGNALS[code], float(value), np.inf if code == 0 else opts.state_bound)
-    return (t, *records)
+@dataclass(frozen=True)
+class LoopArguments:
+    """What :func:`run_loop` passes to the loop: the run's fixed arguments and its initial state."""
+
+    fixed: tuple[Any, ...]
+    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    n_outputs: int
+    n_flags: int
+
+
+def recorded_samples(n_samples: int, every: int) -> np.ndarray:
+    """The sample indices a run records: every ``every``-th and the last."""
+    ks = np.arange(0, n_samples + 1, every)
+    return ks if ks[-1] == n_samples else np.append(ks, n_samples)
+
+
+def record_bytes(n_joints: int, n_state: int, n_bounded: int, n_outputs: int, n_flags: int, rows: int,
+                 record_inertia: bool) -> int:
+    """Bytes the loop's records take for ``rows`` recorded samples."""
+    n = n_joints
+    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded
+    return 8 * per_row * rows
+
+
+CHUNK_SAMPLES = 8192  # samples per call of the loop: Ctrl-C and SIGTERM are handled between calls
+
+
+def run_loop(loop: Any, args: LoopArguments, opts: Any) -> tuple[Any, ...]:
+    """Run ``loop`` over the whole run in chunks of :data:`CHUNK_SAMPLES` samples (a signal handler runs
+    between them, so an interrupt stops even a compiled run within a chunk); raise
+    :class:`SimulationDiverged` if it stopped early.  Returns ``t``, the records and the tallies."""
+    z0, x0, _, _ = args.state
+    n, n_samples, every = z0.shape[0] // 2, int(opts.n_samples), int(opts.record_every)
+    n_bounded, record_inertia = args.fixed[4], args.fixed[12]
+    ks = recorded_samples(n_samples, every)
+    rows = ks.shape[0]
+    records = (np.zeros((rows, 2 * n)), np.zeros((rows, x0.shape[0])), np.zeros((rows, 2, n)), np.zeros((rows, n)),
+               np.zeros((rows, n)), np.zeros((rows, n)), np.zeros((rows, n)),
+               np.zeros((rows if record_inertia else 0, n, n)), np.zeros((rows, args.n_outputs, n)),
+               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)))
+    tallies = (np.zeros((7, n)), np.zeros((args.n_flags + 1, n)), np.zeros(n_bounded))
+    state = tuple(a.copy() for a in args.state)
+    for first in range(0, n_samples + 1, CHUNK_SAMPLES):
+        last = min(first + CHUNK_SAMPLES - 1, n_samples)
+        bad_k, code, value = loop(*args.fixed, first, last, state, records, tallies)
+        if bad_k >= 0:  # the torque has no bound, only finiteness
+            raise SimulationDiverged(bad_k * opts.period, SIGNALS[code], float(value),
+                                     np.inf if code == 0 else opts.state_bound)
+    return (ks * opts.period, *records, LoopTallies(*tallies, n_samples=n_samples, period=float(opts.period)))
+
+
+@dataclass(frozen=True)
+class LoopTallies:
+    """What the loop accumulated at every sample (see :func:`~adaptarm.simulation.sampled_loop.loop`)."""
+
+    sums: np.ndarray
+    counts: np.ndarray
+    hits: np.ndarray
+    n_samples: int
+    period: float
 
 
 # -- can it be compiled? ---------------------------------------------------------------------------

@@ -167,8 +167,11 @@ def numba_version() -> str:
     return str(numba.__version__)
 
 
-def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray, opts: Any) -> tuple[tuple[np.ndarray, ...], str]:
-    """The compiled loop's ``t`` and records (as :func:`.binding.run_loop`), and where its code came from.
+def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
+                 opts: Any) -> tuple[tuple[Any, ...], tuple[Any, ...], str]:
+    """The compiled loop's ``t``, records and tallies (as :func:`.binding.run_loop`), the same over the
+    run's first two samples recorded at every sample (for :func:`first_samples_mismatch`), and where
+    its code came from.
 
     Raises :class:`NotCompilable` when numba cannot compile a kernel (the message names them all).
     """
@@ -184,6 +187,8 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", NumbaWarning)
             out = B.run_loop(module.loop, args, opts)
+            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
+            guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, components.kernel_parameters()), first)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
         names = ", ".join(f"{alias} {getattr(fn, '__qualname__', fn)!s}" for alias, fn in kernels.items())
@@ -194,7 +199,7 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
     if uncached:  # numba compiled it but cannot keep it: every process will compile again
         where = f"in memory (numba could not cache it: {uncached[0][:200]})"
     COMPILED_FROM[key] = where
-    return out, where
+    return out, guard, where
 
 
 # the records the guard compares, by their index in run_loop's output

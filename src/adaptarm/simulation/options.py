@@ -23,9 +23,13 @@ class SimulationOptions(BaseModel):
     ``mode="continuous"``: controller and adaptation inside the ODE, integrated by
     :func:`scipy.integrate.solve_ivp` with ``method``, ``rtol``, ``atol``; signals recorded every
     ``record_dt`` s (default ``1/rate_hz``).
+
+    ``record_every = k`` (sampled mode) keeps every k-th sample (and the last) in the trace: a long run
+    then fits in memory and on disk, while the metrics, stage fractions and bound counts, accumulated
+    by the loop at every sample, stay exact.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
     t_final: float = Field(20.0, gt=0.0, le=1e6, description="final time [s]")
     mode: Literal["sampled", "continuous"] = "sampled"
@@ -34,8 +38,10 @@ class SimulationOptions(BaseModel):
     method: SolverMethod = "RK45"
     rtol: float = Field(1e-8, gt=0.0, lt=1.0)
     atol: float = Field(1e-10, gt=0.0, lt=1.0)
-    max_step: float = Field(math.inf, gt=0.0, description="largest solver step [s] (continuous mode)")
+    max_step: float = Field(math.inf, gt=0.0, allow_inf_nan=True, description="largest solver step [s] (continuous mode)")
     record_dt: float | None = Field(None, gt=0.0, description="recording interval, continuous mode [s]")
+    record_every: int = Field(1, ge=1, le=10**6, description="sampled mode: record every k-th sample (and the last); "
+                              "integrals, peaks and counts still accumulate at every sample")
     state_bound: float = Field(1e4, gt=0.0, description="|q|, |dq| and |controller state| beyond this = diverged")
     engine: Literal["python", "compiled", "auto"] = Field(
         "python",
@@ -49,6 +55,8 @@ class SimulationOptions(BaseModel):
             raise ValueError(f"t_final * rate_hz must be >= 1 (one controller sample), got {n:g}")
         if n > 5e7:
             raise ValueError(f"t_final * rate_hz = {n:g} samples is too many (at most 5e7)")
+        if self.record_dt is not None and self.record_dt > self.t_final:
+            raise ValueError(f"record_dt = {self.record_dt:g} s is longer than t_final = {self.t_final:g} s")
         return self
 
     @property

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -69,6 +70,9 @@ class SimulationResult:
     duty: FloatArray | None = None
     states: dict[str, FloatArray] = field(default_factory=dict)
     stage_outputs: dict[str, FloatArray] = field(default_factory=dict)
+    # sampled mode: the integrals, peaks and counts the loop accumulated at every sample (exact at any
+    # record_every); None for continuous mode and truncated results, whose figures come from the trace
+    totals: dict[str, Any] | None = None
 
     def signals(self) -> dict[str, list[str]]:
         """Every recorded signal and the labels of its columns (as in :meth:`to_pandas`), in order."""
@@ -94,6 +98,9 @@ class SimulationResult:
 
     def stage_fraction(self, stage: str) -> list[float]:
         """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
+        counts = (self.totals or {}).get("stage_counts", {}).get(stage)
+        if counts is not None:
+            return [float(v) / self.totals["samples"] for v in counts]  # type: ignore[index]
         flags = self.stage_flags.get(stage)
         if flags is None or flags.size == 0:
             return [0.0] * self.n_joints
@@ -110,16 +117,19 @@ class SimulationResult:
     @property
     def bound_enforcements(self) -> list[int]:
         """How many samples enforced a bound on delta_hat, per joint."""
+        if self.totals is not None:
+            return [int(v) for v in self.totals["bound_enforcements"]]
         return [int(v) for v in self.bound_hits.sum(axis=0)]
 
     @cached_property
     def metrics(self) -> Metrics:
-        from ..analysis.metrics import compute_metrics
+        from ..analysis.metrics import compute_metrics, metrics_from_totals
 
-        return compute_metrics(self)
+        return compute_metrics(self) if self.totals is None else metrics_from_totals(self.totals)
 
     def truncate(self, t_end: float) -> SimulationResult:
-        """The same run seen only up to ``t_end`` (exact: the simulation is causal)."""
+        """The same run seen only up to ``t_end`` (the simulation is causal; its metrics come from the
+        trace, so they are exact only at ``record_every = 1``)."""
         keep = self.t <= t_end + 1e-9 * max(1.0, abs(t_end))
         arrays = {name: getattr(self, name)[keep] for name in MATRIX_SIGNALS}
         meta = dict(self.meta)
@@ -135,6 +145,8 @@ class SimulationResult:
         """JSON-ready summary: meta, metrics, final estimates, bound enforcement counts."""
         out = dict(self.meta)
         out["metrics"] = self.metrics.to_dict()
+        if self.totals is not None:
+            out["totals"] = self.totals
         out["final"] = {
             "phi_hat": self.phi_hat[-1].tolist(),
             "delta_hat": self.delta_hat[-1].tolist(),
@@ -182,13 +194,16 @@ class SimulationResult:
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
             "stages": list(self.stage_flags), "states": {k: int(v.shape[1]) for k, v in self.states.items()},
-            "stage_outputs": list(self.stage_outputs),
+            "stage_outputs": list(self.stage_outputs), "totals": self.totals,
         }
-        table = table.replace_schema_metadata({b"adaptarm": json.dumps(meta).encode()})
+        table = table.replace_schema_metadata({b"adaptarm": dumps_strict(meta).encode()})
         buf = io.BytesIO()
-        pq.write_table(table, buf)
-        atomic_write_bytes(d / "trace.parquet", buf.getvalue())
-        atomic_write_text(d / "summary.json", dumps_strict(self.summary(), indent=2) + "\n")
+        pq.write_table(table, buf, compression="zstd")
+        blob = buf.getvalue()
+        summary = self.summary()
+        summary["trace_sha256"] = hashlib.sha256(blob).hexdigest()  # what a resumed study checks the trace against
+        atomic_write_bytes(d / "trace.parquet", blob)
+        atomic_write_text(d / "summary.json", dumps_strict(summary, indent=2) + "\n")
         return d
 
     @classmethod
@@ -228,7 +243,7 @@ class SimulationResult:
         return cls(
             t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
             meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, states=states,
-            stage_outputs=outputs, **arrays,
+            stage_outputs=outputs, totals=info.get("totals"), **arrays,
         )
 
     # -- figures ------------------------------------------------------------------------------

@@ -93,68 +93,102 @@ plant_step = rk4_step_for(plant_rhs) if COMPILE else rk4(plant_rhs)
 
 
 @_jit
-def loop(plant_params, z0, ref_params, sense_params, s0, ctrl_params, x0, n_bounded, eff_params, act_params, a0,
-         n_outputs, n_flags, lim_params, n_samples, h, substeps, bound, record_inertia):
-    """Run ``n_samples`` periods of ``h``.
+def record_row(k, n_samples, every):
+    """The trace row of sample ``k``, or -1: every ``every``-th sample is recorded, and the last one."""
+    if k % every == 0:
+        return k // every
+    if k == n_samples:
+        return n_samples // every + 1
+    return -1
 
-    Returns the records ``(z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
-    outputs, stage flags, joint stops, bound hits)``, one row per sample (``M(q)`` only when
-    ``record_inertia``, for the Lyapunov function of an adaptive controller), and ``(k, code, value)``:
-    ``k = -1`` when the run completed, else the first sample where a signal (``code`` 0: the
-    commanded torque, not finite; 1: q, 2: dq, 3: the controller state, not finite or beyond
-    ``bound``) failed, with the offending value.
+
+@_jit
+def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_params, act_params, lim_params,
+         n_samples, h, substeps, bound, record_inertia, every, k_first, k_last, state, records, tallies):
+    """Run samples ``k_first`` to ``k_last`` (inclusive) of a run of ``n_samples`` periods of ``h``.
+
+    ``state = (z, x, s, a)``: plant, controller, sensor and actuation states at ``k_first``, updated
+    in place.  ``records = (z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
+    outputs, stage flags, joint stops, bound hits)`` get one row per recorded sample (every
+    ``every``-th and the last, :func:`record_row`; ``M(q)`` only when ``record_inertia``, for the
+    Lyapunov function of an adaptive controller).  ``tallies = (sums, counts, hits)`` accumulate at
+    every sample, whatever is recorded: ``sums`` rows 0 int e^2 dt (trapezoid), 1 int tau^2 dt and
+    2 int (delivered)^2 dt (held), 3 max |e|, 4 int ||e|| dt (column 0), 5 and 6 e^2 and ||e|| at the
+    previous sample; ``counts`` how many samples each stage flag (and, last row, a joint stop) was set;
+    ``hits`` the bound enforcements.  Errors are ``e = qd - q`` of the true plant state.
+
+    Returns ``(k, code, value)``: ``k = -1`` when the samples completed, else the first sample where a
+    signal (``code`` 0: the commanded torque, not finite; 1: q, 2: dq, 3: the controller state, not
+    finite or beyond ``bound``) failed, with the offending value.
     """
-    n = z0.shape[0] // 2
-    size = n_samples + 1
-    z_rec = np.empty((size, 2 * n))
-    x_rec = np.empty((size, x0.shape[0]))
-    ref_rec = np.empty((size, 2, n))
-    tau_rec = np.empty((size, n))
-    delta_rec = np.empty((size, n))
-    held_rec = np.empty((size, n))
-    applied_rec = np.empty((size, n))
-    m_rec = np.empty((size if record_inertia else 0, n, n))
-    out_rec = np.zeros((size, n_outputs, n))
-    flag_rec = np.zeros((size, n_flags, n))
-    stop_rec = np.zeros((size, n))
-    hit_rec = np.zeros((size, n_bounded))
-    records = (z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec,
-               hit_rec)
-    z, x, s, a = z0.copy(), x0.copy(), s0.copy(), a0.copy()
+    z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec = records
+    sums, counts, hit_count = tallies
+    z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
+    n = z.shape[0] // 2
+    n_flags = counts.shape[0] - 1
     hs = h / substeps
-    for k in range(size):
+    for k in range(k_first, k_last + 1):
         tk = k * h
-        z_rec[k] = z
-        x_rec[k] = x
-        if record_inertia:
-            m_rec[k] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
+        row = record_row(k, n_samples, every)
+        if row >= 0:
+            z_rec[row] = z
+            x_rec[row] = x
+            if record_inertia:
+                m_rec[row] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
         q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:], h)
         qd, dqd, ddqd = reference(ref_params, tk)
-        ref_rec[k, 0] = qd
-        ref_rec[k, 1] = dqd
         tau, dx = control(ctrl_params, x, tk, q_m, dq_m, qd, dqd, ddqd)
         for value in tau:
             if not np.isfinite(value):
-                return records, k, 0, value
-        tau_rec[k] = tau
+                return k, 0, value
         d = effectiveness_delta(eff_params, tk)
-        delta_rec[k] = d
-        held, a, out_rec[k], flag_rec[k] = actuate(act_params, a, tk, 1.0 + d, tau, h)
-        held_rec[k] = held
-        applied_rec[k] = deliver(act_params, tk, 1.0 + d, held, z[n:])  # what the plant receives at t_k
+        held, a, outputs, flags = actuate(act_params, a, tk, 1.0 + d, tau, h)
+        applied = deliver(act_params, tk, 1.0 + d, held, z[n:])  # what the plant receives at t_k
+        e = qd - z[:n]
+        e2 = e * e
+        norm = np.sqrt(np.sum(e2))
+        if k > 0:
+            sums[0] += 0.5 * h * (sums[5] + e2)
+            sums[4, 0] += 0.5 * h * (sums[6, 0] + norm)
+        sums[5] = e2
+        sums[6, 0] = norm
+        sums[3] = np.maximum(sums[3], np.abs(e))
+        counts[:n_flags] += flags
+        if row >= 0:
+            ref_rec[row, 0] = qd
+            ref_rec[row, 1] = dqd
+            tau_rec[row] = tau
+            delta_rec[row] = d
+            held_rec[row] = held
+            applied_rec[row] = applied
+            out_rec[row] = outputs
+            flag_rec[row] = flags
         if k == n_samples:
             break
-        x, hit_rec[k + 1] = advance(ctrl_params, x, dx, h, n_bounded)
+        sums[1] += h * tau * tau
+        sums[2] += h * applied * applied
+        x, hits = advance(ctrl_params, x, dx, h, n_bounded)
+        hit_count += hits
+        on_stop = np.zeros(n)
         for j in range(substeps):
             z = plant_step(tk + j * hs, z, hs, held, plant_params, eff_params, act_params)
             z, on = limit(lim_params, z)
-            stop_rec[k + 1] = np.maximum(stop_rec[k + 1], on)
+            on_stop = np.maximum(on_stop, on)
+        counts[n_flags] += on_stop
+        following = record_row(k + 1, n_samples, every)
+        if following >= 0:
+            hit_rec[following] = hits
+            stop_rec[following] = on_stop
         for code, part in ((1, z[:n]), (2, z[n:]), (3, x)):
             if part.shape[0] > 0:
                 peak = np.max(np.abs(part))
                 if not peak <= bound:  # NaN fails too
-                    return records, k + 1, code, peak
-    return records, -1, -1, 0.0
+                    return k + 1, code, peak
+    state[0][:] = z
+    state[1][:] = x
+    state[2][:] = s
+    state[3][:] = a
+    return -1, -1, 0.0
 
 
 @_jit

@@ -94,6 +94,10 @@ def simulate(
     _check_signal_names(controller, act)
     q_init = as_vector("q0", q0, n)
     dq_init = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
+    peak = float(max(np.max(np.abs(q_init)), np.max(np.abs(dq_init))))
+    if not peak < opts.state_bound:  # else the run 'diverges' at t = 0
+        raise ParameterError("state_bound", f"must exceed the initial state's largest |q|, |dq| = {peak:g}, got "
+                                            f"{opts.state_bound:g}")
     started = _time.perf_counter()
     engine, reason, compiled_from = "python", None, None
     if opts.mode == "continuous" and opts.engine == "compiled":
@@ -154,9 +158,9 @@ def _run_sampled(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: S
         from . import compiled
 
         try:
-            out, where = compiled.run_compiled(parts, q0, dq0, opts)
-            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period)})
-            wrong = compiled.first_samples_mismatch(_run_python(parts, q0, dq0, first), out)
+            out, guard, where = compiled.run_compiled(parts, q0, dq0, opts)
+            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
+            wrong = compiled.first_samples_mismatch(_run_python(parts, q0, dq0, first), guard)
             if wrong is None:
                 return out, "compiled", None, where
             reason = wrong
@@ -172,7 +176,9 @@ def _run_python(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: Si
 
 
 def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
-    from scipy.integrate import solve_ivp  # here: its import costs a third of a second, sampled runs do not need it
+    from scipy.integrate import (
+        solve_ivp,  # here: its import costs a third of a second, sampled runs do not need it
+    )
 
     n = model.n_joints
     bound = opts.state_bound
@@ -263,16 +269,32 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
 
 def _assemble_sampled(model, controller, trajectory, act, records, info) -> SimulationResult:
     """Everything as the loop recorded it, sample by sample: nothing is re-evaluated afterwards."""
-    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits = records
+    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, tallies = records
     n = model.n_joints
     res = _result(model, controller, trajectory, act, info, t, z[:, :n], z[:, n:], ref[:, 0], ref[:, 1], tau, applied,
                   delta, x, hits, inertia)
+    res.totals = _totals(tallies, act.stage_names, controller)
     res.stage_outputs = {name: outputs[:, i, :] for i, name in enumerate(act.output_names)}
     res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
     res.stage_flags["joint_limit"] = stops
     if not isinstance(act, IdealActuation):
         res.duty = held  # what the chain held over each sample (for the PWM chain: the duty after its limiters)
     return res
+
+
+def _totals(tallies: Any, stages: tuple[str, ...], controller: Controller) -> dict[str, Any]:
+    """The run's integrals, peaks and counts as the loop accumulated them at every sample (exact
+    whatever the trace's decimation): what :func:`~adaptarm.analysis.metrics.metrics_from_totals`,
+    :meth:`SimulationResult.stage_fraction` and :attr:`SimulationResult.bound_enforcements` read."""
+    sums, counts = tallies.sums, tallies.counts
+    n = sums.shape[1]
+    return {
+        "samples": tallies.n_samples + 1, "duration": tallies.n_samples * tallies.period,
+        "ise": sums[0].tolist(), "ist": sums[1].tolist(), "ist_applied": sums[2].tolist(),
+        "max_abs_error": sums[3].tolist(), "error_norm_integral": float(sums[4, 0]),
+        "stage_counts": {name: counts[i].tolist() for i, name in enumerate((*stages, "joint_limit"))},
+        "bound_enforcements": [int(v) for v in tallies.hits] if controller.n_delta else [0] * n,
+    }
 
 
 def _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense) -> SimulationResult:

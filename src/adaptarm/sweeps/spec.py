@@ -211,7 +211,21 @@ class Expansion:
                 self.scenario.check_controller(c)
             except ParameterError as exc:
                 raise ParameterError("controllers", exc.message) from None
-        self.base = self.scenario.settings(spec.settings)  # validates the base settings (names the key)
+        # the base settings are validated with each varied setting at a representative value (its first
+        # grid point, its distribution's low end or mean): a rule across settings (a step fault needs
+        # both delta_after and t_fault) may hold only with the varied ones
+        sample = {}
+        for dim in (*spec.grid, *spec.random):
+            name, index = _split_key("grid", dim.key) if _KEY.match(dim.key) else (dim.key, None)
+            if index is None:
+                sample[name] = dim.points()[0] if isinstance(dim, Grid) else (dim.low if dim.low is not None else dim.mean)
+        try:
+            self.base = self.scenario.settings({**spec.settings, **sample})  # names the key
+        except ParameterError as exc:
+            if exc.parameter in sample:  # a varied setting's own values are checked per dimension below
+                self.base = self.scenario.settings(spec.settings)
+            else:
+                raise
         valid = [k for k in self.scenario.settings_model.model_fields if k not in self.scenario.fixed_settings()]
         self.keys: list[tuple[str, str, int | None]] = []
         for kind, dims in (("grid", spec.grid), ("random", spec.random)):

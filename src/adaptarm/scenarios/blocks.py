@@ -1,0 +1,198 @@
+"""Settings blocks that every scenario embeds: simulation, effectiveness (the true delta and a step
+fault) and the controllers' gains.
+
+One validation path: each block declares its fields with their ranges, in strict mode (no booleans
+or strings for numbers, finite numbers only), and checks the rules across its fields when it is
+built; the scenario's settings class inherits the blocks and adds its own plant and trajectory
+fields.  Per-joint fields (one number or one per joint) are checked against the scenario's
+``n_joints``.  A rule is reported as a :class:`~adaptarm.errors.ParameterError` naming the setting as
+the user types it (:func:`adaptarm.scenarios.base.parse_model`).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
+from ..errors import ParameterError
+from ..simulation.options import SimulationOptions, SolverMethod
+
+
+class PerJoint:
+    """Marks a field given as one number for all joints or one per joint."""
+
+
+PER_JOINT = PerJoint()
+Number = float
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Vector = Annotated[float | list[float], PER_JOINT]
+PositiveVector = Annotated[Positive | list[Positive], PER_JOINT]
+NonNegativeVector = Annotated[NonNegative | list[NonNegative], PER_JOINT]
+
+
+class SettingsWarning(UserWarning):
+    """A setting is accepted but probably not what the user meant (e.g. the true delta outside the
+    estimator's bounds)."""
+
+
+class SettingsBlock(BaseModel):
+    """Common configuration: unknown keys refused, frozen, strict types, finite numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+    n_joints: ClassVar[int] = 2
+
+    @model_validator(mode="after")
+    def _per_joint_lengths(self) -> SettingsBlock:
+        for name, info in type(self).model_fields.items():
+            if not any(isinstance(m, PerJoint) for m in info.metadata):
+                continue
+            value = getattr(self, name)
+            if isinstance(value, list) and len(value) not in (1, self.n_joints):
+                raise ParameterError(name, f"expected one number or {self.n_joints} (one per joint), got "
+                                           f"{len(value)}: {_short(value)}")
+        return self
+
+    def per_joint(self, name: str) -> np.ndarray:
+        """The per-joint field ``name`` as an array of ``n_joints``."""
+        return np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (self.n_joints,)).copy()
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class SimulationBlock(SettingsBlock):
+    """How to simulate (see :class:`~adaptarm.simulation.options.SimulationOptions`, whose limits
+    these are: the block builds the options when it is validated)."""
+
+    t_final: Positive = Field(20.0, description="final time [s]")
+    mode: Literal["sampled", "continuous"] = "sampled"
+    rate_hz: Positive = Field(1000.0, description="controller rate [Hz]")
+    substeps: int = Field(1, ge=1, description="RK4 plant steps per sample")
+    method: SolverMethod = "RK45"
+    rtol: float = Field(1e-8, gt=0, lt=1)
+    atol: float = Field(1e-10, gt=0, lt=1)
+    record_dt: Positive | None = Field(None, description="recording interval, continuous mode [s]")
+    record_every: int = Field(1, ge=1, description="sampled mode: record every k-th sample (metrics stay exact)")
+    state_bound: Positive = Field(1e4, description="|q|, |dq|, |controller state| beyond this = diverged")
+    engine: Literal["python", "compiled", "auto"] = "auto"
+
+    @model_validator(mode="after")
+    def _options(self) -> SimulationBlock:
+        self.simulation_options()
+        return self
+
+    def simulation_options(self) -> SimulationOptions:
+        """The :class:`SimulationOptions` of these settings; a rule they break names its setting."""
+        from pydantic import ValidationError
+
+        values = {k: getattr(self, k) for k in SimulationBlock.model_fields}
+        try:
+            return SimulationOptions(**values)
+        except ValidationError as exc:
+            from .base import validation_message
+
+            err = exc.errors()[0]
+            if err["loc"]:
+                raise validation_message(exc) from None
+            message = str(err["msg"]).removeprefix("Value error, ")  # a rule across fields: whose is it
+            raise ParameterError("record_dt" if message.startswith("record_dt") else "t_final", message) from None
+
+
+class EffectivenessBlock(SettingsBlock):
+    """The true control effectiveness ``Lambda = I + delta``, optionally with a step fault."""
+
+    delta: Vector = Field(-0.5, description="true delta (one or one per joint), > -1")
+    delta_after: Vector | None = Field(None, description="delta after a step fault at t_fault (None: no fault)")
+    t_fault: NonNegative | None = Field(None, description="time of the step fault [s] (with delta_after)")
+
+    @model_validator(mode="after")
+    def _effectiveness_rules(self) -> EffectivenessBlock:
+        for name in ("delta", "delta_after"):
+            if getattr(self, name) is not None and np.any(self.per_joint(name) <= -1.0):
+                raise ParameterError(name, f"must be > -1 (an actuator that delivers nothing or reverses), got "
+                                           f"{_short(getattr(self, name))}")
+        if (self.delta_after is None) != (self.t_fault is None):
+            raise ParameterError("t_fault" if self.t_fault is None else "delta_after",
+                                 "a step fault needs both delta_after and t_fault")
+        t_final = getattr(self, "t_final", math.inf)
+        if self.t_fault is not None and self.t_fault > t_final:
+            raise ParameterError("t_fault", f"must be <= t_final = {t_final:g} s, got {self.t_fault:g}")
+        return self
+
+    def effectiveness(self) -> Effectiveness:
+        """Constant ``delta``, or a step from ``delta`` to ``delta_after`` at ``t_fault``."""
+        before = self.per_joint("delta")
+        if self.delta_after is None:
+            return ConstantEffectiveness(before)
+        return StepFault(before, self.per_joint("delta_after"), t_fault=float(self.t_fault))  # type: ignore[arg-type]
+
+
+class ControllerBlock(SettingsBlock):
+    """The gains of every built-in controller (validated whichever controller runs).
+
+    ``gamma_phi_sac``, ``gamma_phi_bac`` and ``gamma_phi_pac`` override ``gamma_phi`` for one law
+    (the thesis's chapter 5 uses different Gamma for BAC and PAC).
+    """
+
+    n_parameters: ClassVar[int] = 5
+
+    kr: PositiveVector = Field(1.0, description="Kr, the gain on the filtered error r")
+    mu: PositiveVector = Field(1.0, description="error filter r = de + mu e")
+    kn: NonNegative = Field(0.5, description="nonlinear damping gain")
+    rho: Positive = Field(1.0, description="rho of the robust term")
+    zeta: list[float] | None = None
+    gamma_phi: PositiveVector = Field(1.0, description="Gamma, the parameter adaptation gain")
+    gamma_phi_sac: PositiveVector | None = None
+    gamma_phi_bac: PositiveVector | None = None
+    gamma_phi_pac: PositiveVector | None = None
+    gamma_delta: PositiveVector = Field(1.0, description="gamma, the effectiveness adaptation gain")
+    delta_min: Vector = Field(-0.9, description="lower bound of delta_hat, > -1")
+    delta_max: Vector = Field(-0.1, description="upper bound of delta_hat")
+    delta_hat0: Vector | None = Field(None, description="initial delta_hat (default: the bounds' midpoint)")
+    phi_hat0: Literal["true", "zero"] | list[float] = "true"
+    epsilon: Positive = Field(0.01, description="PAC's projection boundary layer")
+    update_sign: Literal["proof", "as_printed"] = "proof"
+    strict: bool = False
+    kp: PositiveVector = Field(15.0, description="PD/CT proportional gain")
+    kd: PositiveVector = Field(10.0, description="PD/CT derivative gain")
+
+    @model_validator(mode="after")
+    def _gain_rules(self) -> ControllerBlock:
+        lo, hi = self.per_joint("delta_min"), self.per_joint("delta_max")
+        if np.any(lo <= -1.0):
+            raise ParameterError("delta_min", f"must be > -1 (so that I + delta_hat stays invertible), got "
+                                              f"{_short(self.delta_min)}")
+        if np.any(lo >= hi):
+            raise ParameterError("delta_min", f"must be < delta_max component-wise, got {_short(self.delta_min)} vs "
+                                              f"{_short(self.delta_max)}")
+        if self.delta_hat0 is not None:
+            d0 = self.per_joint("delta_hat0")
+            if np.any(d0 < lo) or np.any(d0 > hi):
+                raise ParameterError("delta_hat0", f"must lie in [delta_min, delta_max] = [{_short(self.delta_min)}, "
+                                                   f"{_short(self.delta_max)}], got {_short(self.delta_hat0)}")
+        if isinstance(self.phi_hat0, list) and len(self.phi_hat0) != self.n_parameters:
+            raise ParameterError("phi_hat0", f"expected 'true', 'zero' or {self.n_parameters} numbers (one per "
+                                             f"model parameter), got {len(self.phi_hat0)}")
+        if self.zeta is not None and len(self.zeta) != self.n_joints:
+            raise ParameterError("zeta", f"expected {self.n_joints} numbers (one per joint), got {len(self.zeta)}")
+        delta = getattr(self, "delta", None)
+        if delta is not None:
+            true = np.broadcast_to(np.asarray(delta, dtype=float), (self.n_joints,))
+            if np.any(true < lo) or np.any(true > hi):
+                warnings.warn(f"the true delta {_short(delta)} lies outside the estimator's bounds [delta_min, "
+                              f"delta_max] = [{_short(self.delta_min)}, {_short(self.delta_max)}]: BAC and PAC "
+                              "cannot reach it", SettingsWarning, stacklevel=2)
+        return self
+
+    def gamma_phi_for(self, controller: str) -> Any:
+        """Gamma for ``controller``: its own override, else ``gamma_phi``."""
+        own = getattr(self, f"gamma_phi_{controller}", None)
+        return self.gamma_phi if own is None else own

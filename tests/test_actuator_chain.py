@@ -20,7 +20,7 @@ def test_saturation_clips_exactly_at_its_bound():
     np.testing.assert_array_equal(flags, [1, 0, 0, 1, 1])
     off, flags = Saturation(limit=0.4, enabled=False).apply(u)
     np.testing.assert_array_equal(off, u) and np.testing.assert_array_equal(flags, 0)
-    with pytest.raises(ParameterError, match="pwm_limit"):
+    with pytest.raises(ParameterError, match="limit: must be in"):
         Saturation(limit=1.5)
 
 
@@ -102,5 +102,5 @@ def test_joint_limits_stop_the_arm():
     np.testing.assert_array_equal(on, [1, 0])
     z, on = lim.apply(np.array([1.0, 0.0, -3.0, 0.0]))  # moving back inside is allowed
     np.testing.assert_array_equal(z, [1.0, 0.0, -3.0, 0.0])
-    with pytest.raises(ParameterError, match="joint_lower"):
+    with pytest.raises(ParameterError, match="lower: must be < upper"):
         JointLimits([1.0], [0.0])

@@ -131,5 +131,5 @@ def test_a_non_finite_torque_is_named_with_its_value():
             tau, dx = super().evaluate(x, t, q, dq, qd, dqd, ddqd)
             return (tau * np.inf if t >= 0.05 else tau), dx
 
-    with pytest.raises(SimulationDiverged, match=r"t = 0.05 s: tau = -?inf"):
+    with pytest.raises(SimulationDiverged, match=r"t = 0.05 s: tau1 = -?inf"):
         run(Blows(ARM, kp=400, kd=40), ZERO)

@@ -53,7 +53,7 @@ def test_divergence_names_time_and_signal(arm):
     ctrl = PD(arm, kp=1e3, kd=1.0)
     with pytest.raises(SimulationDiverged) as info:
         run(arm, ctrl, t_final=5.0, rate_hz=50.0, state_bound=1e3)
-    assert info.value.signal in ("q", "dq") and 0 < info.value.time <= 5.0
+    assert info.value.signal in ("q1", "q2", "dq1", "dq2") and 0 < info.value.time <= 5.0
     assert "diverged at t =" in str(info.value)
 
 
@@ -93,7 +93,7 @@ def test_options_validation():
         SimulationOptions(rate_hz=0.0)
     with pytest.raises(ValueError, match="mode"):
         SimulationOptions(mode="hybrid")
-    with pytest.raises(ValueError, match="extra"):
+    with pytest.raises(ValueError, match="tfinal: Extra inputs are not permitted"):
         SimulationOptions(tfinal=3.0)
 
 

@@ -212,7 +212,7 @@ def test_requirement_holds_on_every_joint_and_excludes_diverged_runs():
     assert meets(df, {"rms_error_deg": 2.5}).tolist() == [True, False, False, False]
     assert metric_column(df, "ise").round(12).tolist()[:2] == [0.4, 0.6]
     assert np.isnan(metric_column(df, "ise")[2])
-    with pytest.raises(ParameterError, match="--metric: unknown metric 'isee'"):
+    with pytest.raises(ParameterError, match="--require: unknown metric 'isee'"):
         meets(df, {"isee": 1.0})
 
 

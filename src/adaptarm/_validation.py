@@ -16,8 +16,16 @@ from .errors import ParameterError
 FloatArray = NDArray[np.float64]
 
 
+def reject_bool(name: str, value: Any) -> None:
+    """Booleans are not numbers here (``kn=True`` is a mistake, not 1.0)."""
+    items = value if isinstance(value, (list, tuple)) else [value]
+    if any(isinstance(v, (bool, np.bool_)) for v in items) or (isinstance(value, np.ndarray) and value.dtype == bool):
+        raise ParameterError(name, f"expected numbers, not booleans (got {value!r})")
+
+
 def as_vector(name: str, value: ArrayLike, size: int | None = None) -> FloatArray:
-    """Return ``value`` as a finite 1-D float array, broadcasting a scalar to ``size``."""
+    """Return ``value`` as a finite, non-empty 1-D float array, broadcasting a scalar to ``size``."""
+    reject_bool(name, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -31,6 +39,8 @@ def as_vector(name: str, value: ArrayLike, size: int | None = None) -> FloatArra
         raise ParameterError(name, f"expected a vector, got an array of shape {arr.shape}")
     if size is not None and arr.shape[0] != size:
         raise ParameterError(name, f"expected {size} entries, got {arr.shape[0]}")
+    if arr.shape[0] == 0:
+        raise ParameterError(name, "expected at least one entry, got none")
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, f"entries must be finite, got {arr.tolist()}")
     return arr.copy()
@@ -41,6 +51,7 @@ def as_diagonal(name: str, value: ArrayLike, size: int, *, positive: bool = True
 
     Off-diagonal entries of a matrix must be zero: the control laws of the thesis use diagonal gains.
     """
+    reject_bool(name, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -62,6 +73,7 @@ def as_diagonal(name: str, value: ArrayLike, size: int, *, positive: bool = True
 
 def as_positive_scalar(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a finite float that is > 0 (or >= 0 with ``allow_zero``)."""
+    reject_bool(name, value)
     try:
         x = float(value)
     except (TypeError, ValueError) as exc:
@@ -95,3 +107,11 @@ def check_within(name: str, value: FloatArray, lower: FloatArray, upper: FloatAr
         raise ParameterError(
             name, f"must lie in the {kind} ({lower.tolist()}, {upper.tolist()}) component-wise, got {value.tolist()}"
         )
+
+
+def check_model(name: str, model: Any) -> None:
+    """``model`` must be a model (something with ``n_joints`` and kernels), not None or a string."""
+    from .models.base import KernelModel
+
+    if not isinstance(model, KernelModel):
+        raise ParameterError(name, f"expected a model (e.g. adaptarm.models.two_link_imi()), got {type(model).__name__}")

@@ -1,13 +1,16 @@
 """Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped its supervisor), 2 bad
-input, 3 the simulation diverged, 130 a hardware run stopped by Ctrl-C or SIGTERM (arm stopped, log kept).
+input, 3 the simulation diverged or its result is invalid (non-finite metrics, an estimate outside its
+bounds), 130 stopped by Ctrl-C or SIGTERM (a hardware run: arm stopped, log kept).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -19,11 +22,11 @@ from rich.table import Table
 
 from . import __version__
 from ._io import dumps_strict
-from .errors import GainConditionWarning, ParameterError, SimulationDiverged
+from .errors import GainConditionWarning, ParameterError, ResultInvalid, SimulationDiverged
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, emoji=False, highlight=False)  # user text is shown as typed
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     ver = sub.add_parser("verify", help="run the verification checks on a scenario")
     common(ver)
     ver.add_argument("--seed", type=int, default=0, help="seed of the random test points (default 0)")
-    ver.add_argument("--horizon", type=float, default=5.0, help="length of the run-based checks [s] (default 5)")
+    ver.add_argument("--horizon", type=float, default=None,
+                     help="length of the run-based checks [s] (default 5, or t_final if shorter)")
 
     rep = sub.add_parser("reproduce", help="reproduce thesis chapters 4 and 5 (in simulation) and write one report")
     rep.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
@@ -107,7 +111,7 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import get_scenario, parse_assignments
 
     scenario = get_scenario(args.scenario)
-    scenario.check_controller(args.controller)
+    _check_controller(scenario, args.controller)
     settings = scenario.settings(parse_assignments(args.assignments))
     if args.out:
         _check_writable("--out", args.out)  # before the work, not after it
@@ -117,7 +121,8 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     if reason and getattr(settings, "engine", None) == "auto":  # once, on stderr when --json keeps stdout clean
         out.print(f"engine: python, because {reason}", markup=False)
     if args.out:
-        result.save(args.out)
+        result.save(args.out)  # kept for diagnosis even when the result is invalid
+    result.check()  # exit 3 with the reason: non-finite metrics, an estimate outside its bounds
     if args.json:
         print(dumps_strict(summary))
         return EXIT_OK
@@ -139,6 +144,13 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _check_controller(scenario: Any, controller: str) -> None:
+    try:
+        scenario.check_controller(controller)
+    except ParameterError as exc:
+        raise ParameterError("--controller", exc.message) from None
+
+
 def _check_writable(name: str, folder: Path) -> None:
     """``folder`` exists (or is created) and takes a file; else a ParameterError naming the option."""
     try:
@@ -155,10 +167,17 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
     from .verification import run_verification
 
     scenario = get_scenario(args.scenario)
-    scenario.check_controller(args.controller)
+    _check_controller(scenario, args.controller)
     settings = scenario.settings(parse_assignments(args.assignments))
-    if args.horizon <= 0:
-        raise ParameterError("--horizon", f"must be > 0, got {args.horizon}")
+    if args.horizon is None:
+        args.horizon = min(5.0, float(settings.t_final))  # type: ignore[attr-defined]
+    if not (math.isfinite(args.horizon) and args.horizon > 0):
+        raise ParameterError("--horizon", f"must be a finite number > 0, got {args.horizon}")
+    if args.horizon > settings.t_final:  # type: ignore[attr-defined]
+        raise ParameterError("--horizon", f"must be <= t_final = {settings.t_final:g} s, got {args.horizon:g}"  # type: ignore[attr-defined]
+                                          " (set t_final too for a longer check)")
+    if args.seed < 0:
+        raise ParameterError("--seed", f"must be >= 0, got {args.seed}")
     checks = run_verification(scenario, settings, args.controller, seed=args.seed, horizon=args.horizon)
     passed = all(c.passed for c in checks)
     if args.json:
@@ -175,9 +194,10 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
 
 
 def _reproduce(args: argparse.Namespace, out: Console) -> int:
-    from .reports.ch4 import reproduce_thesis
+    from .reports.reproduce import reproduce_thesis
     from .scenarios import parse_assignments
 
+    _check_writable("--out", args.out)
     paths = reproduce_thesis(args.out, resume=not args.no_resume, sensitivity=not args.skip_sensitivity, console=out,
                              overrides=parse_assignments(args.assignments))
     out.print(f"report: {paths['markdown']} and {paths['html']}")
@@ -188,10 +208,16 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
     from .reports.ch5 import campaign_report, campaign_summary
     from .scenarios import parse_assignments
 
+    from .scenarios import FIDELITY_LEVELS
+
     if args.campaign != "thesis-ch5":
-        raise ParameterError("campaign", f"unknown campaign {args.campaign!r}; available: thesis-ch5")
+        raise ParameterError("campaign", f"unknown campaign {args.campaign[:60]!r}; available: thesis-ch5")
+    if args.fidelity not in FIDELITY_LEVELS:
+        raise ParameterError("--fidelity", f"must be one of {', '.join(FIDELITY_LEVELS)}, got {args.fidelity[:60]!r}")
     overrides = parse_assignments(args.assignments)
-    overrides.pop("fidelity", None)
+    if "fidelity" in overrides:
+        raise ParameterError("fidelity", "is set by --fidelity for a campaign, not by --set")
+    _check_writable("--out", args.out)
     outcomes, paths, _ = campaign_report(
         args.out, fidelity=args.fidelity, overrides=overrides, resume=not args.no_resume,
         sensitivity=not args.skip_sensitivity, console=out,
@@ -275,8 +301,8 @@ def _sweep_report(args: argparse.Namespace, out: Console) -> int:
         except ParameterError as exc:
             raise ParameterError("--require", exc.message.replace("key=value", "METRIC=BOUND")) from None
         for key, value in pairs.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError("--require", f"{key} needs a number bound, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError("--require", f"{key} needs a finite number bound, got {value!r}")
             requirement[key] = float(value)
     md = write_sweep_report(args.folder, metric=args.metric, x=args.x, y=args.y, requirement=requirement)
     out.print(f"report: {md} and {md.with_suffix('.html')}", markup=False)
@@ -327,13 +353,17 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
 
     from .hardware.emulator import FAULTS, BusEmulator
 
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ParameterError("--duration", f"must be a finite number of seconds > 0, got {args.duration}")
     faults = []
     for item in args.fault:
         parts = item.split(":")
         try:
             kind, dxl_id, at = parts[0], int(parts[1]), float(parts[2])
         except (IndexError, ValueError):
-            raise ParameterError("--fault", f"expected KIND:ID:T, got {item!r}") from None
+            raise ParameterError("--fault", f"expected KIND:ID:T, got {item[:80]!r}") from None
+        if not (math.isfinite(at) and at >= 0):
+            raise ParameterError("--fault", f"time T must be a finite number >= 0, got {parts[2]!r}")
         if kind not in FAULTS:
             raise ParameterError("--fault", f"kind must be one of {', '.join(FAULTS)}, got {kind!r}")
         faults.append((at, kind, dxl_id))
@@ -374,11 +404,14 @@ def _scenarios(args: argparse.Namespace, out: Console) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (see module docstring)."""
     args = _parser().parse_args(argv)
-    out = Console(stderr=bool(getattr(args, "json", False)))  # keep stdout pure JSON with --json
+    out = Console(stderr=bool(getattr(args, "json", False)), emoji=False, highlight=False)  # stdout pure JSON with --json
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
         "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw,
     }
+    previous = signal.getsignal(signal.SIGTERM)
+    if args.command != "hw":  # a hardware run handles its signals itself: it stops the arm first
+        signal.signal(signal.SIGTERM, _terminate)
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)
         warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {escape(str(msg))}")  # type: ignore[assignment]
@@ -392,6 +425,22 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "json", False):
                 print(dumps_strict({"diverged": True, "time": exc.time, "signal": exc.signal, "message": str(exc)}))
             return EXIT_DIVERGED
+        except ResultInvalid as exc:
+            err_console.print(f"[red]invalid result:[/] {escape(str(exc))}")
+            if getattr(args, "json", False):
+                print(dumps_strict({"invalid": True, "message": str(exc)}))
+            return EXIT_DIVERGED
+        except KeyboardInterrupt:
+            err_console.print(f"interrupted: {args.command} stopped; finished runs are kept, nothing is half-written",
+                              markup=False)
+            return EXIT_INTERRUPTED
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM stops a run as Ctrl-C does (between the loop's chunks, files written atomically)."""
+    raise KeyboardInterrupt
 
 
 def entry() -> None:  # pragma: no cover - console script

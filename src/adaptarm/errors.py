@@ -30,5 +30,10 @@ class SimulationDiverged(RuntimeError):
         )
 
 
+class ResultInvalid(RuntimeError):
+    """A run completed but its result cannot be trusted: a metric is not finite, or a bounded estimate
+    left its bounds (or reached -1, where I + delta_hat is singular).  The message says which."""
+
+
 class GainConditionWarning(UserWarning):
     """The gains violate the sufficient stability condition (3.37)."""

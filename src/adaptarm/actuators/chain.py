@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._kernel import kernel
-from .._validation import FloatArray, as_positive_scalar, as_vector
+from .._validation import FloatArray, as_positive_scalar, as_vector, reject_bool
 from ..errors import ParameterError
 from .effectiveness import Effectiveness
 
@@ -201,9 +201,9 @@ class Saturation:
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        lim = as_positive_scalar("pwm_limit", self.limit)
+        lim = as_positive_scalar("limit", self.limit)
         if lim > 1.0:
-            raise ParameterError("pwm_limit", f"must be in (0, 1] (duty), got {lim}")
+            raise ParameterError("limit", f"must be in (0, 1] (duty), got {lim}")
 
     def apply(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(clipped duty, 1 where it clipped)."""
@@ -225,7 +225,14 @@ class RateLimiter:
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        as_positive_scalar("pwm_rate", self.rate)
+        as_positive_scalar("rate", self.rate)
+        reject_bool("initial", self.initial)
+        try:
+            initial = float(self.initial)
+        except (TypeError, ValueError):
+            raise ParameterError("initial", f"expected a number, got {self.initial!r}") from None
+        if not (np.isfinite(initial) and abs(initial) <= 1.0):
+            raise ParameterError("initial", f"must be a finite duty in [-1, 1], got {self.initial!r}")
 
     def init(self, n: int) -> FloatArray:
         return np.full(n, float(self.initial))
@@ -251,6 +258,17 @@ class Motor:
     supply: float = SUPPLY_VOLTAGE
     ke: float = BACK_EMF
     back_emf: bool = True
+
+    def __post_init__(self) -> None:
+        servos = as_vector("servos", list(self.servos) if isinstance(self.servos, (list, tuple)) else self.servos)
+        if np.any(servos < 1):
+            raise ParameterError("servos", f"must be >= 1 per joint, got {servos.tolist()}")
+        object.__setattr__(self, "servos", tuple(float(v) for v in servos))
+        for name in ("kt", "resistance", "supply"):
+            object.__setattr__(self, name, as_positive_scalar(name, getattr(self, name)))
+        object.__setattr__(self, "ke", as_positive_scalar("ke", self.ke, allow_zero=True))
+        if not isinstance(self.back_emf, bool):
+            raise ParameterError("back_emf", f"expected true or false, got {self.back_emf!r}")
 
     @property
     def effective_ke(self) -> float:
@@ -360,6 +378,18 @@ class PWMActuation(Actuation):
     output_names: tuple[str, ...] = ("lambda_tau", "duty_command", "duty_saturated")
     sample_kernel = staticmethod(pwm_sample)
     torque_kernel = staticmethod(pwm_torque)
+
+    def __post_init__(self) -> None:
+        for name, kind in (("effectiveness", Effectiveness), ("conversion", TorqueToPWM), ("saturation", Saturation),
+                           ("rate_limiter", RateLimiter), ("motor", Motor)):
+            if not isinstance(getattr(self, name), kind):
+                raise ParameterError(name, f"expected a {kind.__name__}, got {type(getattr(self, name)).__name__}")
+        n = self.effectiveness.n_joints
+        servos = getattr(self.conversion, "servos", None)
+        if servos is not None and len(servos) != n:
+            raise ParameterError("conversion", f"has {len(servos)} joints, the effectiveness has {n}")
+        if len(self.motor.servos) != n:
+            raise ParameterError("motor", f"has {len(self.motor.servos)} joints, the effectiveness has {n}")
 
     def init(self) -> FloatArray:
         return self.rate_limiter.init(self.n_joints)

@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
+from ..errors import ParameterError
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..scenarios.base import parse_model, read_toml
@@ -26,7 +27,7 @@ from ..scenarios.base import parse_model, read_toml
 class SupervisorConfig(BaseModel):
     """The safety rules (each can be switched off by setting it to None, where it says so)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     joint_lower_deg: list[float] = [-85.0, -95.0]  # QArm shoulder, elbow
     joint_upper_deg: list[float] = [85.0, 75.0]
     position_margin_deg: float = Field(2.0, ge=0)  # trips this far inside the limits
@@ -53,14 +54,14 @@ class SupervisorConfig(BaseModel):
 
 
 class SimConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     paced: bool = True  # follow the wall clock; False: as fast as possible
 
 
 class DynamixelConfig(BaseModel):
     """The servos of the ``dynamixel`` backend (Protocol 2.0, PWM control mode)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     port: str = "/dev/ttyUSB0"
     baudrate: int = 1_000_000
     ids: list[list[int]] = [[1], [2]]  # servo IDs per joint (a joint may have several, e.g. the QArm shoulder)
@@ -76,14 +77,14 @@ class DynamixelConfig(BaseModel):
         import math
 
         if any(not (g > 0 and math.isfinite(g)) for g in self.gear) or not all(math.isfinite(o) for o in self.offsets):
-            raise ValueError("gear ratios must be finite and > 0, offsets finite")
+            raise ParameterError("dynamixel.gear", "gear ratios must be finite and > 0, offsets finite")
         if self.baudrate not in (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000):
-            raise ValueError(f"baudrate must be one the X series supports (57600 ... 4500000), got {self.baudrate}")
+            raise ParameterError("dynamixel.baudrate", f"must be one the X series supports (57600 ... 4500000), got {self.baudrate}")
         flat = [i for ids in self.ids for i in ids]
         if not all(ids for ids in self.ids) or len(set(flat)) != len(flat) or not all(0 <= i <= 252 for i in flat):
-            raise ValueError("each joint needs servo IDs in 0..252, none used twice")
+            raise ParameterError("dynamixel.ids", "each joint needs servo IDs in 0..252, none used twice")
         if any(d not in (1.0, -1.0) for d in self.directions):
-            raise ValueError("directions must be +1 or -1")
+            raise ParameterError("dynamixel.directions", "must be +1 or -1")
         return self
 
 
@@ -91,7 +92,7 @@ class QArmConfig(BaseModel):
     """The ``qarm`` backend: ``identifier`` "0" is the USB arm; the virtual QArm is
     "0@tcpip://localhost:18900?nagle='off'" (``--port`` overrides it)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     board: str = "qarm_usb"
     identifier: str = "0"
 
@@ -99,7 +100,7 @@ class QArmConfig(BaseModel):
 class HwConfig(BaseModel):
     """A hardware run."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     scenario: str = "qarm-deficiency60"
     controller: str = "pac"
     settings: dict[str, Any] = {}

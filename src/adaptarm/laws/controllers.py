@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_diagonal, as_positive_scalar, as_vector, check_bounds, check_within
+from .._validation import FloatArray, as_diagonal, as_positive_scalar, as_vector, check_bounds, check_within, check_model
 from ..errors import GainConditionWarning, ParameterError
 from ..models.base import KernelModel, inverse_dynamics_kernel
 from . import kernels as K
@@ -59,6 +59,7 @@ class Controller:
     advance_kernel: Any = staticmethod(K.euler_advance)
 
     def __init__(self, model: KernelModel, mu: ArrayLike) -> None:
+        check_model("model", model)
         self.model = model
         self.n_joints = model.n_joints
         self.mu = as_diagonal("mu", mu, self.n_joints)
@@ -400,6 +401,7 @@ class PD(Controller):
     law_kernel = staticmethod(K.pd_law)
 
     def __init__(self, model: KernelModel, *, kp: ArrayLike, kd: ArrayLike) -> None:
+        check_model("model", model)
         kp_v = as_diagonal("kp", kp, model.n_joints)
         kd_v = as_diagonal("kd", kd, model.n_joints)
         super().__init__(model, kp_v / kd_v)
@@ -425,10 +427,13 @@ class ComputedTorque(Controller):
     def __init__(
         self, model: KernelModel, *, kp: ArrayLike, kd: ArrayLike, nominal: KernelModel | None = None
     ) -> None:
+        check_model("model", model)
         kp_v = as_diagonal("kp", kp, model.n_joints)
         kd_v = as_diagonal("kd", kd, model.n_joints)
         super().__init__(model, kp_v / kd_v)
         self.kp, self.kd = kp_v, kd_v
+        if nominal is not None:
+            check_model("nominal", nominal)
         self.nominal = model if nominal is None else nominal
         if self.nominal.n_joints != model.n_joints:
             raise ParameterError("nominal", f"must have {model.n_joints} joints, got {self.nominal.n_joints}")

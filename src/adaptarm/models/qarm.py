@@ -203,6 +203,9 @@ def _theta(names: tuple[str, ...], values: dict[str, float], overrides: dict[str
         if key not in names:
             raise ParameterError(key, f"unknown QArm parameter; valid names: {', '.join(names)}")
     merged = {**values, **overrides}
+    for key, value in overrides.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ParameterError(key, f"expected a number, got {value!r}")
     theta = np.array([float(merged[k]) for k in names])
     for k, v in zip(names, theta, strict=True):
         if not np.isfinite(v):

@@ -1,15 +1,12 @@
-"""``adaptarm reproduce``: the chapter 4 study, Table 4.1 beside the thesis, figures, sensitivity.
+"""The chapter 4 study: Table 4.1 beside the thesis, figures, sensitivity (one section of the report
+that ``adaptarm reproduce`` writes, :mod:`.reproduce`).
 
-Every run is saved as ``runs/<label>/trace.parquet`` + ``summary.json`` as soon as it finishes; a
-rerun with the same settings loads it instead of recomputing (``resume=True``), so an interrupted
-study continues where it stopped.
+Runs are kept in the run store (:mod:`.store`): an interrupted study continues where it stopped.
 """
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +18,14 @@ from rich.progress import Progress
 from ..analysis.perfect_tracking import (
     TorqueIntegrals,
     perfect_tracking_cumulative,
-    perfect_tracking_integrals,
     time_to_reach,
 )
-from ..errors import ParameterError, SimulationDiverged
-from ..scenarios import get_scenario, settings_hash
+from ..errors import SimulationDiverged
+from ..scenarios import get_scenario
 from ..simulation.result import SimulationResult
-from .render import save_figure, table_md, write_report
+from .common import ROWS, perfect_tracking_for, perfect_tracking_rows
+from .render import save_figure, table_md
+from .store import RunOutcome, run_or_load
 
 # Table 4.1 of the thesis (75 % deficiency): rows e1, e2, tau1, tau2 for SAC, BAC, PAC.
 THESIS_TABLE_4_1: dict[str, list[float]] = {
@@ -36,109 +34,6 @@ THESIS_TABLE_4_1: dict[str, list[float]] = {
     "pac": [0.2136, 0.0536, 14.2198, 3.9878],
 }
 CONTROLLERS = ("sac", "bac", "pac")
-ROWS = ("int e1^2 dt", "int e2^2 dt", "int tau1^2 dt", "int tau2^2 dt")
-
-
-@dataclass
-class RunOutcome:
-    label: str
-    controller: str
-    overrides: dict[str, Any]
-    result: SimulationResult | None
-    diverged: str | None = None
-    loaded: bool = False
-
-
-def run_or_load(
-    root: Path, label: str, scenario_name: str, controller: str, overrides: dict[str, Any], resume: bool
-) -> RunOutcome:
-    """Run one scenario (saving it under ``root/runs/label``), or load it if already there with the same settings."""
-    scenario = get_scenario(scenario_name)
-    settings = scenario.settings(overrides)
-    folder = root / "runs" / label
-    digest = settings_hash(settings)
-    summary_path = folder / "summary.json"
-    if resume and summary_path.exists():
-        stored = json.loads(summary_path.read_text())
-        if stored.get("settings_hash") == digest and stored.get("controller") == controller:
-            if stored.get("diverged"):
-                return RunOutcome(label, controller, overrides, None, stored["message"], loaded=True)
-            return RunOutcome(label, controller, overrides, SimulationResult.load(folder), loaded=True)
-    try:
-        result = scenario.run(settings, controller)
-    except SimulationDiverged as exc:
-        from .._io import dumps_strict, atomic_write_text
-
-        record = {"scenario": scenario.name, "controller": controller, "settings_hash": digest,
-                  "settings": settings.model_dump(mode="json"), "diverged": True, "message": str(exc)}
-        atomic_write_text(summary_path, dumps_strict(record, indent=2) + "\n")
-        return RunOutcome(label, controller, overrides, None, str(exc))
-    result.save(folder)
-    return RunOutcome(label, controller, overrides, result)
-
-
-_PERFECT_CACHE: dict[str, TorqueIntegrals] = {}
-
-
-def perfect_tracking_for(
-    scenario_name: str, overrides: dict[str, Any], controller: str, t_final: float | None = None
-) -> TorqueIntegrals:
-    """Perfect-tracking torque integrals of one scenario's true plant, trajectory and effectiveness.
-
-    Parameters
-    ----------
-    scenario_name : str
-        Registered scenario (``thesis-ch4``, ``qarm-<case>``).
-    overrides : dict
-        The run's ``--set`` overrides (plant, trajectory, effectiveness and horizon come from them).
-    controller : str
-        The run's controller, to build its setup.  The integrals do not depend on it, and results are
-        cached per scenario, overrides and horizon, so the three controllers of a case share them.
-    t_final : float, optional
-        Horizon [s]; default: the settings' ``t_final``.
-
-    Returns
-    -------
-    TorqueIntegrals
-        See :func:`adaptarm.analysis.perfect_tracking.perfect_tracking_integrals`.
-    """
-    scenario = get_scenario(scenario_name)
-    settings = scenario.settings(overrides)
-    horizon = float(settings.t_final) if t_final is None else float(t_final)  # type: ignore[attr-defined]
-    key = json.dumps([scenario_name, settings_hash(settings), horizon])
-    if key not in _PERFECT_CACHE:
-        setup = scenario.build(settings, controller)
-        _PERFECT_CACHE[key] = perfect_tracking_integrals(setup.model, setup.trajectory, setup.effectiveness, horizon)
-    return _PERFECT_CACHE[key]
-
-
-def perfect_tracking_rows(perfect: TorqueIntegrals, columns: list[str], joints: tuple[str, ...]) -> list[dict[str, Any]]:
-    """Table rows of the perfect-tracking integrals, applied then commanded, one per joint.
-
-    Parameters
-    ----------
-    perfect : TorqueIntegrals
-        The integrals over the run length.
-    columns : list of str
-        The table's value columns; those ending in ``ours`` get the integral (the same in each: it
-        depends on plant, trajectory and effectiveness only), the thesis's get NaN (it has none).
-    joints : tuple of str
-        Joint names for the row labels.
-
-    Returns
-    -------
-    list of dict
-        Rows with a ``metric`` label and one entry per column.
-    """
-    rows = []
-    for kind in ("applied", "commanded"):
-        values = getattr(perfect, kind)
-        for j, joint in enumerate(joints):
-            row: dict[str, Any] = {"metric": f"perfect tracking: int tau{j + 1}^2 dt, {kind} ({joint})"}
-            for col in columns:
-                row[col] = float(values[j]) if col.endswith("ours") else np.nan
-            rows.append(row)
-    return rows
 
 
 TABLE_4_1_ROWS = (
@@ -214,27 +109,21 @@ def _slug(label: str) -> str:
     return label.replace(" ", "").replace("=", "-").replace(",", "-").replace("(", "").replace(")", "")
 
 
-def reproduce_thesis(
-    out: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
-    chapter5: bool = True, overrides: dict[str, Any] | None = None,
-) -> dict[str, Path]:
-    """Run the chapter 4 study (and the chapter 5 campaign) and write ``report.md``, ``report.html``
-    and figures under ``out``.
+TRACE_EVERY = 10  # traces at 100 Hz: the figures need no more, the metrics are exact at any decimation
 
-    ``overrides`` apply to every run of the chapter(s) whose settings have that key (``t_final``,
-    say); a key neither chapter knows is an error.
-    """
-    from ..scenarios import QArmSettings, ThesisCh4Settings
 
-    overrides = dict(overrides or {})
-    for key in overrides:
-        if key not in ThesisCh4Settings.model_fields and key not in QArmSettings.model_fields:
-            raise ParameterError(key, "unknown setting for reproduce: not a thesis-ch4 or qarm-<case> setting")
-    ch4_overrides = {k: v for k, v in overrides.items() if k in ThesisCh4Settings.model_fields}
-    ch5_overrides = {k: v for k, v in overrides.items() if k in QArmSettings.model_fields and k != "case"}
+def chapter4_report(
+    root: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> tuple[dict[str, RunOutcome], str]:
+    """Run (or load) the chapter 4 study under ``root/ch4`` and return its outcomes and its Markdown
+    section (figures written under ``root/ch4/figures``).
+
+    Raises :class:`~adaptarm.errors.SimulationDiverged` if a default run diverged (there is no Table
+    4.1 without it)."""
+    ch4_overrides = {"record_every": TRACE_EVERY, **(overrides or {})}
     console = console or Console()
-    root = Path(out)
-    ch4 = root / "ch4"
+    ch4 = Path(root) / "ch4"
     fig_dir = ch4 / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -245,9 +134,9 @@ def reproduce_thesis(
     outcomes: dict[str, RunOutcome] = {}
     with Progress(console=console, transient=False) as progress:
         task = progress.add_task("chapter 4 runs", total=len(jobs))
-        for label, ctrl, overrides in jobs:
+        for label, ctrl, job_overrides in jobs:
             progress.update(task, description=f"run {label}")
-            outcomes[label] = run_or_load(ch4, label, "thesis-ch4", ctrl, overrides, resume)
+            outcomes[label] = run_or_load(ch4, label, "thesis-ch4", ctrl, job_overrides, resume)
             progress.advance(task)
     defaults = {c: outcomes[f"default-{c}"].result for c in CONTROLLERS}
     for c, res in defaults.items():
@@ -262,16 +151,8 @@ def reproduce_thesis(
             path = fig_dir / f"{c}_{kind}.png"
             save_figure(results[c].plot(kind), path)
             figures.append((f"Figure {fig_no} ({kind}), {c.upper()}", path.relative_to(root).as_posix()))
-
     md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides)
-    if chapter5:
-        from .ch5 import campaign_report
-
-        _, _, md5 = campaign_report(root, resume=resume, sensitivity=sensitivity, console=console, overrides=ch5_overrides)
-        md = md + "\n" + md5.replace("# adaptarm: thesis chapter 5", "# Thesis chapter 5", 1)
-    paths = {"markdown": root / "report.md", "html": root / "report.html"}
-    write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapters 4 and 5 reproduced")
-    return paths
+    return outcomes, md
 
 
 def _markdown(

@@ -22,8 +22,9 @@ from ..errors import ParameterError
 from ..scenarios import CASES, FIDELITY_LEVELS
 from ..scenarios.qarm_ch5 import FIDELITY_DOC
 from ..simulation.result import SimulationResult
-from .ch4 import ROWS, RunOutcome, perfect_tracking_for, perfect_tracking_rows, run_or_load
+from .common import ROWS, perfect_tracking_for, perfect_tracking_rows
 from .render import save_figure, table_md, write_report
+from .store import RunOutcome, run_or_load
 
 CONTROLLERS = ("sac", "bac", "pac")
 CASE_TITLES = {
@@ -70,6 +71,9 @@ def _slug(text: str) -> str:
     return "-".join(part for part in keep.split("-") if part)
 
 
+TRACE_EVERY = 10  # traces at 50 Hz (the trajectory's period is 6.3 s); the metrics are exact at any decimation
+
+
 def run_campaign(
     out: Path, *, fidelity: str = "motor", overrides: dict[str, Any] | None = None, resume: bool = True,
     sensitivity: bool = True, console: Console | None = None,
@@ -78,7 +82,7 @@ def run_campaign(
     if fidelity not in FIDELITY_LEVELS:
         raise ParameterError("fidelity", f"must be one of {', '.join(FIDELITY_LEVELS)}, got {fidelity!r}")
     console = console or Console()
-    base = {"fidelity": fidelity, **(overrides or {})}
+    base = {"fidelity": fidelity, "record_every": TRACE_EVERY, **(overrides or {})}
     jobs = [(f"{case}-{c}", f"qarm-{case}", c, base) for case in CASES for c in CONTROLLERS]
     if sensitivity:
         for label, ov in SENSITIVITY:
@@ -231,7 +235,12 @@ def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def
     """
     from matplotlib.figure import Figure
 
-    from ..analysis.plots import estimates_delta, parameter_groups, plot_parameter_group, plot_torque_panel
+    from ..analysis.plots import (
+        estimates_delta,
+        parameter_groups,
+        plot_parameter_group,
+        plot_torque_panel,
+    )
 
     with_delta = estimates_delta(res)
     groups = parameter_groups(res)

@@ -21,6 +21,7 @@ from ..simulation.plant import JointLimits, Sensor
 from ..simulation.result import SimulationResult
 from ..simulation.simulator import simulate
 from ..trajectories.trajectories import Trajectory
+from .blocks import ControllerBlock
 
 
 @dataclass(frozen=True)
@@ -38,25 +39,42 @@ class Setup:
     limits: JointLimits | None = None
 
 
-def parse_value(text: str) -> Any:
-    """Parse a ``--set`` value: JSON (numbers, lists, true/false/null), ``a,b`` lists, else a string."""
+MAX_VALUE_CHARS = 10_000  # a --set value longer than this is refused before it is parsed
+
+
+def parse_value(text: str, name: str = "--set") -> Any:
+    """Parse a ``--set`` value: JSON (numbers, lists, true/false/null), ``a,b`` lists, else a string.
+
+    A value over :data:`MAX_VALUE_CHARS` characters, a number of thousands of digits or a list nested
+    too deep is a ParameterError naming ``name``."""
+    if len(text) > MAX_VALUE_CHARS:
+        raise ParameterError(name, f"value of {len(text)} characters is too long (at most {MAX_VALUE_CHARS})")
     try:
         return json.loads(text)
     except json.JSONDecodeError:
         pass
+    except (ValueError, RecursionError) as exc:  # 5000-digit integers, lists nested 5000 deep
+        raise ParameterError(name, f"value cannot be read: {str(exc)[:100]}") from None
     if "," in text:
-        return [parse_value(part.strip()) for part in text.split(",")]
+        return [parse_value(part.strip(), name) for part in text.split(",")]
     return text
 
 
 def parse_assignments(items: list[str] | None) -> dict[str, Any]:
-    """Turn ``["key=value", ...]`` into a dict (values parsed by :func:`parse_value`)."""
+    """Turn ``["key=value", ...]`` into a dict (values parsed by :func:`parse_value`); a key given twice
+    or empty is an error."""
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:
-            raise ParameterError("--set", f"expected key=value, got {item!r}")
+            raise ParameterError("--set", f"expected key=value, got {_short_repr(item)}")
         key, _, value = item.partition("=")
-        out[key.strip()] = parse_value(value.strip())
+        key = key.strip()
+        shown = key if len(key) <= 60 else key[:57] + "..."
+        if not key:
+            raise ParameterError("--set", f"empty key in {_short_repr(item)}")
+        if key in out:
+            raise ParameterError(shown, "given twice (each setting once)")
+        out[key] = parse_value(value.strip(), shown)
     return out
 
 
@@ -170,7 +188,34 @@ class Scenario(ABC):
             raise ParameterError(
                 shown, f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
             )
-        return parse_model(self.settings_model, {**fixed, **self.default_settings(), **overrides}, "settings")
+        settings = parse_model(self.settings_model, {**fixed, **self.default_settings(), **overrides}, "settings")
+        self.check_settings(settings)
+        return settings
+
+    # constructor argument -> the setting it comes from, where the names differ (QArm: amplitude_deg)
+    parameter_aliases: ClassVar[dict[str, str]] = {}
+
+    def check_settings(self, settings: BaseModel) -> None:
+        """Build the run with each built-in controller (about 1 ms), so that every rule of the models,
+        controllers and actuators is checked now, whichever controller runs: a gain only PAC uses
+        is refused for a SAC run too.  Errors name the setting."""
+        import warnings
+
+        from .controllers import BUILT_IN
+
+        gains = set(ControllerBlock.model_fields)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the run itself warns, once
+            for name in BUILT_IN:
+                try:
+                    self.build(settings, name)
+                except ParameterError as exc:
+                    where = self.parameter_aliases.get(exc.parameter, exc.parameter)
+                    why = f" (as {name} uses it)" if where in gains else ""
+                    raise ParameterError(where, exc.message + why) from None
+                except (ValueError, TypeError, ArithmeticError, IndexError) as exc:
+                    raise ParameterError("settings", f"cannot build a {name} run: {type(exc).__name__}: "
+                                                     f"{str(exc)[:200]}") from None
 
     def fixed_settings(self) -> dict[str, Any]:
         """Settings the scenario itself determines (not overridable)."""

@@ -27,13 +27,18 @@ class PerJoint:
     """Marks a field given as one number for all joints or one per joint."""
 
 
-PER_JOINT = PerJoint()
-Number = float
+class PerParameter:
+    """Marks a field given as one number for all model parameters or one per parameter."""
+
+
+PER_JOINT, PER_PARAMETER = PerJoint(), PerParameter()
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Vector = Annotated[float | list[float], PER_JOINT]
+OptionalVector = Annotated[float | list[float] | None, PER_JOINT]
 PositiveVector = Annotated[Positive | list[Positive], PER_JOINT]
-NonNegativeVector = Annotated[NonNegative | list[NonNegative], PER_JOINT]
+ParameterGain = Annotated[Positive | list[Positive], PER_PARAMETER]
+OptionalParameterGain = Annotated[Positive | list[Positive] | None, PER_PARAMETER]
 
 
 class SettingsWarning(UserWarning):
@@ -46,16 +51,20 @@ class SettingsBlock(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
     n_joints: ClassVar[int] = 2
+    n_parameters: ClassVar[int] = 5
 
     @model_validator(mode="after")
-    def _per_joint_lengths(self) -> SettingsBlock:
+    def _lengths(self) -> SettingsBlock:
         for name, info in type(self).model_fields.items():
-            if not any(isinstance(m, PerJoint) for m in info.metadata):
-                continue
             value = getattr(self, name)
-            if isinstance(value, list) and len(value) not in (1, self.n_joints):
+            if not isinstance(value, list):
+                continue
+            if any(isinstance(m, PerJoint) for m in info.metadata) and len(value) not in (1, self.n_joints):
                 raise ParameterError(name, f"expected one number or {self.n_joints} (one per joint), got "
                                            f"{len(value)}: {_short(value)}")
+            if any(isinstance(m, PerParameter) for m in info.metadata) and len(value) not in (1, self.n_parameters):
+                raise ParameterError(name, f"expected one number or {self.n_parameters} (one per model parameter), "
+                                           f"got {len(value)}: {_short(value)}")
         return self
 
     def per_joint(self, name: str) -> np.ndarray:
@@ -91,26 +100,14 @@ class SimulationBlock(SettingsBlock):
 
     def simulation_options(self) -> SimulationOptions:
         """The :class:`SimulationOptions` of these settings; a rule they break names its setting."""
-        from pydantic import ValidationError
-
-        values = {k: getattr(self, k) for k in SimulationBlock.model_fields}
-        try:
-            return SimulationOptions(**values)
-        except ValidationError as exc:
-            from .base import validation_message
-
-            err = exc.errors()[0]
-            if err["loc"]:
-                raise validation_message(exc) from None
-            message = str(err["msg"]).removeprefix("Value error, ")  # a rule across fields: whose is it
-            raise ParameterError("record_dt" if message.startswith("record_dt") else "t_final", message) from None
+        return SimulationOptions(**{k: getattr(self, k) for k in SimulationBlock.model_fields})
 
 
 class EffectivenessBlock(SettingsBlock):
     """The true control effectiveness ``Lambda = I + delta``, optionally with a step fault."""
 
     delta: Vector = Field(-0.5, description="true delta (one or one per joint), > -1")
-    delta_after: Vector | None = Field(None, description="delta after a step fault at t_fault (None: no fault)")
+    delta_after: OptionalVector = Field(None, description="delta after a step fault at t_fault (None: no fault)")
     t_fault: NonNegative | None = Field(None, description="time of the step fault [s] (with delta_after)")
 
     @model_validator(mode="after")
@@ -142,21 +139,20 @@ class ControllerBlock(SettingsBlock):
     (the thesis's chapter 5 uses different Gamma for BAC and PAC).
     """
 
-    n_parameters: ClassVar[int] = 5
-
     kr: PositiveVector = Field(1.0, description="Kr, the gain on the filtered error r")
     mu: PositiveVector = Field(1.0, description="error filter r = de + mu e")
     kn: NonNegative = Field(0.5, description="nonlinear damping gain")
     rho: Positive = Field(1.0, description="rho of the robust term")
-    zeta: list[float] | None = None
-    gamma_phi: PositiveVector = Field(1.0, description="Gamma, the parameter adaptation gain")
-    gamma_phi_sac: PositiveVector | None = None
-    gamma_phi_bac: PositiveVector | None = None
-    gamma_phi_pac: PositiveVector | None = None
+    zeta: list[Positive] | None = Field(None, min_length=4, max_length=4,
+                                        description="(zeta1..zeta4) of the bounding function (3.16); replaces rho")
+    gamma_phi: ParameterGain = Field(1.0, description="Gamma, the parameter adaptation gain (one or one per parameter)")
+    gamma_phi_sac: OptionalParameterGain = None
+    gamma_phi_bac: OptionalParameterGain = None
+    gamma_phi_pac: OptionalParameterGain = None
     gamma_delta: PositiveVector = Field(1.0, description="gamma, the effectiveness adaptation gain")
     delta_min: Vector = Field(-0.9, description="lower bound of delta_hat, > -1")
     delta_max: Vector = Field(-0.1, description="upper bound of delta_hat")
-    delta_hat0: Vector | None = Field(None, description="initial delta_hat (default: the bounds' midpoint)")
+    delta_hat0: OptionalVector = Field(None, description="initial delta_hat (default: the bounds' midpoint)")
     phi_hat0: Literal["true", "zero"] | list[float] = "true"
     epsilon: Positive = Field(0.01, description="PAC's projection boundary layer")
     update_sign: Literal["proof", "as_printed"] = "proof"
@@ -181,8 +177,6 @@ class ControllerBlock(SettingsBlock):
         if isinstance(self.phi_hat0, list) and len(self.phi_hat0) != self.n_parameters:
             raise ParameterError("phi_hat0", f"expected 'true', 'zero' or {self.n_parameters} numbers (one per "
                                              f"model parameter), got {len(self.phi_hat0)}")
-        if self.zeta is not None and len(self.zeta) != self.n_joints:
-            raise ParameterError("zeta", f"expected {self.n_joints} numbers (one per joint), got {len(self.zeta)}")
         delta = getattr(self, "delta", None)
         if delta is not None:
             true = np.broadcast_to(np.asarray(delta, dtype=float), (self.n_joints,))

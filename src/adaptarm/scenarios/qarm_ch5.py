@@ -50,7 +50,6 @@ CASES: dict[str, dict[str, Any]] = {
     "deficiency60": {"delta": -0.6, "delta_min": -0.9, "delta_max": -0.4, "delta_hat0": -0.5},
     "deficiency80": {"delta": -0.8, "delta_min": -0.9, "delta_max": -0.4, "delta_hat0": -0.5},
 }
-Vector = float | list[float]
 
 
 class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
@@ -95,6 +94,8 @@ class QArmScenario(Scenario):
     """One chapter 5 case on the simulated QArm (shoulder/elbow)."""
 
     settings_model = QArmSettings
+    parameter_aliases: ClassVar[dict[str, str]] = {"amplitude": "amplitude_deg", "q0": "q0_deg", "limit": "pwm_limit",
+                                                   "rate": "pwm_rate", "scale": "pwm_scale"}
     description: ClassVar[str] = "QArm shoulder/elbow, chapter 5 case"
 
     def __init__(self, case: str) -> None:

@@ -26,7 +26,7 @@ from ..models.base import KernelModel
 from ..trajectories.trajectories import Trajectory
 from . import plant as PL
 
-SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes
+SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes (entries numbered from 1)
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
 PLACEHOLDER = ("inertia = coriolis = gravity = friction = reference = measure = control = advance = effectiveness_delta = "
                "actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound "
@@ -167,7 +167,7 @@ def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
              float(opts.state_bound), isinstance(ctrl, AdaptiveController), int(opts.record_every))
     state = (np.concatenate((q0, dq0)).astype(float), np.asarray(x0, dtype=float).copy(),
              np.asarray(s0, dtype=float).copy(), np.asarray(a0, dtype=float).copy())
-    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names))
+    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names), state_names(ctrl))
 
 
 @dataclass(frozen=True)
@@ -178,6 +178,18 @@ class LoopArguments:
     state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     n_outputs: int
     n_flags: int
+    state_names: tuple[str, ...] = ()
+
+
+def state_names(controller: Controller) -> tuple[str, ...]:
+    """The name of each entry of the controller's state, as the result labels it (``phi_hat_p1``,
+    ``delta_hat1``, ``delta_log_odds2``): what a divergence message names."""
+    names: list[str] = []
+    params = tuple(controller.model.parameter_names) if controller.n_phi else ()
+    for group, size in controller.state_layout():
+        for j in range(size):
+            names.append(f"phi_hat_{params[j]}" if group == "phi_hat" and j < len(params) else f"{group}{j + 1}")
+    return tuple(names)
 
 
 def recorded_samples(n_samples: int, every: int) -> np.ndarray:
@@ -190,7 +202,7 @@ def record_bytes(n_joints: int, n_state: int, n_bounded: int, n_outputs: int, n_
                  record_inertia: bool) -> int:
     """Bytes the loop's records take for ``rows`` recorded samples."""
     n = n_joints
-    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded
+    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded + 5 * n
     return 8 * per_row * rows
 
 
@@ -209,15 +221,15 @@ def run_loop(loop: Any, args: LoopArguments, opts: Any) -> tuple[Any, ...]:
     records = (np.zeros((rows, 2 * n)), np.zeros((rows, x0.shape[0])), np.zeros((rows, 2, n)), np.zeros((rows, n)),
                np.zeros((rows, n)), np.zeros((rows, n)), np.zeros((rows, n)),
                np.zeros((rows if record_inertia else 0, n, n)), np.zeros((rows, args.n_outputs, n)),
-               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)))
+               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)), np.zeros((rows, 5, n)))
     tallies = (np.zeros((7, n)), np.zeros((args.n_flags + 1, n)), np.zeros(n_bounded))
     state = tuple(a.copy() for a in args.state)
     for first in range(0, n_samples + 1, CHUNK_SAMPLES):
         last = min(first + CHUNK_SAMPLES - 1, n_samples)
-        bad_k, code, value = loop(*args.fixed, first, last, state, records, tallies)
+        bad_k, code, index, value = loop(*args.fixed, first, last, state, records, tallies)
         if bad_k >= 0:  # the torque has no bound, only finiteness
-            raise SimulationDiverged(bad_k * opts.period, SIGNALS[code], float(value),
-                                     np.inf if code == 0 else opts.state_bound)
+            name = args.state_names[index] if code == 3 else f"{SIGNALS[code]}{index + 1}"
+            raise SimulationDiverged(bad_k * opts.period, name, float(value), np.inf if code == 0 else opts.state_bound)
     return (ks * opts.period, *records, LoopTallies(*tallies, n_samples=n_samples, period=float(opts.period)))
 
 

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..errors import ParameterError
 
 SolverMethod = Literal["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK23"]
 
@@ -48,6 +50,13 @@ class SimulationOptions(BaseModel):
         description="sampled mode: 'compiled' runs the numba loop (same kernels), 'auto' uses it where supported",
     )
 
+    def __init__(self, **values: Any) -> None:
+        """Raises :class:`~adaptarm.errors.ParameterError` naming the option (not pydantic's error)."""
+        try:
+            super().__init__(**values)
+        except ValidationError as exc:
+            raise _option_error(exc) from None
+
     @model_validator(mode="after")
     def _check_samples(self) -> SimulationOptions:
         n = self.t_final * self.rate_hz
@@ -66,3 +75,17 @@ class SimulationOptions(BaseModel):
     @property
     def n_samples(self) -> int:
         return int(round(self.t_final * self.rate_hz))
+
+
+def _option_error(exc: ValidationError) -> ParameterError:
+    err = exc.errors()[0]
+    message = str(err["msg"]).removeprefix("Value error, ")
+    if err["loc"]:
+        name = str(err["loc"][0])
+        if isinstance(err.get("input"), bool) and err["type"] in ("float_type", "int_type"):
+            message = f"expected a number, not a boolean ({err['input']!r})"
+        elif "input" in err and err["type"] != "finite_number":
+            message += f" (got {err['input']!r})"
+        return ParameterError(name, message)
+    name = "record_dt" if message.startswith("record_dt") else "t_final"  # t_final * rate_hz: the run is too short or too long
+    return ParameterError(name, message)

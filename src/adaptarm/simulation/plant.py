@@ -102,10 +102,11 @@ class Sensor:
     cutoff_hz: float = 50.0
 
     def __post_init__(self) -> None:
-        if self.counts_per_rev is not None and int(self.counts_per_rev) < 2:
-            from ..errors import ParameterError
+        from ..errors import ParameterError
 
-            raise ParameterError("counts_per_rev", f"must be >= 2, got {self.counts_per_rev}")
+        cpr = self.counts_per_rev
+        if cpr is not None and (isinstance(cpr, bool) or not isinstance(cpr, (int, np.integer)) or cpr < 2):
+            raise ParameterError("counts_per_rev", f"must be a whole number >= 2 (or None: exact), got {cpr!r}")
         if self.velocity not in ("speed", "difference"):
             from ..errors import ParameterError
 
@@ -143,9 +144,9 @@ class JointLimits:
     """Mechanical stops: an angle that reaches its range stays there and loses its outward velocity."""
 
     def __init__(self, lower: ArrayLike, upper: ArrayLike) -> None:
-        self.lower = as_vector("joint_lower", lower)
-        self.upper = as_vector("joint_upper", upper, self.lower.shape[0])
-        check_bounds("joint_lower", self.lower, "joint_upper", self.upper, floor=None)
+        self.lower = as_vector("lower", lower)
+        self.upper = as_vector("upper", upper, self.lower.shape[0])
+        check_bounds("lower", self.lower, "upper", self.upper, floor=None)
 
     limits_kernel = staticmethod(limit_joints)
 

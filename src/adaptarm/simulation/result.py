@@ -9,6 +9,8 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .._io import atomic_write_bytes, atomic_write_text, dumps_strict
 from .._validation import FloatArray
 
@@ -17,6 +19,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
     from ..analysis.metrics import Metrics
+
+# The loop's running sums at each recorded sample (sampled mode), in its order: see sampled_loop.loop.
+RUNNING_SUMS = ("ise", "ist", "ist_applied", "max_abs_error", "error_norm_integral")
 
 # Signals stored per sample, with their column prefix in the trace table.
 MATRIX_SIGNALS = ("q", "dq", "qd", "dqd", "e", "r", "tau", "tau_applied", "delta", "phi_hat", "delta_hat", "bound_hits")
@@ -73,6 +78,8 @@ class SimulationResult:
     # sampled mode: the integrals, peaks and counts the loop accumulated at every sample (exact at any
     # record_every); None for continuous mode and truncated results, whose figures come from the trace
     totals: dict[str, Any] | None = None
+    # sampled mode: RUNNING_SUMS at each recorded sample, (N, n) each (error_norm_integral in column 1)
+    running: dict[str, FloatArray] = field(default_factory=dict)
 
     def signals(self) -> dict[str, list[str]]:
         """Every recorded signal and the labels of its columns (as in :meth:`to_pandas`), in order."""
@@ -84,7 +91,8 @@ class SimulationResult:
         if self.lyapunov is not None:
             out["lyapunov"] = ["V"]
         extra = {"duty": self.duty} if self.duty is not None else {}
-        for group in (extra, self.states, self.stage_outputs, self.stage_flags):
+        running = {f"running_{k}": v for k, v in self.running.items()}
+        for group in (extra, self.states, self.stage_outputs, self.stage_flags, running):
             for name, values in group.items():
                 if name in out:
                     raise ValueError(f"signal name {name!r} is recorded twice (a stage output, stage flag or state "
@@ -98,7 +106,7 @@ class SimulationResult:
 
     def stage_fraction(self, stage: str) -> list[float]:
         """Fraction of the run's samples in which ``stage`` acted, per joint (0 where absent)."""
-        counts = (self.totals or {}).get("stage_counts", {}).get(stage)
+        counts = (self.totals or {}).get("stage_counts", {}).get(stage)  # absent in a truncation
         if counts is not None:
             return [float(v) / self.totals["samples"] for v in counts]  # type: ignore[index]
         flags = self.stage_flags.get(stage)
@@ -117,7 +125,7 @@ class SimulationResult:
     @property
     def bound_enforcements(self) -> list[int]:
         """How many samples enforced a bound on delta_hat, per joint."""
-        if self.totals is not None:
+        if self.totals is not None and "bound_enforcements" in self.totals:
             return [int(v) for v in self.totals["bound_enforcements"]]
         return [int(v) for v in self.bound_hits.sum(axis=0)]
 
@@ -127,18 +135,36 @@ class SimulationResult:
 
         return compute_metrics(self) if self.totals is None else metrics_from_totals(self.totals)
 
+    def check(self) -> SimulationResult:
+        """Raise :class:`~adaptarm.errors.ResultInvalid` if the run's result cannot be trusted
+        (``meta["problems"]``: non-finite metrics, an estimate outside its bounds); else return it."""
+        from ..errors import ResultInvalid
+
+        problems = self.meta.get("problems")
+        if problems:
+            raise ResultInvalid("; ".join(problems))
+        return self
+
     def truncate(self, t_end: float) -> SimulationResult:
-        """The same run seen only up to ``t_end`` (the simulation is causal; its metrics come from the
-        trace, so they are exact only at ``record_every = 1``)."""
+        """The same run seen only up to ``t_end`` (the simulation is causal).  In sampled mode its
+        metrics come from the loop's running sums at the last kept sample, so they are exact at any
+        ``record_every``; stage fractions and bound counts then come from the kept trace rows."""
         keep = self.t <= t_end + 1e-9 * max(1.0, abs(t_end))
         arrays = {name: getattr(self, name)[keep] for name in MATRIX_SIGNALS}
         meta = dict(self.meta)
         meta["truncated_at"] = float(t_end)
+        running = {k: v[keep] for k, v in self.running.items()}
+        totals = None
+        if running and keep.any():
+            last = int(np.flatnonzero(keep)[-1])
+            totals = {name: self.running[name][last].tolist() for name in RUNNING_SUMS}
+            totals["error_norm_integral"] = float(self.running["error_norm_integral"][last][0])
+            totals["duration"] = float(self.t[last] - self.t[0])
         return SimulationResult(
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
             parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
             duty=None if self.duty is None else self.duty[keep], states={k: v[keep] for k, v in self.states.items()},
-            stage_outputs={k: v[keep] for k, v in self.stage_outputs.items()}, **arrays,
+            stage_outputs={k: v[keep] for k, v in self.stage_outputs.items()}, totals=totals, running=running, **arrays,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -174,6 +200,7 @@ class SimulationResult:
         arrays.update(self.states)
         arrays.update(self.stage_outputs)
         arrays.update(self.stage_flags)
+        arrays.update({f"running_{k}": v for k, v in self.running.items()})
         for name, labels in self.signals().items():
             for j, label in enumerate(labels):
                 cols[label] = arrays[name][:, j]
@@ -194,7 +221,7 @@ class SimulationResult:
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
             "stages": list(self.stage_flags), "states": {k: int(v.shape[1]) for k, v in self.states.items()},
-            "stage_outputs": list(self.stage_outputs), "totals": self.totals,
+            "stage_outputs": list(self.stage_outputs), "totals": self.totals, "running": list(self.running),
         }
         table = table.replace_schema_metadata({b"adaptarm": dumps_strict(meta).encode()})
         buf = io.BytesIO()
@@ -240,8 +267,12 @@ class SimulationResult:
             group: df[[f"{group}{j + 1}" for j in range(width)]].to_numpy(dtype=float)
             for group, width in info.get("states", {}).items()
         }
+        running = {
+            name: df[[f"running_{name}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
+            for name in info.get("running", [])
+        }
         return cls(
-            t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
+            running=running, t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,
             meta=info["meta"], parameter_names=names, stage_flags=stages, duty=duty, states=states,
             stage_outputs=outputs, totals=info.get("totals"), **arrays,
         )

@@ -109,19 +109,20 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
 
     ``state = (z, x, s, a)``: plant, controller, sensor and actuation states at ``k_first``, updated
     in place.  ``records = (z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
-    outputs, stage flags, joint stops, bound hits)`` get one row per recorded sample (every
+    outputs, stage flags, joint stops, bound hits, running sums)`` get one row per recorded sample (every
     ``every``-th and the last, :func:`record_row`; ``M(q)`` only when ``record_inertia``, for the
     Lyapunov function of an adaptive controller).  ``tallies = (sums, counts, hits)`` accumulate at
     every sample, whatever is recorded: ``sums`` rows 0 int e^2 dt (trapezoid), 1 int tau^2 dt and
     2 int (delivered)^2 dt (held), 3 max |e|, 4 int ||e|| dt (column 0), 5 and 6 e^2 and ||e|| at the
     previous sample; ``counts`` how many samples each stage flag (and, last row, a joint stop) was set;
-    ``hits`` the bound enforcements.  Errors are ``e = qd - q`` of the true plant state.
+    ``hits`` the bound enforcements; each recorded row also keeps ``sums[:5]`` as they stand at
+    that sample (the running sums).  Errors are ``e = qd - q`` of the true plant state.
 
-    Returns ``(k, code, value)``: ``k = -1`` when the samples completed, else the first sample where a
-    signal (``code`` 0: the commanded torque, not finite; 1: q, 2: dq, 3: the controller state, not
-    finite or beyond ``bound``) failed, with the offending value.
+    Returns ``(k, code, index, value)``: ``k = -1`` when the samples completed, else the first sample
+    where a signal (``code`` 0: the commanded torque, not finite; 1: q, 2: dq, 3: the controller
+    state, not finite or beyond ``bound``) failed, with the entry's index and value.
     """
-    z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec = records
+    z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec, run_rec = records
     sums, counts, hit_count = tallies
     z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
     n = z.shape[0] // 2
@@ -138,9 +139,9 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
         q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:], h)
         qd, dqd, ddqd = reference(ref_params, tk)
         tau, dx = control(ctrl_params, x, tk, q_m, dq_m, qd, dqd, ddqd)
-        for value in tau:
-            if not np.isfinite(value):
-                return k, 0, value
+        for i in range(n):
+            if not np.isfinite(tau[i]):
+                return k, 0, i, tau[i]
         d = effectiveness_delta(eff_params, tk)
         held, a, outputs, flags = actuate(act_params, a, tk, 1.0 + d, tau, h)
         applied = deliver(act_params, tk, 1.0 + d, held, z[n:])  # what the plant receives at t_k
@@ -163,6 +164,7 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
             applied_rec[row] = applied
             out_rec[row] = outputs
             flag_rec[row] = flags
+            run_rec[row] = sums[:5]  # the integrals and peaks over [0, t_k]: a truncation stays exact
         if k == n_samples:
             break
         sums[1] += h * tau * tau
@@ -180,15 +182,14 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
             hit_rec[following] = hits
             stop_rec[following] = on_stop
         for code, part in ((1, z[:n]), (2, z[n:]), (3, x)):
-            if part.shape[0] > 0:
-                peak = np.max(np.abs(part))
-                if not peak <= bound:  # NaN fails too
-                    return k + 1, code, peak
+            for i in range(part.shape[0]):
+                if not abs(part[i]) <= bound:  # NaN fails too
+                    return k + 1, code, i, part[i]
     state[0][:] = z
     state[1][:] = x
     state[2][:] = s
     state[3][:] = a
-    return -1, -1, 0.0
+    return -1, -1, -1, 0.0
 
 
 @_jit

@@ -14,7 +14,10 @@ and uses :func:`scipy.integrate.solve_ivp`.
 
 from __future__ import annotations
 
+import os
 import time as _time
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,11 +34,12 @@ from .binding import (
     loop_arguments,
     python_namespace,
     run_loop,
+    state_names,
     why_not_compiled,
 )
 from .options import SimulationOptions
 from .plant import JointLimits, Sensor
-from .result import MATRIX_SIGNALS, SimulationResult
+from .result import MATRIX_SIGNALS, RUNNING_SUMS, SimulationResult
 
 
 def simulate(
@@ -106,6 +110,7 @@ def simulate(
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     records = None
+    check_memory(n, controller, act, opts)
     if opts.mode == "sampled":
         parts = LoopComponents(model, controller, trajectory, act, sensor, limits)
         records, engine, reason, compiled_from = _run_sampled(parts, q_init, dq_init, opts)
@@ -121,8 +126,97 @@ def simulate(
             "joint_limits": limits.describe() if limits else None}
     info.update(meta or {})
     if records is not None:
-        return _assemble_sampled(model, controller, trajectory, act, records, info)
-    return _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense)
+        res = _assemble_sampled(model, controller, trajectory, act, records, info)
+    else:
+        res = _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense)
+    problems = result_problems(res, controller)
+    if problems:
+        res.meta["problems"] = problems
+        warnings.warn("result not trustworthy: " + "; ".join(problems), ResultWarning, stacklevel=2)
+    return res
+
+
+class LargeRunWarning(UserWarning):
+    """A run will hold a large trace in memory (see :func:`check_memory`)."""
+
+
+WARN_BYTES = 2 * 1024**3  # a run that needs more than this in memory is announced
+RESULT_COPIES = 3  # the records, the result's derived signals (e, r, V, ...) and a table when saved
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (Linux ``MemAvailable``; else the physical memory), or None."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def estimate_bytes(n_joints: int, controller: Controller, act: Actuation, opts: SimulationOptions) -> tuple[int, int]:
+    """``(recorded samples, bytes)`` a run's trace will take in memory, records and result together."""
+    from .binding import record_bytes
+
+    if opts.mode == "sampled":
+        rows = opts.n_samples // opts.record_every + 1 + (1 if opts.n_samples % opts.record_every else 0)
+    else:
+        rows = int(round(opts.t_final / (opts.record_dt or opts.period))) + 1
+    n_state = len(controller.init())
+    per = record_bytes(n_joints, n_state, controller.n_delta, len(act.output_names), len(act.stage_names), rows,
+                       isinstance(controller, AdaptiveController))
+    return rows, RESULT_COPIES * per
+
+
+def check_memory(n_joints: int, controller: Controller, act: Actuation, opts: SimulationOptions) -> None:
+    """Refuse a run whose trace cannot fit in the available memory, and warn above :data:`WARN_BYTES`;
+    both say how to decimate (``record_every``) or shorten (``t_final``)."""
+    rows, need = estimate_bytes(n_joints, controller, act, opts)
+    free = available_memory()
+    gib = need / 1024**3
+    def how(target: float) -> str:
+        if opts.mode == "sampled":
+            return f"record every k-th sample (record_every={max(2, int(np.ceil(need / target))) * opts.record_every}) or shorten t_final"
+        return "record less often (a larger record_dt) or shorten t_final"
+
+    if free is not None and need > 0.8 * free:
+        raise ParameterError("record_every" if opts.mode == "sampled" else "record_dt",
+                             f"the run would keep {rows:,} samples, about {gib:.1f} GiB, and {free / 1024**3:.1f} "
+                             f"GiB are available: {how(0.5 * free)}")
+    if need > WARN_BYTES:
+        warnings.warn(f"the run keeps {rows:,} samples in memory, about {gib:.1f} GiB; to use less, {how(WARN_BYTES)}",
+                      LargeRunWarning, stacklevel=3)
+
+
+class ResultWarning(UserWarning):
+    """A completed run's result cannot be trusted (see :func:`result_problems`)."""
+
+
+def result_problems(res: SimulationResult, controller: Controller) -> list[str]:
+    """What makes a completed run's result untrustworthy: fewer than two recorded samples, a metric
+    that is not finite, or a bounded effectiveness estimate outside its bounds (beyond round-off) or
+    at or below -1, where I + delta_hat is singular.  Empty when the result is sound."""
+    problems = []
+    if res.t.shape[0] < 2:
+        problems.append(f"only {res.t.shape[0]} recorded sample(s); at least 2 are needed for the metrics")
+    m = res.metrics.to_dict()
+    bad = [k for k, v in m.items() if not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+    if bad:
+        problems.append(f"metrics not finite: {', '.join(bad)}")
+    lower, upper = getattr(controller, "lower", None), getattr(controller, "upper", None)
+    if controller.n_delta and lower is not None and upper is not None:
+        d = res.delta_hat
+        slack = 1e-6 * (upper - lower)
+        for j in range(d.shape[1]):
+            low, high = float(np.min(d[:, j])), float(np.max(d[:, j]))
+            if low <= -1.0 or low < lower[j] - slack[j] or high > upper[j] + slack[j]:
+                problems.append(f"delta_hat{j + 1} reached [{low:.6g}, {high:.6g}], outside its bounds "
+                                f"[{lower[j]:.6g}, {upper[j]:.6g}]" + (" and through -1" if low <= -1.0 else ""))
+    return problems
 
 
 RESERVED_NAMES = frozenset((*MATRIX_SIGNALS, "t", "lyapunov", "V", "duty", "joint_limit"))
@@ -216,7 +310,7 @@ def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
         if sol.status == 1:
             t_ev = float(sol.t_events[0][0])
             y_ev = sol.y_events[0][0]
-            raise SimulationDiverged(t_ev, _name_of(int(np.argmax(np.abs(y_ev))), n), float(np.max(np.abs(y_ev))), bound)
+            raise SimulationDiverged(t_ev, _name_of(int(np.argmax(np.abs(y_ev))), n, controller), float(np.max(np.abs(y_ev))), bound)
         if sol.status != 0:
             # the last accepted step is where the solver gave up (sol.t holds only the recording grid)
             reached = float(sol.sol.t_max) if sol.sol is not None else (float(sol.t[-1]) if sol.t.size else a)
@@ -234,12 +328,14 @@ def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
     return t_grid, ys[:, : 2 * n], ys[:, 2 * n :], dense
 
 
-def _name_of(index: int, n: int) -> str:
+def _name_of(index: int, n: int, controller: Controller) -> str:
     if index < n:
         return f"q{index + 1}"
     if index < 2 * n:
         return f"dq{index - n + 1}"
-    return f"controller state[{index - 2 * n}]"
+    names = state_names(controller)
+    k = index - 2 * n
+    return names[k] if k < len(names) else f"controller state[{k}]"
 
 
 def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, tau_applied, delta, x, hits, inertia,
@@ -269,11 +365,12 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
 
 def _assemble_sampled(model, controller, trajectory, act, records, info) -> SimulationResult:
     """Everything as the loop recorded it, sample by sample: nothing is re-evaluated afterwards."""
-    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, tallies = records
+    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, running, tallies = records
     n = model.n_joints
     res = _result(model, controller, trajectory, act, info, t, z[:, :n], z[:, n:], ref[:, 0], ref[:, 1], tau, applied,
                   delta, x, hits, inertia)
     res.totals = _totals(tallies, act.stage_names, controller)
+    res.running = {name: running[:, i, :] for i, name in enumerate(RUNNING_SUMS)}
     res.stage_outputs = {name: outputs[:, i, :] for i, name in enumerate(act.output_names)}
     res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
     res.stage_flags["joint_limit"] = stops

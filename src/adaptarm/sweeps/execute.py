@@ -208,12 +208,28 @@ def _pool_context() -> Any:
     return ctx
 
 
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent (which stops them), so a terminal's SIGINT to the whole
+    process group prints no worker tracebacks."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _processes(spec_json: str, chunks: list[tuple[int, int, int]], out: str, workers: int) -> Iterator[tuple[int, bytes]]:
     from concurrent.futures.process import BrokenProcessPool
 
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_worker_init)
+        try:
             yield from _windowed(lambda c: pool.submit(run_chunk, spec_json, c[1], c[2], out), chunks, 4 * workers, wait)
+        except BaseException:  # Ctrl-C, SIGTERM, an error: stop the workers now (finished chunks are on disk)
+            workers_now = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_now:
+                proc.terminate()
+            raise
+        pool.shutdown(wait=True)
     except BrokenProcessPool:
         raise RuntimeError(
             "a sweep worker process died. Called from a script, run_sweep must sit under "

@@ -21,14 +21,15 @@ from ..reports.render import save_figure, table_md, write_report
 from .execute import load_runs
 
 
-def metric_column(df: pd.DataFrame, metric: str) -> pd.Series:
-    """A metric by name: a column (``ise1``), or a per-joint metric summed over the joints (``ise``)."""
+def metric_column(df: pd.DataFrame, metric: str, option: str = "--metric") -> pd.Series:
+    """A metric by name: a column (``ise1``), or a per-joint metric summed over the joints (``ise``);
+    an unknown one is a ParameterError naming ``option``."""
     if metric in df.columns:
         return df[metric].astype(float)
     joints = _joint_columns(df, metric)
     if not joints:
         valid = sorted({c.rstrip("0123456789") for c in df.columns if df[c].dtype.kind == "f"})
-        raise ParameterError("--metric", f"unknown metric {metric!r}; valid: {', '.join(valid)}")
+        raise ParameterError(option, f"unknown metric {metric!r}; valid: {', '.join(valid)}")
     return df[joints].astype(float).sum(axis=1, min_count=len(joints))
 
 
@@ -43,7 +44,7 @@ def meets(df: pd.DataFrame, requirement: dict[str, float]) -> pd.Series:
     for metric, bound in requirement.items():
         cols = [metric] if metric in df.columns else _joint_columns(df, metric)
         if not cols:
-            metric_column(df, metric)  # raises, naming the valid metrics
+            metric_column(df, metric, "--require")  # raises, naming the valid metrics
         for col in cols:
             ok &= df[col].astype(float).le(float(bound)).fillna(False)
     return ok

@@ -54,10 +54,10 @@ MAX_RUNS = 5_000_000
 class Grid(BaseModel):
     """One grid dimension."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     key: str
     values: list[Any] | None = None
-    linspace: tuple[float, float, int] | None = None
+    linspace: tuple[float, float, int] | None = Field(None, strict=False)  # TOML gives a list
 
     @model_validator(mode="after")
     def _one_kind(self) -> Grid:
@@ -83,7 +83,7 @@ class Grid(BaseModel):
 class RandomDimension(BaseModel):
     """One setting drawn at random for every run."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     key: str
     dist: Literal["uniform", "normal", "loguniform"]
     low: float | None = None
@@ -118,7 +118,7 @@ class RandomDimension(BaseModel):
 class ModelError(BaseModel):
     """A relative error on every uncertain physical parameter of the plant (setting ``plant_error``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     relative: float = Field(gt=0, lt=1)
     dist: Literal["uniform", "normal"] = "uniform"  # normal: clipped at -0.95 so that no parameter changes sign
     parameters: list[str] | None = Field(None, min_length=1)  # default: every one the scenario names uncertain
@@ -140,7 +140,7 @@ class ModelError(BaseModel):
 class SweepSpec(BaseModel):
     """A whole sweep (the TOML file)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     scenario: str
     controllers: list[str] = Field(min_length=1)
     settings: dict[str, Any] = {}

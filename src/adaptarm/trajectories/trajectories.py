@@ -18,7 +18,7 @@ import numpy as np
 from .._kernel import kernel
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_vector
+from .._validation import as_positive_scalar, FloatArray, as_vector
 from ..errors import ParameterError
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
@@ -91,6 +91,8 @@ class SmoothSine(Trajectory):
         self.amplitude = as_vector("amplitude", amplitude)
         n = self.amplitude.shape[0]
         self.omega = as_vector("omega", omega, n)
+        if np.any(self.omega <= 0):  # omega = 0 is a constant zero reference, not a sine (and c > 0 below)
+            raise ParameterError("omega", f"entries must be > 0 [rad/s], got {self.omega.tolist()}")
         self.c = as_vector("c", c, n)
         self.offset = as_vector("offset", offset, n)
         if np.any(self.c <= 0):
@@ -136,7 +138,7 @@ class CallableTrajectory(Trajectory):
         for name, fn in (("position", position), ("velocity", velocity), ("acceleration", acceleration)):
             if fn is not None and not callable(fn):
                 raise ParameterError(name, "must be callable as f(t) -> array")
-        self._p, self._v, self._a, self._h = position, velocity, acceleration, float(h)
+        self._p, self._v, self._a, self._h = position, velocity, acceleration, as_positive_scalar("h", h)
         self.n_joints = as_vector("position(0)", position(0.0)).shape[0]
 
     def _vec(self, name: str, value: ArrayLike) -> FloatArray:

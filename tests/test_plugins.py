@@ -1,0 +1,113 @@
+"""Scenarios and controllers from a user package appear in the CLI, verify and sweeps without
+editing adaptarm: entry points, and the registries they fill."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from adaptarm.errors import ParameterError
+from adaptarm.laws import PD
+from adaptarm.scenarios import get_scenario, register_controller, unregister_controller
+
+PLUGIN = textwrap.dedent('''
+    """A user package: a scenario and a controller for adaptarm, found through entry points."""
+
+    from pydantic import Field
+
+    import adaptarm as aa
+    from adaptarm.scenarios import ControllerBlock, EffectivenessBlock, Scenario, Setup, SimulationBlock
+
+
+    class LightArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
+        payload: float = Field(0.0, ge=0, description="extra p1 [kg m^2]")
+
+
+    class LightArm(Scenario):
+        name = "light-arm"
+        description = "a lighter two-link arm with a payload"
+        settings_model = LightArmSettings
+
+        def default_settings(self):
+            return {"t_final": 2.0, "delta": -0.5, "kr": 2.0, "mu": 2.0}
+
+        def build(self, s, controller):
+            model = aa.two_link_imi(p1=1.0 + s.payload, p2=0.1, p3=0.12, fd1=0.5, fd2=0.2)
+            return Setup(model=model, controller=self.controller(controller, model, s),
+                         trajectory=aa.thesis_ch4_trajectory(), effectiveness=s.effectiveness(),
+                         q0=[0.0, 0.0], dq0=[0.0, 0.0], options=s.simulation_options())
+
+
+    def stiff_pd(model, s):
+        return aa.PD(model, kp=4 * s.per_joint("kp"), kd=s.kd)
+
+
+    def broken():
+        raise RuntimeError("this plugin is broken")
+''')
+ENTRY_POINTS = textwrap.dedent('''
+    [adaptarm.scenarios]
+    light-arm = my_arm_plugin:LightArm
+    broken = my_arm_plugin:broken
+
+    [adaptarm.controllers]
+    stiff-pd = my_arm_plugin:stiff_pd
+''')
+
+
+@pytest.fixture(scope="module")
+def plugin_path(tmp_path_factory):
+    root = tmp_path_factory.mktemp("plugin")
+    (root / "my_arm_plugin.py").write_text(PLUGIN)
+    info = root / "my_arm_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-arm-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(ENTRY_POINTS)
+    return root
+
+
+def _cli(plugin_path: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(plugin_path), "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "adaptarm.cli", *args], capture_output=True, text=True, env=env,
+                          cwd=cwd, timeout=600)
+
+
+def test_an_installed_plugin_scenario_and_controller_run_from_the_cli(plugin_path, tmp_path):
+    listed = _cli(plugin_path, "scenarios", cwd=tmp_path)
+    assert listed.returncode == 0 and "light-arm" in listed.stdout and "stiff-pd" in listed.stdout
+    assert "broken" in listed.stderr and "not loaded" in listed.stderr  # a broken plugin is named, not fatal
+    assert "thesis-ch4" in listed.stdout
+    for controller in ("pac", "stiff-pd"):
+        done = _cli(plugin_path, "run", "light-arm", "--controller", controller, "--set", "payload=0.2", "--json",
+                    cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        summary = json.loads(done.stdout)
+        assert summary["scenario"] == "light-arm" and summary["settings"]["payload"] == 0.2
+    assert summary["controller_settings"]["kp"] == [60.0, 60.0]  # 4 x the block's default kp of 15
+    bad = _cli(plugin_path, "run", "light-arm", "--set", "payload=-1", cwd=tmp_path)
+    assert bad.returncode == 2 and "payload" in bad.stderr and "Traceback" not in bad.stderr
+    checked = _cli(plugin_path, "verify", "light-arm", "--controller", "pac", "--horizon", "1", "--json", cwd=tmp_path)
+    assert checked.returncode in (0, 1) and json.loads(checked.stdout)["checks"]
+
+
+def test_a_controller_registered_in_a_script_is_available_in_every_scenario():
+    register_controller("soft-pd", lambda model, s: PD(model, kp=1.0, kd=1.0))
+    try:
+        for name in ("thesis-ch4", "qarm-deficiency60"):
+            scenario = get_scenario(name)
+            assert "soft-pd" in scenario.controllers
+            setup = scenario.build(scenario.settings({"t_final": 0.1}), "soft-pd")
+            assert setup.controller.kp.tolist() == [1.0, 1.0]
+        with pytest.raises(ParameterError, match="built-in"):
+            register_controller("pac", lambda model, s: PD(model, kp=1.0, kd=1.0))
+        with pytest.raises(ParameterError, match="already registered"):
+            register_controller("soft-pd", lambda model, s: PD(model, kp=2.0, kd=1.0))
+    finally:
+        unregister_controller("soft-pd")
+    assert "soft-pd" not in get_scenario("thesis-ch4").controllers

@@ -16,36 +16,17 @@ from adaptarm.errors import ParameterError
 from adaptarm.laws import PD
 from adaptarm.scenarios import get_scenario, register_controller, unregister_controller
 
-PLUGIN = textwrap.dedent('''
-    """A user package: a scenario and a controller for adaptarm, found through entry points."""
-
-    from pydantic import Field
-
-    import adaptarm as aa
-    from adaptarm.scenarios import ControllerBlock, EffectivenessBlock, Scenario, Setup, SimulationBlock
+README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-    class LightArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
-        payload: float = Field(0.0, ge=0, description="extra p1 [kg m^2]")
+def _readme_plugin() -> str:
+    """The plugin module printed in the README's *Your own scenario and controller* section."""
+    text = README.read_text()
+    start = text.index("```python\n# my_arm_plugin.py") + len("```python\n")
+    return text[start: text.index("```", start)]
 
 
-    class LightArm(Scenario):
-        name = "light-arm"
-        description = "a lighter two-link arm with a payload"
-        settings_model = LightArmSettings
-
-        def default_settings(self):
-            return {"t_final": 2.0, "delta": -0.5, "kr": 2.0, "mu": 2.0}
-
-        def build(self, s, controller):
-            model = aa.two_link_imi(p1=1.0 + s.payload, p2=0.1, p3=0.12, fd1=0.5, fd2=0.2)
-            return Setup(model=model, controller=self.controller(controller, model, s),
-                         trajectory=aa.thesis_ch4_trajectory(), effectiveness=s.effectiveness(),
-                         q0=[0.0, 0.0], dq0=[0.0, 0.0], options=s.simulation_options())
-
-
-    def stiff_pd(model, s):
-        return aa.PD(model, kp=4 * s.per_joint("kp"), kd=s.kd)
+PLUGIN = _readme_plugin() + textwrap.dedent('''
 
 
     def broken():

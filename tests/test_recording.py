@@ -91,3 +91,18 @@ def test_a_diverging_state_entry_is_named():
     with pytest.raises(SimulationDiverged, match=r"delta_hat\d|phi_hat_\w+"):
         _run("thesis-ch4", "pac", t_final=5.0, update_sign="as_printed", mode="continuous", state_bound=50.0,
              engine="auto")
+
+
+def test_continuous_integrals_do_not_depend_on_the_recording_interval():
+    fine = _run("thesis-ch4", "pac", t_final=3.0, mode="continuous")
+    coarse = _run("thesis-ch4", "pac", t_final=3.0, mode="continuous", record_dt=0.05)
+    assert coarse.t.shape[0] == 61 and fine.t.shape[0] == 3001
+    for name in ("ise", "ist", "ist_applied", "average_error_deg", "rms_norm_error_deg"):
+        np.testing.assert_allclose(getattr(coarse.metrics, name), getattr(fine.metrics, name), rtol=1e-5, err_msg=name)
+    # and the ODE's own integrals equal the trapezoid over the fine trace (3001 samples)
+    np.testing.assert_allclose(fine.metrics.ise, compute_metrics(fine).ise, rtol=1e-5)
+    np.testing.assert_allclose(fine.metrics.ist, compute_metrics(fine).ist, rtol=1e-5)
+    # the coarse trace alone would not give them
+    assert abs(compute_metrics(coarse).ist[0] / fine.metrics.ist[0] - 1) > 1e-4
+    t_end = 1.5
+    np.testing.assert_allclose(coarse.truncate(t_end).metrics.ise, fine.truncate(t_end).metrics.ise, rtol=1e-5)

@@ -107,3 +107,18 @@ def test_chapter_5_tables_and_summary(ch5_runs, tmp_path):
     md = ch5.campaign_markdown(outcomes, tmp_path, "motor", 0.0, figures=False)
     assert "## The abstract's average error" in md and "time-averaged error norm, ours [deg]" in md
     assert re.search(r"\|\s+2\.8167\s+\|", md)  # the thesis's tables' figure, to their four decimals
+
+
+def test_every_sensitivity_variant_of_both_chapters_is_valid_settings():
+    """A variant the settings refuse would stop ``make demo`` midway: each is checked here, cheaply."""
+    from adaptarm.scenarios import get_scenario
+
+    for _, variant, controllers in ch4.SENSITIVITY:
+        settings = get_scenario("thesis-ch4").settings({"record_every": ch4.TRACE_EVERY, **variant})
+        for c in controllers:
+            get_scenario("thesis-ch4").build(settings, c)
+    for _, variant in ch5.SENSITIVITY:
+        scenario = get_scenario(f"qarm-{ch5.SENSITIVITY_CASE}")
+        settings = scenario.settings({"fidelity": "motor", "record_every": ch5.TRACE_EVERY, **variant})
+        for c in ("bac", "pac"):
+            scenario.build(settings, c)

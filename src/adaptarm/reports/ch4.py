@@ -100,7 +100,8 @@ SENSITIVITY: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
     ("p2 = 0.196 (literature)", {"p2": 0.196}, CONTROLLERS),
     ("continuous mode", {"mode": "continuous", "engine": "auto"}, CONTROLLERS),
     ("update_sign = as_printed", {"update_sign": "as_printed"}, ("bac", "pac")),
-    ("as_printed, continuous", {"update_sign": "as_printed", "mode": "continuous", "engine": "auto"}, ("bac", "pac")),
+    ("as_printed, continuous", {"update_sign": "as_printed", "mode": "continuous", "engine": "auto"},
+     ("bac", "pac")),
 )
 
 

@@ -142,7 +142,7 @@ class ControllerBlock(SettingsBlock):
     kr: PositiveVector = Field(1.0, description="Kr, the gain on the filtered error r")
     mu: PositiveVector = Field(1.0, description="error filter r = de + mu e")
     kn: NonNegative = Field(0.5, description="nonlinear damping gain")
-    rho: Positive = Field(1.0, description="rho of the robust term")
+    rho: NonNegative = Field(1.0, description="rho of the robust term (0: none)")
     zeta: list[Positive] | None = Field(None, min_length=4, max_length=4,
                                         description="(zeta1..zeta4) of the bounding function (3.16); replaces rho")
     gamma_phi: ParameterGain = Field(1.0, description="Gamma, the parameter adaptation gain (one or one per parameter)")

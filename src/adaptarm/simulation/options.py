@@ -26,9 +26,10 @@ class SimulationOptions(BaseModel):
     :func:`scipy.integrate.solve_ivp` with ``method``, ``rtol``, ``atol``; signals recorded every
     ``record_dt`` s (default ``1/rate_hz``).
 
-    ``record_every = k`` (sampled mode) keeps every k-th sample (and the last) in the trace: a long run
-    then fits in memory and on disk, while the metrics, stage fractions and bound counts, accumulated
-    by the loop at every sample, stay exact.
+    ``record_every = k`` keeps every k-th sample (and the last) in the trace (continuous mode: records
+    every ``k / rate_hz`` s, when ``record_dt`` is not given): a long run then fits in memory and on
+    disk, while the metrics, stage fractions and bound counts, accumulated by the loop at every sample
+    (continuous mode: computed on the controller-rate grid from the solver's dense output), stay exact.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
@@ -66,7 +67,16 @@ class SimulationOptions(BaseModel):
             raise ValueError(f"t_final * rate_hz = {n:g} samples is too many (at most 5e7)")
         if self.record_dt is not None and self.record_dt > self.t_final:
             raise ValueError(f"record_dt = {self.record_dt:g} s is longer than t_final = {self.t_final:g} s")
+        if self.record_dt is not None and self.mode == "sampled":
+            raise ValueError("record_dt applies to continuous mode; a sampled run records every record_every-th sample")
+        if self.record_dt is not None and self.record_every > 1:
+            raise ValueError("record_dt and record_every both set: give one (record_every = k records every k/rate_hz s)")
         return self
+
+    @property
+    def recording_interval(self) -> float:
+        """Continuous mode's recording interval: ``record_dt``, else ``record_every / rate_hz``."""
+        return self.record_dt if self.record_dt is not None else self.record_every * self.period
 
     @property
     def period(self) -> float:
@@ -87,5 +97,5 @@ def _option_error(exc: ValidationError) -> ParameterError:
         elif "input" in err and err["type"] != "finite_number":
             message += f" (got {err['input']!r})"
         return ParameterError(name, message)
-    name = "record_dt" if message.startswith("record_dt") else "t_final"  # t_final * rate_hz: the run is too short or too long
+    name = "record_dt" if "record_dt" in message else "t_final"  # t_final * rate_hz: the run is too short or too long
     return ParameterError(name, message)

@@ -129,6 +129,7 @@ def simulate(
         res = _assemble_sampled(model, controller, trajectory, act, records, info)
     else:
         res = _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense)
+        _continuous_totals(res, controller, trajectory, act.effectiveness, dense, opts)
     problems = result_problems(res, controller)
     if problems:
         res.meta["problems"] = problems
@@ -165,7 +166,7 @@ def estimate_bytes(n_joints: int, controller: Controller, act: Actuation, opts: 
     if opts.mode == "sampled":
         rows = opts.n_samples // opts.record_every + 1 + (1 if opts.n_samples % opts.record_every else 0)
     else:
-        rows = int(round(opts.t_final / (opts.record_dt or opts.period))) + 1
+        rows = int(round(opts.t_final / opts.recording_interval)) + 1
     n_state = len(controller.init())
     per = record_bytes(n_joints, n_state, controller.n_delta, len(act.output_names), len(act.stage_names), rows,
                        isinstance(controller, AdaptiveController))
@@ -181,7 +182,7 @@ def check_memory(n_joints: int, controller: Controller, act: Actuation, opts: Si
     def how(target: float) -> str:
         if opts.mode == "sampled":
             return f"record every k-th sample (record_every={max(2, int(np.ceil(need / target))) * opts.record_every}) or shorten t_final"
-        return "record less often (a larger record_dt) or shorten t_final"
+        return "record less often (a larger record_dt or record_every) or shorten t_final"
 
     if free is not None and need > 0.8 * free:
         raise ParameterError("record_every" if opts.mode == "sampled" else "record_dt",
@@ -210,7 +211,7 @@ def result_problems(res: SimulationResult, controller: Controller) -> list[str]:
     lower, upper = getattr(controller, "lower", None), getattr(controller, "upper", None)
     if controller.n_delta and lower is not None and upper is not None:
         d = res.delta_hat
-        slack = 1e-6 * (upper - lower)
+        slack = 1e-4 * (upper - lower)  # beyond what an ODE solver overshoots a smooth projection by
         for j in range(d.shape[1]):
             low, high = float(np.min(d[:, j])), float(np.max(d[:, j]))
             if low <= -1.0 or low < lower[j] - slack[j] or high > upper[j] + slack[j]:
@@ -292,7 +293,7 @@ def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
 
     leaves_bound.terminal = True  # type: ignore[attr-defined]
 
-    dt = opts.record_dt or opts.period
+    dt = opts.recording_interval
     n_rec = int(round(opts.t_final / dt))
     t_grid = np.arange(n_rec + 1) * dt
     t_grid[-1] = min(t_grid[-1], opts.t_final)
@@ -392,6 +393,42 @@ def _totals(tallies: Any, stages: tuple[str, ...], controller: Controller) -> di
         "stage_counts": {name: counts[i].tolist() for i, name in enumerate((*stages, "joint_limit"))},
         "bound_enforcements": [int(v) for v in tallies.hits] if controller.n_delta else [0] * n,
     }
+
+
+def _continuous_totals(res: SimulationResult, controller: Controller, trajectory: Trajectory, lam: Effectiveness,
+                       dense: Any, opts: SimulationOptions) -> None:
+    """Continuous mode's totals and running sums, on a grid at least as fine as the controller rate
+    whatever ``record_dt``: the solver's dense output gives the state between recorded samples, so
+    a coarse recording keeps the metrics of a fine one (trapezoidal rule, as :func:`compute_metrics`
+    on a trace recorded at ``1/rate_hz``)."""
+    from scipy.integrate import cumulative_trapezoid
+
+    t = res.t
+    if t.shape[0] < 2:
+        return
+    m = max(1, int(np.ceil((t[1] - t[0]) / opts.period - 1e-9)))  # fine points per recorded interval
+    if m == 1:
+        fine, e, tau, applied = t, res.e, res.tau, res.tau_applied
+    else:
+        fine = np.append((t[:-1, None] + np.diff(t)[:, None] * (np.arange(m) / m)).ravel(), t[-1])
+        n = res.n_joints
+        y = np.array([dense(float(tk)) for tk in fine])
+        qd, dqd, ddqd = trajectory.evaluate_many(fine)
+        e = qd - y[:, :n]
+        tau = np.array([controller.evaluate(y[k, 2 * n:], float(fine[k]), y[k, :n], y[k, n:2 * n], qd[k], dqd[k],
+                                            ddqd[k])[0] for k in range(fine.shape[0])])
+        applied = np.array([lam.apply(float(tk), tk_tau) for tk, tk_tau in zip(fine, tau, strict=True)])
+    norm = np.sqrt(np.sum(e * e, axis=1))
+    cum = {"ise": cumulative_trapezoid(e * e, fine, axis=0, initial=0.0),
+           "ist": cumulative_trapezoid(tau * tau, fine, axis=0, initial=0.0),
+           "ist_applied": cumulative_trapezoid(applied * applied, fine, axis=0, initial=0.0),
+           "max_abs_error": np.maximum.accumulate(np.abs(e), axis=0),
+           "error_norm_integral": np.repeat(cumulative_trapezoid(norm, fine, initial=0.0)[:, None], e.shape[1], axis=1)}
+    res.running = {name: values[::m] for name, values in cum.items()}
+    res.totals = {"samples": int(t.shape[0]), "duration": float(t[-1] - t[0]),
+                  **{name: cum[name][-1].tolist() for name in ("ise", "ist", "ist_applied", "max_abs_error")},
+                  "error_norm_integral": float(cum["error_norm_integral"][-1, 0]), "stage_counts": {},
+                  "bound_enforcements": [0] * e.shape[1]}
 
 
 def _assemble_continuous(model, controller, trajectory, act, t, z, x, info, dense) -> SimulationResult:

@@ -92,3 +92,22 @@ def test_a_controller_registered_in_a_script_is_available_in_every_scenario():
     finally:
         unregister_controller("soft-pd")
     assert "soft-pd" not in get_scenario("thesis-ch4").controllers
+
+
+def test_a_built_in_scenario_cannot_be_replaced():
+    from adaptarm.scenarios import register_scenario, unregister_scenario
+
+    with pytest.raises(ParameterError, match="built-in scenario"):
+        register_scenario(type(get_scenario("thesis-ch4"))(), replace=True)
+    with pytest.raises(ParameterError, match="built-in scenario"):
+        unregister_scenario("thesis-ch4")
+
+
+def test_a_gamma_phi_given_by_the_user_applies_to_every_law():
+    scenario = get_scenario("qarm-overdrive40")
+    default = scenario.settings()
+    assert [default.gamma_phi_for(c) for c in ("sac", "bac", "pac")] == [1.0, 3.0, 3.0]
+    mine = scenario.settings({"gamma_phi": 2.0})
+    assert [mine.gamma_phi_for(c) for c in ("sac", "bac", "pac")] == [2.0, 2.0, 2.0]
+    both = scenario.settings({"gamma_phi": 2.0, "gamma_phi_bac": 5.0})
+    assert [both.gamma_phi_for(c) for c in ("sac", "bac", "pac")] == [2.0, 5.0, 2.0]

@@ -106,3 +106,20 @@ def test_continuous_integrals_do_not_depend_on_the_recording_interval():
     assert abs(compute_metrics(coarse).ist[0] / fine.metrics.ist[0] - 1) > 1e-4
     t_end = 1.5
     np.testing.assert_allclose(coarse.truncate(t_end).metrics.ise, fine.truncate(t_end).metrics.ise, rtol=1e-5)
+
+
+def test_truncating_a_decimated_run_keeps_exact_counts_and_fractions(pac_full, pac_every7):
+    limited = dict(t_final=3.0, fidelity="limits", q0_deg=[84.9, 74.9])  # starts at the stops, saturates
+    full = _run("qarm-overdrive40", "pac", **limited)
+    dec = _run("qarm-overdrive40", "pac", record_every=7, **limited)
+    assert max(full.stage_fraction("joint_limit")) > 0 and sum(full.bound_enforcements) > 0
+    for t_end in (float(dec.t[-1]), float(dec.t[120]), float(dec.t[33])):
+        a, b = dec.truncate(t_end), full.truncate(t_end)
+        assert a.bound_enforcements == b.bound_enforcements
+        for stage in ("saturation", "rate_limit", "joint_limit"):
+            np.testing.assert_allclose(a.stage_fraction(stage), b.stage_fraction(stage), rtol=1e-12, err_msg=stage)
+        _assert_metrics_equal(a.metrics, b.metrics, rtol=1e-12)
+    assert dec.truncate(float(dec.t[-1])).bound_enforcements == full.bound_enforcements
+    for t_end in (1.0, 2.5):  # the full run's truncation equals its own trace's counts
+        b = pac_full.truncate(t_end)
+        assert b.bound_enforcements == [int(v) for v in b.bound_hits.sum(axis=0)]

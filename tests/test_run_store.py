@@ -116,3 +116,22 @@ def test_a_report_after_cache_faults_equals_an_uninterrupted_one(tmp_path):
     values = [json.loads((damaged_root / "ch4" / "runs" / f"default-{c}" / "summary.json").read_text())["metrics"]["ise"]
               for c in ("sac", "bac", "pac")]
     assert np.all(np.isfinite(values))
+
+
+def test_a_trace_beside_a_divergence_record_is_recomputed(stored):
+    root, first = stored
+    summary = root / "runs" / "a" / "summary.json"
+    record = json.loads(summary.read_text())
+    summary.write_text(json.dumps({k: record[k] for k in ("scenario", "controller", "settings_hash")}
+                                  | {"diverged": True, "message": "an old divergence"}))
+    with pytest.warns(StoreWarning, match="beside a record of divergence"):
+        again = _store(root)
+    assert again.result is not None and again.result.metrics == first.result.metrics
+
+
+def test_a_folder_in_the_way_is_a_clean_error_before_the_run(tmp_path):
+    from adaptarm.errors import ParameterError
+
+    (tmp_path / "runs" / "a" / "summary.json").mkdir(parents=True)
+    with pytest.warns(StoreWarning), pytest.raises(ParameterError, match="in the way"):
+        _store(tmp_path)

@@ -254,3 +254,14 @@ def test_report_on_a_string_grid_and_a_random_dimension_and_bracketed_messages(t
     spec_file.write_text(_toml({**BASE, "grid": [{"key": "plant_error", "values": [0.1]}]}))
     assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o")]) == 2
     assert "use [model_error] to vary" in capsys.readouterr().err  # rich markup does not eat the brackets
+
+
+def test_a_linspace_over_an_integer_setting_gives_integers():
+    from adaptarm.sweeps.spec import Expansion
+
+    spec = parse_spec({**BASE, "controllers": ["pac"], "grid": [{"key": "substeps", "linspace": [1, 3, 3]}]})
+    exp = Expansion(spec)
+    values = [exp.run(i).overrides["substeps"] for i in range(exp.n_runs)]
+    assert values == [1, 2, 3] and all(type(v) is int for v in values)
+    for i in range(exp.n_runs):
+        exp.scenario.settings(exp.run(i).overrides)  # strict settings accept them

@@ -12,6 +12,7 @@ import json
 import math
 import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 from typing import Any
@@ -410,7 +411,9 @@ def main(argv: list[str] | None = None) -> int:
         "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw,
     }
     previous = signal.getsignal(signal.SIGTERM)
-    if args.command != "hw":  # a hardware run handles its signals itself: it stops the arm first
+    # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one
+    handle_term = args.command != "hw" and threading.current_thread() is threading.main_thread()
+    if handle_term:
         signal.signal(signal.SIGTERM, _terminate)
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)
@@ -435,7 +438,8 @@ def main(argv: list[str] | None = None) -> int:
                               markup=False)
             return EXIT_INTERRUPTED
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            if handle_term:
+                signal.signal(signal.SIGTERM, previous)
 
 
 def _terminate(signum: int, frame: Any) -> None:

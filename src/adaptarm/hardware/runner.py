@@ -11,9 +11,11 @@ and closed, and the log is closed with the outcome.
 
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +105,18 @@ def _soft_reference(traj: Any, t: float, q_start: FloatArray, ramp: float) -> tu
 
 
 @contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Short garbage-collector pauses inside the real-time loop: what exists is frozen (cheap), so that
+    a collection during the run walks only the objects the run creates, not the whole process (a
+    long-lived process, a test-suite's or a notebook's, otherwise pauses for tens of ms)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+@contextmanager
 def _signals_as_flag():  # type: ignore[no-untyped-def]
     """While the run lasts (its stop included), SIGINT and SIGTERM append their name to the yielded
     list instead of raising; the loop checks it between cycles."""
@@ -165,7 +179,7 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
     x, a_state = ctrl.init(), act.init()
     zero = np.zeros(n)
     stop_errors: list[str] = []
-    with _signals_as_flag() as requested:
+    with _signals_as_flag() as requested, _collector_paused():
         try:
             _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the arm is taken
             if requested:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write_text, dumps_strict
-from ..errors import SimulationDiverged
+from ..errors import ParameterError, SimulationDiverged
 from ..scenarios import get_scenario, settings_hash
 from ..simulation.result import SimulationResult
 
@@ -81,6 +81,8 @@ def cached_run(folder: Path, digest: str, controller: str) -> tuple[RunOutcome |
     if stored.get("settings_hash") != digest or stored.get("controller") != controller:
         return None, "stored for other settings or another controller"
     if stored.get("diverged") is True:
+        if trace_path.exists():  # a run that diverged leaves no trace: a later run was cut before its summary
+            return None, "a trace.parquet beside a record of divergence"
         message = stored.get("message")
         if not isinstance(message, str):
             return None, "diverged record without its message"
@@ -122,6 +124,10 @@ def run_or_load(
             return outcome
         if why is not None:
             warnings.warn(f"runs/{label}: {why}; recomputing it", StoreWarning, stacklevel=2)
+    for path in (folder, folder / "summary.json", folder / "trace.parquet"):
+        if path.exists() and (path.is_dir() != (path == folder)):
+            raise ParameterError("--out", f"{path} is in the way of a stored run ({'a file' if path == folder else 'a folder'}); "
+                                          "remove it")
     try:
         result = scenario.run(settings, controller)
     except SimulationDiverged as exc:

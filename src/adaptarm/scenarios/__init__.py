@@ -28,7 +28,7 @@ from .registry import (
 from .thesis_ch4 import ThesisCh4, ThesisCh4Settings
 
 for _scenario in (ThesisCh4(), *(QArmScenario(c) for c in CASES)):
-    register_scenario(_scenario)
+    register_scenario(_scenario, built_in=True)
 
 __all__ = [
     "CASES",

@@ -188,7 +188,11 @@ class Scenario(ABC):
             raise ParameterError(
                 shown, f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
             )
-        settings = parse_model(self.settings_model, {**fixed, **self.default_settings(), **overrides}, "settings")
+        defaults = self.default_settings()
+        if "gamma_phi" in overrides:  # a Gamma the user gives applies to every law, unless one's own is given too
+            defaults = {k: v for k, v in defaults.items()
+                        if not (k.startswith("gamma_phi_") and k not in overrides)}
+        settings = parse_model(self.settings_model, {**fixed, **defaults, **overrides}, "settings")
         self.check_settings(settings)
         return settings
 

@@ -136,7 +136,9 @@ class ControllerBlock(SettingsBlock):
     """The gains of every built-in controller (validated whichever controller runs).
 
     ``gamma_phi_sac``, ``gamma_phi_bac`` and ``gamma_phi_pac`` override ``gamma_phi`` for one law
-    (the thesis's chapter 5 uses different Gamma for BAC and PAC).
+    (the thesis's chapter 5 uses different Gamma for BAC and PAC).  A ``gamma_phi`` the user sets
+    replaces a scenario's per-law defaults (``Scenario.settings``): it applies to every law except
+    those whose own ``gamma_phi_<law>`` is set as well.
     """
 
     kr: PositiveVector = Field(1.0, description="Kr, the gain on the filtered error r")

@@ -23,6 +23,7 @@ from typing import Any
 from ..errors import ParameterError
 
 SCENARIOS: dict[str, Any] = {}  # name -> Scenario, the built-in ones registered by adaptarm.scenarios
+BUILT_IN: set[str] = set()  # their names: never replaced by a plugin or a script
 _LOADED = False
 
 
@@ -30,8 +31,10 @@ class PluginWarning(UserWarning):
     """An entry-point plugin could not be loaded (it is skipped)."""
 
 
-def register_scenario(scenario: Any, *, replace: bool = False) -> None:
-    """Make ``scenario`` (a :class:`~adaptarm.scenarios.base.Scenario` instance) available by its name."""
+def register_scenario(scenario: Any, *, replace: bool = False, built_in: bool = False) -> None:
+    """Make ``scenario`` (a :class:`~adaptarm.scenarios.base.Scenario` instance or subclass) available
+    by its name.  A built-in scenario's name cannot be taken: ``reproduce`` and the thesis's studies
+    always run adaptarm's own."""
     from .base import Scenario
 
     if isinstance(scenario, type) and issubclass(scenario, Scenario):
@@ -41,13 +44,19 @@ def register_scenario(scenario: Any, *, replace: bool = False) -> None:
     name = getattr(scenario, "name", None)
     if not isinstance(name, str) or not name or any(c.isspace() for c in name):
         raise ParameterError("scenario", f"a scenario needs a name without spaces, got {name!r}")
+    if name in BUILT_IN:
+        raise ParameterError("scenario", f"{name!r} is a built-in scenario and cannot be replaced; choose another name")
     if name in SCENARIOS and not replace and SCENARIOS[name] is not scenario:
         raise ParameterError("scenario", f"scenario {name!r} is already registered (pass replace=True to replace it)")
     SCENARIOS[name] = scenario
+    if built_in:
+        BUILT_IN.add(name)
 
 
 def unregister_scenario(name: str) -> None:
-    """Remove a registered scenario (the built-in ones included, for this process)."""
+    """Remove a scenario registered by a plugin or a script (the built-in ones stay)."""
+    if name in BUILT_IN:
+        raise ParameterError("scenario", f"{name!r} is a built-in scenario")
     SCENARIOS.pop(name, None)
 
 

@@ -202,7 +202,7 @@ def record_bytes(n_joints: int, n_state: int, n_bounded: int, n_outputs: int, n_
                  record_inertia: bool) -> int:
     """Bytes the loop's records take for ``rows`` recorded samples."""
     n = n_joints
-    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded + 5 * n
+    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded + 5 * n + (n_flags + 1) * n + n_bounded
     return 8 * per_row * rows
 
 
@@ -221,7 +221,8 @@ def run_loop(loop: Any, args: LoopArguments, opts: Any) -> tuple[Any, ...]:
     records = (np.zeros((rows, 2 * n)), np.zeros((rows, x0.shape[0])), np.zeros((rows, 2, n)), np.zeros((rows, n)),
                np.zeros((rows, n)), np.zeros((rows, n)), np.zeros((rows, n)),
                np.zeros((rows if record_inertia else 0, n, n)), np.zeros((rows, args.n_outputs, n)),
-               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)), np.zeros((rows, 5, n)))
+               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)), np.zeros((rows, 5, n)),
+               np.zeros((rows, args.n_flags + 1, n)), np.zeros((rows, n_bounded)))
     tallies = (np.zeros((7, n)), np.zeros((args.n_flags + 1, n)), np.zeros(n_bounded))
     state = tuple(a.copy() for a in args.state)
     for first in range(0, n_samples + 1, CHUNK_SAMPLES):

@@ -157,9 +157,20 @@ class SimulationResult:
         totals = None
         if running and keep.any():
             last = int(np.flatnonzero(keep)[-1])
+            meta["truncated_at"] = float(self.t[last])  # the last sample kept
             totals = {name: self.running[name][last].tolist() for name in RUNNING_SUMS}
             totals["error_norm_integral"] = float(self.running["error_norm_integral"][last][0])
             totals["duration"] = float(self.t[last] - self.t[0])
+            full = self.totals or {}
+            if full.get("samples", 0) > 1 and full.get("duration", 0.0) > 0:  # sampled: counts over samples 0..k
+                step = full["duration"] / (full["samples"] - 1)
+                totals["samples"] = int(round(totals["duration"] / step)) + 1
+                totals["stage_counts"] = {k.removeprefix("count_"): v[last].tolist() for k, v in self.running.items()
+                                          if k.startswith("count_")}
+                if "bound_enforcements" in self.running:
+                    totals["bound_enforcements"] = [int(v) for v in self.running["bound_enforcements"][last]]
+                elif "bound_enforcements" in full:
+                    totals["bound_enforcements"] = [0] * len(full["bound_enforcements"])
         return SimulationResult(
             t=self.t[keep], lyapunov=None if self.lyapunov is None else self.lyapunov[keep], meta=meta,
             parameter_names=self.parameter_names, stage_flags={k: v[keep] for k, v in self.stage_flags.items()},
@@ -221,7 +232,8 @@ class SimulationResult:
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,
             "stages": list(self.stage_flags), "states": {k: int(v.shape[1]) for k, v in self.states.items()},
-            "stage_outputs": list(self.stage_outputs), "totals": self.totals, "running": list(self.running),
+            "stage_outputs": list(self.stage_outputs), "totals": self.totals,
+            "running": {k: int(v.shape[1]) for k, v in self.running.items()},
         }
         table = table.replace_schema_metadata({b"adaptarm": dumps_strict(meta).encode()})
         buf = io.BytesIO()
@@ -267,9 +279,11 @@ class SimulationResult:
             group: df[[f"{group}{j + 1}" for j in range(width)]].to_numpy(dtype=float)
             for group, width in info.get("states", {}).items()
         }
+        widths = info.get("running", {})
+        widths = widths if isinstance(widths, dict) else {name: info["n_joints"] for name in widths}
         running = {
-            name: df[[f"running_{name}{j + 1}" for j in range(info["n_joints"])]].to_numpy(dtype=float)
-            for name in info.get("running", [])
+            name: df[[f"running_{name}{j + 1}" for j in range(width)]].to_numpy(dtype=float).reshape(len(df), width)
+            for name, width in widths.items()
         }
         return cls(
             running=running, t=df["t"].to_numpy(dtype=float), lyapunov=df["V"].to_numpy(dtype=float) if "V" in df else None,

@@ -109,20 +109,22 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
 
     ``state = (z, x, s, a)``: plant, controller, sensor and actuation states at ``k_first``, updated
     in place.  ``records = (z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
-    outputs, stage flags, joint stops, bound hits, running sums)`` get one row per recorded sample (every
+    outputs, stage flags, joint stops, bound hits, running sums, running counts, running bound
+    enforcements)`` get one row per recorded sample (every
     ``every``-th and the last, :func:`record_row`; ``M(q)`` only when ``record_inertia``, for the
     Lyapunov function of an adaptive controller).  ``tallies = (sums, counts, hits)`` accumulate at
     every sample, whatever is recorded: ``sums`` rows 0 int e^2 dt (trapezoid), 1 int tau^2 dt and
     2 int (delivered)^2 dt (held), 3 max |e|, 4 int ||e|| dt (column 0), 5 and 6 e^2 and ||e|| at the
     previous sample; ``counts`` how many samples each stage flag (and, last row, a joint stop) was set;
-    ``hits`` the bound enforcements; each recorded row also keeps ``sums[:5]`` as they stand at
-    that sample (the running sums).  Errors are ``e = qd - q`` of the true plant state.
+    ``hits`` the bound enforcements; each recorded row also keeps ``sums[:5]``, ``counts`` and
+    ``hits`` as they stand at that sample (over samples 0 to k).  Errors are ``e = qd - q`` of the true plant state.
 
     Returns ``(k, code, index, value)``: ``k = -1`` when the samples completed, else the first sample
     where a signal (``code`` 0: the commanded torque, not finite; 1: q, 2: dq, 3: the controller
     state, not finite or beyond ``bound``) failed, with the entry's index and value.
     """
-    z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec, run_rec = records
+    (z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec, run_rec,
+     count_rec, hit_count_rec) = records
     sums, counts, hit_count = tallies
     z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
     n = z.shape[0] // 2
@@ -164,7 +166,10 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
             applied_rec[row] = applied
             out_rec[row] = outputs
             flag_rec[row] = flags
-            run_rec[row] = sums[:5]  # the integrals and peaks over [0, t_k]: a truncation stays exact
+            run_rec[row] = sums[:5]  # the integrals, peaks and counts over [0, t_k]: a truncation stays exact
+        if row >= 0:
+            count_rec[row] = counts
+            hit_count_rec[row] = hit_count
         if k == n_samples:
             break
         sums[1] += h * tau * tau

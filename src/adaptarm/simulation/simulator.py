@@ -366,12 +366,15 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
 
 def _assemble_sampled(model, controller, trajectory, act, records, info) -> SimulationResult:
     """Everything as the loop recorded it, sample by sample: nothing is re-evaluated afterwards."""
-    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, running, tallies = records
+    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, running, counts, hit_counts, tallies = records
     n = model.n_joints
     res = _result(model, controller, trajectory, act, info, t, z[:, :n], z[:, n:], ref[:, 0], ref[:, 1], tau, applied,
                   delta, x, hits, inertia)
     res.totals = _totals(tallies, act.stage_names, controller)
     res.running = {name: running[:, i, :] for i, name in enumerate(RUNNING_SUMS)}
+    res.running.update({f"count_{name}": counts[:, i, :] for i, name in enumerate((*act.stage_names, "joint_limit"))})
+    if controller.n_delta:
+        res.running["bound_enforcements"] = hit_counts
     res.stage_outputs = {name: outputs[:, i, :] for i, name in enumerate(act.output_names)}
     res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
     res.stage_flags["joint_limit"] = stops

@@ -311,7 +311,7 @@ class Expansion:
         overrides = dict(spec.settings)
         for key, name, idx in self.keys:
             if idx is None:
-                overrides[name] = varied[key]
+                overrides[name] = self._typed(name, varied[key])
             else:
                 current = overrides.get(name, getattr(self.base, name))
                 vec = [float(v) for v in np.broadcast_to(np.asarray(current, dtype=float), (self.n_joints,))]
@@ -321,6 +321,13 @@ class Expansion:
             overrides["plant_error"] = {**(spec.settings.get("plant_error") or {}), **plant_error}
             varied.update({f"plant_error.{k}": v for k, v in plant_error.items()})
         return PlannedRun(index, point, draw, spec.controllers[c], varied, overrides)
+
+    def _typed(self, name: str, value: Any) -> Any:
+        """A whole-number float (a linspace point) for an integer setting (``substeps``) as an int."""
+        field = self.scenario.settings_model.model_fields.get(name)
+        if field is not None and field.annotation is int and isinstance(value, float) and value.is_integer():
+            return int(value)
+        return value
 
     def check_all(self, limit: int = 100_000) -> list[str]:
         """Validate and build every run (the first ``limit``) before any work: a bad point is an error

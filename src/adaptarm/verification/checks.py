@@ -371,6 +371,7 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
     for factor in 10.0 ** np.arange(7):
         trial = settings.model_copy(update={"gamma_delta": _scaled_gamma(settings, factor)}) if controller in ("bac", "pac") else settings
         setup = ideal_plant(scenario.build(trial, controller))
+        setup = replace(setup, options=setup.options.model_copy(update={"record_every": 1, "record_dt": None}))
         ctrl = setup.controller
         assert isinstance(ctrl, AdaptiveController)
         opts = setup.options.model_copy(update={"t_final": horizon, "mode": "sampled", "state_bound": 1e9})
@@ -490,6 +491,8 @@ def run_verification(
     """
     rng = np.random.default_rng(seed)
     setup = scenario.build(settings, controller)
+    # the run-based checks compare sample by sample: they record every sample whatever the settings say
+    setup = replace(setup, options=setup.options.model_copy(update={"record_every": 1, "record_dt": None}))
     horizon = min(horizon, setup.options.t_final)
     checks = model_checks(setup.model, rng)
     checks.append(trajectory_check(setup.trajectory, setup.options.t_final, rng))

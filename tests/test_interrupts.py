@@ -18,8 +18,14 @@ ADAPTARM = [sys.executable, "-m", "adaptarm.cli"]
 
 def _start(args, tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+    # a shell without job control starts background jobs with SIGINT ignored, and Python keeps an
+    # inherited SIG_IGN: give the command the default disposition, as a terminal's foreground job has
     return subprocess.Popen([*ADAPTARM, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+                            text=True, env=env, preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _interrupt(proc, sig, after_s, wait_for=None):

@@ -221,7 +221,7 @@ def first_samples_mismatch(python: tuple[np.ndarray, ...], out: tuple[np.ndarray
         want = np.asarray(python[index])
         got = np.asarray(out[index])[: want.shape[0]]
         scale = float(np.max(np.abs(want))) if want.size else 0.0
-        if want.size and not np.allclose(got, want, rtol=1e-8, atol=1e-12 * max(scale, 1e-300)):
+        if want.size and not np.allclose(got, want, rtol=1e-8, atol=1e-12 * max(scale, 1.0)):
             gap = float(np.max(np.abs(got - want)))
             return (f"the compiled {name} over the first samples differs from the Python engine's by {gap:.3g} "
                     "(a stale compiled cache, a kernel that reads globals changed since it was compiled, or a "

@@ -1,0 +1,163 @@
+"""Models from URDF files: ``from_urdf(path, joints=..., fixed=..., gravity=...)``.
+
+Pinocchio parses the file (``pip install adaptarm[urdf]``; fixed URDF joints are merged into their
+parent body, as Pinocchio does) and adaptarm takes the tree from it: each revolute joint's parent,
+frame and axis, and each body's ten inertial parameters.  The dynamics are then adaptarm's own
+kernels (:mod:`adaptarm.models.tree`), which the compiled engine compiles; the tests compare them
+with Pinocchio's ``rnea``, ``crba``, ``computeCoriolisMatrix`` and ``computeJointTorqueRegressor``.
+
+Shipped files (:func:`shipped_urdf`): ``planar3`` (a three-joint planar arm) and ``arm7`` (a
+synthetic seven-joint arm).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from .base import KernelModel, ModelKernels
+from . import tree as T
+
+TREE_KERNELS = ModelKernels(
+    inertia=T.tree_inertia, coriolis=T.tree_coriolis, gravity=T.tree_gravity, friction=T.tree_friction,
+    regressor=T.tree_regressor, regressor_parameters=T.tree_regressor_parameters,
+)
+REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+def shipped_urdf(name: str) -> Path:
+    """The path of a URDF file shipped with adaptarm (``planar3``, ``arm7``)."""
+    path = Path(str(resources.files("adaptarm.models") / "urdf" / f"{name}.urdf"))
+    if not path.exists():
+        names = sorted(p.stem for p in path.parent.glob("*.urdf"))
+        raise ParameterError("name", f"no shipped URDF {name!r}; available: {', '.join(names)}")
+    return path
+
+
+def _pinocchio() -> Any:
+    try:
+        import pinocchio
+    except ImportError:  # pragma: no cover - the test extra installs it
+        raise ParameterError("urdf", "reading URDF needs Pinocchio: pip install 'adaptarm[urdf]'") from None
+    return pinocchio
+
+
+def from_urdf(
+    path: str | Path,
+    *,
+    joints: Sequence[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    gravity: Sequence[float] | None = None,
+    friction: Mapping[str, tuple[float, float]] | None = None,
+    coulomb_width: float = 0.01,
+    name: str | None = None,
+) -> KernelModel:
+    """A :class:`KernelModel` of the arm in a URDF file.
+
+    Parameters
+    ----------
+    path : the URDF file.
+    joints : the joints the study actuates, in the file's order (default: every movable joint not in
+        ``fixed``); the others are locked at 0 or at their ``fixed`` angle.
+    fixed : joints locked at a given angle [rad] (inside the joint's limits), as the thesis locks
+        the QArm's base and wrist.
+    gravity : gravity in the base frame [m/s^2] (default: the file's, -9.81 along z).
+    friction : per joint ``(fv, fc)``: viscous [N m s] and Coulomb [N m] friction (default none).
+    coulomb_width : velocity scale [rad/s] of the smooth Coulomb term ``fc tanh(dq / w)``.
+    name : the model's name (default: the robot's).
+
+    Raises
+    ------
+    ParameterError
+        An unreadable or malformed file, an unknown joint name, a locked angle outside its limits, a
+        joint that is not revolute; the message names the file or the joint.
+
+    Examples
+    --------
+    >>> arm = from_urdf(shipped_urdf("planar3"))
+    >>> arm.n_joints, arm.parameter_names[:3]
+    (3, ('link1.m', 'link1.mx', 'link1.my'))
+    """
+    pin = _pinocchio()
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError("path", f"no URDF file at {p}")
+    try:
+        model = pin.buildModelFromUrdf(str(p))
+    except Exception as exc:  # noqa: BLE001 - the parser's errors are ValueError, RuntimeError, ...
+        raise ParameterError("path", f"{p} is not a valid URDF: {str(exc).strip()[:300]}") from None
+    movable = [model.names[j] for j in range(1, model.njoints)]
+    fixed = dict(fixed or {})
+    for key in (*fixed, *(joints or ())):
+        if key not in movable:
+            raise ParameterError("fixed" if key in fixed else "joints",
+                                 f"no movable joint {key!r} in {p.name}; joints: {', '.join(movable)}")
+    keep = list(joints) if joints is not None else [j for j in movable if j not in fixed]
+    overlap = [j for j in keep if j in fixed]
+    if overlap:
+        raise ParameterError("fixed", f"joint {overlap[0]!r} is both actuated (joints) and locked (fixed)")
+    lock = [j for j in movable if j not in keep]
+    if lock:
+        q_ref = pin.neutral(model)
+        for jname in lock:
+            jid = model.getJointId(jname)
+            idx, nq = model.idx_qs[jid], model.nqs[jid]
+            angle = float(fixed.get(jname, 0.0))
+            lo, hi = model.lowerPositionLimit[idx], model.upperPositionLimit[idx]
+            if nq == 1 and not (lo <= angle <= hi):
+                raise ParameterError("fixed", f"{jname} = {angle:g} rad is outside its limits [{lo:g}, {hi:g}]")
+            if nq == 1:
+                q_ref[idx] = angle
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in lock], q_ref)
+    n = model.njoints - 1
+    parents, axes, rotations, origins, bodies, joint_names, body_names = [], [], [], [], [], [], []
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        kind = joint.shortname()
+        if kind in REVOLUTE_AXES:
+            axis = np.array(REVOLUTE_AXES[kind])
+        elif kind == "JointModelRevoluteUnaligned":
+            axis = np.asarray(joint.extract().axis, dtype=float)
+        else:
+            raise ParameterError("joints", f"joint {model.names[j]!r} is {kind}; only revolute joints are supported")
+        placement = model.jointPlacements[j]
+        parents.append(model.parents[j] - 1)
+        axes.append(axis / np.linalg.norm(axis))
+        rotations.append(np.asarray(placement.rotation, dtype=float))
+        origins.append(np.asarray(placement.translation, dtype=float))
+        bodies.append(np.asarray(model.inertias[j].toDynamicParameters(), dtype=float))
+        joint_names.append(model.names[j])
+        body_names.append(_body_name(model, j))
+    g = np.asarray(model.gravity.linear if gravity is None else gravity, dtype=float)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ParameterError("gravity", f"expected 3 finite numbers, got {gravity!r}")
+    fv, fc = np.zeros(n), np.zeros(n)
+    for jname, pair in (friction or {}).items():
+        if jname not in joint_names:
+            raise ParameterError("friction", f"no actuated joint {jname!r}; joints: {', '.join(joint_names)}")
+        values = np.asarray(pair, dtype=float)
+        if values.shape != (2,) or not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ParameterError("friction", f"{jname} needs (fv, fc) >= 0, got {pair!r}")
+        fv[joint_names.index(jname)], fc[joint_names.index(jname)] = values
+    if not (np.isfinite(coulomb_width) and coulomb_width >= 0):
+        raise ParameterError("coulomb_width", f"must be >= 0 (0: sign), got {coulomb_width!r}")
+    theta = T.pack_theta(parents, np.array(axes), np.array(rotations), np.array(origins), np.array(bodies), fv, fc, g,
+                         coulomb_width)
+    return KernelModel(
+        name=name or model.name or p.stem, n_joints=n, theta_names=T.theta_names(tuple(joint_names), tuple(body_names)),
+        theta=theta, parameter_names=T.parameter_names(tuple(joint_names), tuple(body_names)), kernels=TREE_KERNELS,
+        parameter_units=T.parameter_units(n),
+    )
+
+
+def _body_name(model: Any, joint_id: int) -> str:
+    """The URDF link moved by the joint (the first body frame attached to it), else the joint's name."""
+    for frame in model.frames:
+        if frame.parentJoint == joint_id and str(frame.type).endswith("BODY"):
+            return str(frame.name)
+    return str(model.names[joint_id])

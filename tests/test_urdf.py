@@ -1,0 +1,130 @@
+"""Models from URDF: adaptarm's tree kernels against Pinocchio on every shipped file, the properties
+the proofs need, and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adaptarm.errors import ParameterError
+from adaptarm.models.urdf import from_urdf, shipped_urdf
+
+pin = pytest.importorskip("pinocchio")
+SHIPPED = ("planar3", "arm7")
+RTOL = 1e-10
+
+
+def _pin(name, **lock):
+    model = pin.buildModelFromUrdf(str(shipped_urdf(name)))
+    if lock:
+        q_ref = pin.neutral(model)
+        for jname, angle in lock.items():
+            q_ref[model.idx_qs[model.getJointId(jname)]] = angle
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in lock], q_ref)
+    return model, model.createData()
+
+
+def _states(n, count=8, seed=3):
+    rng = np.random.default_rng(seed)
+    return [tuple(rng.uniform(-2.0, 2.0, n) for _ in range(3)) for _ in range(count)]
+
+
+def _close(ours, theirs, what):
+    scale = max(1.0, float(np.max(np.abs(theirs))))
+    assert np.max(np.abs(np.asarray(ours) - theirs)) <= RTOL * scale, what
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_dynamics_equal_pinocchio_at_random_states(name):
+    arm = from_urdf(shipped_urdf(name))
+    model, data = _pin(name)
+    assert arm.n_joints == model.nv
+    for q, dq, ddq in _states(arm.n_joints):
+        m_pin = pin.crba(model, data, q)
+        m_pin = np.triu(m_pin) + np.triu(m_pin, 1).T
+        _close(arm.inertia(q), m_pin, "M")
+        _close(arm.gravity(q), pin.computeGeneralizedGravity(model, data, q), "G")
+        c_pin = pin.computeCoriolisMatrix(model, data, q, dq)
+        _close(arm.coriolis(q, dq), c_pin, "C")
+        _close(arm.coriolis(q, dq) @ dq, pin.nonLinearEffects(model, data, q, dq) - data.g, "C dq")
+        _close(arm.inverse_dynamics(q, dq, ddq), pin.rnea(model, data, q, dq, ddq), "inverse dynamics")
+        y_pin = pin.computeJointTorqueRegressor(model, data, q, dq, ddq)
+        _close(arm.regressor(q, dq, ddq)[:, :10 * arm.n_joints], y_pin, "regressor")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_regressor_times_parameters_is_the_inverse_dynamics_with_friction(name):
+    n = from_urdf(shipped_urdf(name)).n_joints
+    arm = from_urdf(shipped_urdf(name), friction={f"joint{i + 1}": (0.1 * (i + 1), 0.05 * (i + 1)) for i in range(n)})
+    for q, dq, ddq in _states(n):
+        direct = arm.inertia(q) @ ddq + arm.coriolis(q, dq) @ dq + arm.gravity(q) + arm.friction(dq)
+        _close(arm.regressor(q, dq, ddq) @ arm.parameters, direct, "Y phi")
+        _close(arm.inverse_dynamics(q, dq, ddq), direct, "ID")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_mdot_minus_2c_is_skew_symmetric(name):
+    arm = from_urdf(shipped_urdf(name))
+    h = 1e-6
+    for q, dq, _ in _states(arm.n_joints, count=4):
+        m_dot = (arm.inertia(q + h * dq) - arm.inertia(q - h * dq)) / (2 * h)
+        s = m_dot - 2 * arm.coriolis(q, dq)
+        assert np.max(np.abs(s + s.T)) <= 1e-7 * max(1.0, np.max(np.abs(m_dot)))
+
+
+def test_the_kernels_compile_and_agree_with_python():
+    numba = pytest.importorskip("numba")
+    from adaptarm.models import tree as T
+
+    @numba.njit
+    def all_terms(theta, q, dq, ddq):
+        return (T.tree_inertia(theta, q), T.tree_coriolis(theta, q, dq), T.tree_gravity(theta, q),
+                T.tree_regressor(theta, q, dq, ddq), T.tree_rnea(theta, q, dq, ddq, True))
+
+    arm = from_urdf(shipped_urdf("arm7"))
+    q, dq, ddq = _states(7, count=1)[0]
+    compiled = all_terms(arm.theta, q, dq, ddq)
+    python = (arm.inertia(q), arm.coriolis(q, dq), arm.gravity(q), arm.regressor(q, dq, ddq),
+              T.tree_rnea(arm.theta, q, dq, ddq, True))
+    for a, b in zip(compiled, python, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+
+
+def test_locked_joints_equal_pinocchio_reduced_model():
+    arm = from_urdf(shipped_urdf("arm7"), fixed={"joint1": 0.3, "joint7": -0.2})
+    model, data = _pin("arm7", joint1=0.3, joint7=-0.2)
+    assert arm.n_joints == 5 == model.nv and arm.parameter_names[0] == "link2.m"
+    for q, dq, ddq in _states(5):
+        _close(arm.inverse_dynamics(q, dq, ddq), pin.rnea(model, data, q, dq, ddq), "locked ID")
+    chosen = from_urdf(shipped_urdf("arm7"), joints=["joint2", "joint4"], fixed={"joint3": 0.5})
+    assert chosen.n_joints == 2
+
+
+def test_names_are_physical():
+    arm = from_urdf(shipped_urdf("planar3"), friction={"joint2": (0.2, 0.1)})
+    assert arm.parameter_names[:10] == ("link1.m", "link1.mx", "link1.my", "link1.mz", "link1.Ixx", "link1.Ixy",
+                                        "link1.Iyy", "link1.Ixz", "link1.Iyz", "link1.Izz")
+    assert arm.parameter_names[-6:] == ("joint1.fv", "joint2.fv", "joint3.fv", "joint1.fc", "joint2.fc", "joint3.fc")
+    params = arm.parameter_dict()
+    assert params["link1.m"] == 1.5 and params["link1.mx"] == pytest.approx(0.3) and params["joint2.fv"] == 0.2
+
+
+def test_bad_input_names_the_file_or_the_joint(tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/></joint>")
+    with pytest.raises(ParameterError, match="path"):
+        from_urdf(bad)
+    with pytest.raises(ParameterError, match="path"):
+        from_urdf(tmp_path / "missing.urdf")
+    with pytest.raises(ParameterError, match="fixed: no movable joint 'elbow'"):
+        from_urdf(shipped_urdf("planar3"), fixed={"elbow": 0.0})
+    with pytest.raises(ParameterError, match="joints: no movable joint"):
+        from_urdf(shipped_urdf("planar3"), joints=["joint9"])
+    with pytest.raises(ParameterError, match="fixed: joint3 = 4 rad is outside its limits"):
+        from_urdf(shipped_urdf("planar3"), fixed={"joint3": 4.0})
+    slider = tmp_path / "slider.urdf"
+    slider.write_text(shipped_urdf("planar3").read_text().replace('name="joint3" type="revolute"', 'name="joint3" type="prismatic"'))
+    with pytest.raises(ParameterError, match="joints: joint 'joint3' is"):
+        from_urdf(slider)
+    with pytest.raises(ParameterError, match="friction"):
+        from_urdf(shipped_urdf("planar3"), friction={"joint1": (-1.0, 0.0)})

@@ -128,3 +128,13 @@ def test_bad_input_names_the_file_or_the_joint(tmp_path):
         from_urdf(slider)
     with pytest.raises(ParameterError, match="friction"):
         from_urdf(shipped_urdf("planar3"), friction={"joint1": (-1.0, 0.0)})
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_bias_kernel_is_c_dq_plus_g_plus_f(name):
+    from adaptarm.models import tree as T
+
+    n = from_urdf(shipped_urdf(name)).n_joints
+    arm = from_urdf(shipped_urdf(name), friction={"joint1": (0.3, 0.2)})
+    for q, dq, _ in _states(n):
+        _close(T.tree_bias(arm.theta, q, dq), arm.coriolis(q, dq) @ dq + arm.gravity(q) + arm.friction(dq), "bias")

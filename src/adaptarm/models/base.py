@@ -40,6 +40,9 @@ class ModelKernels(NamedTuple):
     friction: Callable[[FloatArray, FloatArray], FloatArray]
     regressor: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray]
     regressor_parameters: Callable[[FloatArray], FloatArray]
+    # optional: ``bias(theta, q, dq) = C(q, dq) dq + G(q) + F(dq)``, what the simulated plant needs,
+    # for a model that computes it more cheaply than its C matrix (a tree model: one Newton-Euler pass)
+    bias: Callable[[FloatArray, FloatArray, FloatArray], FloatArray] | None = None
 
 
 @runtime_checkable

@@ -194,6 +194,13 @@ def tree_coriolis(theta, q, dq):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def tree_bias(theta, q, dq):  # type: ignore[no-untyped-def]
+    """``C(q, dq) dq + G(q) + F(dq)`` by one Newton-Euler pass (what the simulated plant needs)."""
+    n = int(theta[0])
+    return tree_rnea(theta, q, dq, np.zeros(n), True) + tree_friction(theta, dq)
+
+
+@kernel
 def tree_friction(theta, dq):  # type: ignore[no-untyped-def]
     n, _, _, _, _, _, fv, fc = _unpack(theta)
     width = theta[1]

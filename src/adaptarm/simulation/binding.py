@@ -28,7 +28,7 @@ from . import plant as PL
 
 SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes (entries numbered from 1)
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
-PLACEHOLDER = ("inertia = coriolis = gravity = friction = reference = measure = control = advance = effectiveness_delta = "
+PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = "
                "actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound "
                "by the engine")
 
@@ -86,7 +86,7 @@ class LoopComponents:
         k = self.model.kernels
         return {
             "inertia": k.inertia, "coriolis": k.coriolis, "gravity": k.gravity, "friction": k.friction,
-            "reference": self.trajectory.trajectory_kernel,
+            "bias": k.bias, "reference": self.trajectory.trajectory_kernel,
             "measure": self.sensor.measure_kernel if self.sensor is not None else PL.exact_measure,
             "regressor": self.controller.model.kernels.regressor, "controller_law": self.controller.law_kernel,
             "controller_advance": self.controller.advance_kernel,
@@ -110,7 +110,7 @@ class LoopComponents:
         ctrl, traj, lam, act, sensor, limits = (self.controller, self.trajectory, self.effectiveness, self.actuation,
                                                 self.sensor, self.limits)
         k = self.model.kernels
-        out = {"inertia": k.inertia, "coriolis": k.coriolis, "gravity": k.gravity, "friction": k.friction,
+        out = {"inertia": k.inertia, "coriolis": k.coriolis, "gravity": k.gravity, "friction": k.friction, "bias": k.bias,
                "reference": lambda params, t: traj.evaluate(t),
                "control": lambda params, x, t, q, dq, qd, dqd, ddqd: ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd),
                "advance": lambda params, x, dx, h, n_bounded: ctrl.advance(x, dx, h),
@@ -286,6 +286,8 @@ def import_line(fn: Any, alias: str) -> str | None:
     compiled engine imports kernels so; numba caches only what it can import)."""
     import sys
 
+    if fn is None:  # an optional kernel the component does not give: the template's default stands in
+        return f"{alias} = None"
     module = sys.modules.get(getattr(fn, "__module__", "") or "")
     name = getattr(fn, "__qualname__", "")
     if module is None or "." in name or "<" in name or getattr(module, name, None) is not fn:

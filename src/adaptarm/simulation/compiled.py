@@ -124,9 +124,10 @@ def _compile_cached(named_items: tuple[tuple[str, Any], ...]) -> tuple[Any, str]
     template = B.template_source().replace("COMPILE = False", "COMPILE = True")
     if all(lines):
         digest = hashlib.sha256()
-        files = sorted({*(_reachable_files(named.values())), *(path.resolve() for path in _DEPENDENCIES)})
+        given = [fn for fn in named.values() if fn is not None]
+        files = sorted({*(_reachable_files(given)), *(path.resolve() for path in _DEPENDENCIES)})
         for part in [*lines, *(path.read_bytes() for path in files),
-                     *(_source_of(fn) for fn in named.values()), numba_version()]:
+                     *(_source_of(fn) for fn in given), numba_version()]:
             digest.update(part if isinstance(part, bytes) else part.encode())
         key = digest.hexdigest()[:20]
         source = template.replace(B.PLACEHOLDER, "\n".join(lines)).replace("CACHE = False", "CACHE = True")

@@ -14,7 +14,8 @@ loop name                     call                                              
 ``actuate``                   ``(params, state, t, lam, tau, h) -> (held, state,         actuation
                               outputs, flags)``
 ``deliver``                   ``(params, t, lam, held, dq) -> torque``                   actuation
-``inertia`` ... ``friction``  the model's kernels ``(theta, ...)``                       plant
+``inertia`` ... ``bias``      the model's kernels ``(theta, ...)``; ``bias`` = C dq + G   plant
+                              + F (default: from ``coriolis``, ``gravity``, ``friction``)
 ``limit``                     ``(params, z) -> (z, on_stop)``                            joint limits
 ============================  =========================================================  ==========
 
@@ -56,7 +57,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = reference = measure = control = advance = effectiveness_delta = actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
 
 
 @_jit
@@ -76,6 +77,17 @@ if COMPILE:
 
 
 @_jit
+def bias_from_terms(theta, q, dq):
+    """``C(q, dq) dq + G(q) + F(dq)`` from the model's terms: the plant's bias for a model without a
+    ``bias`` kernel of its own (a tree model computes it by one Newton-Euler pass instead)."""
+    return matvec(coriolis(theta, q, dq), dq) + gravity(theta, q) + friction(theta, dq)
+
+
+if bias is None:
+    bias = bias_from_terms
+
+
+@_jit
 def plant_rhs(t, z, held, plant_params, eff_params, act_params):
     """``z' = (dq, M(q)^-1 (torque - C dq - G - F))`` with the actuation's torque for the held input."""
     n = z.shape[0] // 2
@@ -83,8 +95,7 @@ def plant_rhs(t, z, held, plant_params, eff_params, act_params):
     torque = deliver(act_params, t, 1.0 + effectiveness_delta(eff_params, t), held, dq)
     out = np.empty(2 * n)
     out[:n] = dq
-    out[n:] = spd_solve(inertia(plant_params, q),
-                        torque - matvec(coriolis(plant_params, q, dq), dq) - gravity(plant_params, q) - friction(plant_params, dq))
+    out[n:] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))
     return out
 
 

@@ -65,7 +65,7 @@ def _python_only(fn):
 
 def test_user_model_with_plain_python_kernels_falls_back_without_traceback(arm):
     pytest.importorskip("numba")
-    kernels = ModelKernels(*[_python_only(k) for k in arm.kernels])
+    kernels = ModelKernels(*[None if k is None else _python_only(k) for k in arm.kernels])
     user = KernelModel(name="user-arm", n_joints=2, theta=arm.theta, theta_names=arm.theta_names, kernels=kernels,
                        parameter_names=arm.parameter_names)
     res = run(user, SAC(user, **CH4_GAINS))

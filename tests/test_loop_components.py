@@ -57,7 +57,9 @@ def test_both_engines_run_the_one_loop_source(arm):
     assert generated.startswith(head) and generated.endswith(tail)
     imports = generated[len(head): len(generated) - len(tail)].splitlines()
     aliases = {line.rsplit(" as ", 1)[1] for line in imports if line.startswith("from ")}
-    assert aliases == set(parts.kernels()) and len(imports) == len(aliases)
+    absent = {line.split(" = ")[0] for line in imports if line.endswith(" = None")}  # optional kernels not given
+    assert absent == {k for k, fn in parts.kernels().items() if fn is None}
+    assert aliases | absent == set(parts.kernels()) and len(imports) == len(aliases) + len(absent)
 
 
 def test_user_actuation_with_kernels_runs_compiled_and_records_its_stages(arm):

@@ -138,3 +138,24 @@ def test_the_bias_kernel_is_c_dq_plus_g_plus_f(name):
     arm = from_urdf(shipped_urdf(name), friction={"joint1": (0.3, 0.2)})
     for q, dq, _ in _states(n):
         _close(T.tree_bias(arm.theta, q, dq), arm.coriolis(q, dq) @ dq + arm.gravity(q) + arm.friction(dq), "bias")
+
+
+def test_the_readme_example_runs_compiled_and_agrees_with_python():
+    """The README's *Your own arm* block, as printed, on the compiled engine; its first samples on
+    the Python engine give the same states."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text[text.index("## Your own arm, from a URDF file"):]
+    start = section.index("```python\n") + len("```python\n")
+    namespace: dict = {}
+    exec(section[start: section.index("```", start)], namespace)  # noqa: S102 - our own README
+    res = namespace["res"]
+    assert res.meta["engine"] == "compiled" or pytest.importorskip("numba") is None
+    import adaptarm as aa
+
+    short = aa.simulate(namespace["arm"], namespace["ctrl"], aa.SmoothSine(amplitude=[0.3] * 7, omega=1.0, c=0.3),
+                        aa.ConstantEffectiveness([-0.5] * 7), q0=[0.0] * 7,
+                        options=aa.SimulationOptions(t_final=0.05, engine="python"))
+    np.testing.assert_allclose(short.q, res.q[: short.q.shape[0]], rtol=1e-9, atol=1e-12)
+    assert max(res.metrics.max_error_deg) < 1.0  # PAC tracks the arm it knows exactly

@@ -127,3 +127,10 @@ def test_an_unwritable_out_fails_before_the_run(tmp_path, capsys):
     blocker.write_text("not a folder")
     assert main(["run", "thesis-ch4", "--out", str(blocker / "sub"), "--set", "t_final=0.01"]) == 2
     assert "--out: cannot write" in capsys.readouterr().err
+
+
+def test_the_run_table_keeps_its_units(capsys):
+    code, out, _ = run_cli(capsys, "run", "thesis-ch4", "--set", "t_final=0.5")
+    assert code == 0
+    for unit in ("integral e^2 [rad^2 s]", "integral tau^2 [N^2 m^2 s]", "RMS error [deg]", "max error [deg]"):
+        assert unit in out

@@ -128,7 +128,7 @@ def _run(args: argparse.Namespace, out: Console) -> int:
         print(dumps_strict(summary))
         return EXIT_OK
     m = result.metrics
-    table = Table(title=f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)")
+    table = Table(title=escape(f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)"))
     table.add_column("metric")
     for j in range(result.n_joints):
         table.add_column(f"joint {j + 1}", justify="right")
@@ -137,7 +137,7 @@ def _run(args: argparse.Namespace, out: Console) -> int:
         ("RMS error [deg]", m.rms_error_deg), ("max error [deg]", m.max_error_deg),
         ("final delta_hat", result.delta_hat[-1].tolist()), ("bound enforcements", result.bound_enforcements),
     ):
-        table.add_row(label, *[f"{v:.4g}" for v in values])
+        table.add_row(escape(label), *[f"{v:.4g}" for v in values])  # "[rad^2 s]" is text, not markup
     out.print(table)
     out.print(f"average error {m.average_error_deg:.4g} deg; wall time {result.meta['wall_time_s']:.2f} s")
     if args.out:
@@ -185,11 +185,12 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
         print(dumps_strict({"scenario": scenario.name, "controller": args.controller, "passed": passed,
                           "checks": [c.to_dict() for c in checks]}))
     else:
-        table = Table(title=f"verification: {scenario.name} / {args.controller.upper()}")
+        table = Table(title=escape(f"verification: {scenario.name} / {args.controller.upper()}"))
         for col in ("check", "passed", "value", "tolerance", "what"):
             table.add_column(col)
         for c in checks:
-            table.add_row(c.name, "[green]yes[/]" if c.passed else "[red]NO[/]", f"{c.value:.3g}", f"{c.tolerance:.3g}", c.detail)
+            table.add_row(escape(c.name), "[green]yes[/]" if c.passed else "[red]NO[/]", f"{c.value:.3g}", f"{c.tolerance:.3g}",
+                          escape(c.detail))
         out.print(table)
     return EXIT_OK if passed else EXIT_CHECK_FAILED
 
@@ -229,7 +230,7 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
     else:
         table = Table(title=f"thesis-ch5, fidelity {args.fidelity}")
         for col in ("case", "controller", "int e1^2", "int e2^2", "avg error [deg]", "saturated [%]"):
-            table.add_column(col)
+            table.add_column(escape(col))
         for entry in summary["cases"]:
             if entry.get("diverged"):
                 table.add_row(entry["case"], entry["controller"], "diverged", "", "", "")
@@ -393,11 +394,11 @@ def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import all_scenarios
 
     for sc in all_scenarios().values():
-        table = Table(title=f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})")
+        table = Table(title=escape(f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})"))
         table.add_column("setting")
         table.add_column("default")
         for key, value in sc.settings().model_dump(mode="json").items():
-            table.add_row(key, json.dumps(value))
+            table.add_row(escape(key), escape(json.dumps(value)))
         out.print(table)
     return EXIT_OK
 

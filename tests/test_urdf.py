@@ -10,7 +10,7 @@ from adaptarm.errors import ParameterError
 from adaptarm.models.urdf import from_urdf, shipped_urdf
 
 pin = pytest.importorskip("pinocchio")
-SHIPPED = ("planar3", "arm7")
+SHIPPED = ("two_link", "planar3", "arm7")
 RTOL = 1e-10
 
 
@@ -159,3 +159,17 @@ def test_the_readme_example_runs_compiled_and_agrees_with_python():
                         options=aa.SimulationOptions(t_final=0.05, engine="python"))
     np.testing.assert_allclose(short.q, res.q[: short.q.shape[0]], rtol=1e-9, atol=1e-12)
     assert max(res.metrics.max_error_deg) < 1.0  # PAC tracks the arm it knows exactly
+
+
+def test_the_shipped_two_link_urdf_is_the_thesis_arm():
+    """Two routes to the chapter 4 arm: its URDF through the tree kernels, and the hand-derived
+    p1, p2, p3 kernels, give the same M, C, G, F and inverse dynamics."""
+    from adaptarm.models import two_link_imi
+
+    tree, lumped = from_urdf(shipped_urdf("two_link")), two_link_imi()
+    assert tree.parameter_dict()["joint1.fv"] == 5.3 and tree.parameter_dict()["joint2.fv"] == 1.1  # <dynamics>
+    for q, dq, ddq in _states(2):
+        for what, a, b in (("M", tree.inertia(q), lumped.inertia(q)), ("C", tree.coriolis(q, dq), lumped.coriolis(q, dq)),
+                           ("G", tree.gravity(q), lumped.gravity(q)), ("F", tree.friction(dq), lumped.friction(dq)),
+                           ("ID", tree.inverse_dynamics(q, dq, ddq), lumped.inverse_dynamics(q, dq, ddq))):
+            _close(a, b, what)

@@ -6,8 +6,9 @@ frame and axis, and each body's ten inertial parameters.  The dynamics are then 
 kernels (:mod:`adaptarm.models.tree`), which the compiled engine compiles; the tests compare them
 with Pinocchio's ``rnea``, ``crba``, ``computeCoriolisMatrix`` and ``computeJointTorqueRegressor``.
 
-Shipped files (:func:`shipped_urdf`): ``planar3`` (a three-joint planar arm) and ``arm7`` (a
-synthetic seven-joint arm).
+Shipped files (:func:`shipped_urdf`): ``two_link`` (the thesis's chapter 4 arm, equal to
+:func:`~adaptarm.models.two_link.two_link_imi` to round-off), ``planar3`` (a three-joint planar arm)
+and ``arm7`` (a synthetic seven-joint arm).
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ def from_urdf(
     fixed : joints locked at a given angle [rad] (inside the joint's limits), as the thesis locks
         the QArm's base and wrist.
     gravity : gravity in the base frame [m/s^2] (default: the file's, -9.81 along z).
-    friction : per joint ``(fv, fc)``: viscous [N m s] and Coulomb [N m] friction (default none).
+    friction : per joint ``(fv, fc)``: viscous [N m s] and Coulomb [N m] friction (default: the
+        file's ``<dynamics damping=... friction=...>``, else none).
     coulomb_width : velocity scale [rad/s] of the smooth Coulomb term ``fc tanh(dq / w)``.
     name : the model's name (default: the robot's).
 
@@ -136,7 +138,9 @@ def from_urdf(
     g = np.asarray(model.gravity.linear if gravity is None else gravity, dtype=float)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
         raise ParameterError("gravity", f"expected 3 finite numbers, got {gravity!r}")
-    fv, fc = np.zeros(n), np.zeros(n)
+    # the file's <dynamics damping= friction=> per joint, unless ``friction`` gives them
+    fv = np.array([float(model.damping[model.idx_vs[j]]) for j in range(1, model.njoints)])
+    fc = np.array([float(model.friction[model.idx_vs[j]]) for j in range(1, model.njoints)])
     for jname, pair in (friction or {}).items():
         if jname not in joint_names:
             raise ParameterError("friction", f"no actuated joint {jname!r}; joints: {', '.join(joint_names)}")

@@ -1,0 +1,69 @@
+"""Base parameters: the reduced regressor reproduces the full one's torques, has full column rank,
+and on the thesis's two-link arm its row space holds exactly the p1, p2, p3 of chapter 4."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import lstsq
+
+from adaptarm.errors import ParameterError
+from adaptarm.models.identifiable import base_parameters
+
+pytest.importorskip("pinocchio")
+from adaptarm.models.urdf import from_urdf, shipped_urdf  # noqa: E402
+
+
+def _states(n, count, seed):
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-np.pi, np.pi, n), rng.uniform(-2, 2, n), rng.uniform(-2, 2, n)) for _ in range(count)]
+
+
+@pytest.mark.parametrize("name", ["two_link", "planar3", "arm7"])
+def test_the_base_regressor_reproduces_the_torques_and_has_full_rank(name):
+    arm = from_urdf(shipped_urdf(name), friction={"joint1": (0.4, 0.3)})
+    base = base_parameters(arm, samples=max(200, arm.n_parameters))
+    beta = base.beta(arm.parameters)
+    rows = []
+    for q, dq, ddq in _states(arm.n_joints, 60, seed=99):  # states the basis was not found on
+        y = arm.regressor(q, dq, ddq)
+        full = y @ arm.parameters
+        np.testing.assert_allclose(base.reduce(y) @ beta, full, rtol=1e-9, atol=1e-9 * max(1.0, np.max(np.abs(full))))
+        rows.append(base.reduce(y))
+    singular = np.linalg.svd(np.vstack(rows) / np.linalg.norm(np.vstack(rows), axis=0), compute_uv=False)
+    assert singular[-1] > 1e-6 * singular[0]  # full column rank on an exciting set of states
+    assert base.n_base < arm.n_parameters
+
+
+def _functional(names, terms):
+    c = np.zeros(len(names))
+    for name, coef in terms.items():
+        c[names.index(name)] = coef
+    return c
+
+
+def test_on_the_two_link_arm_the_base_parameters_are_the_thesis_p1_p2_p3():
+    from adaptarm.models import two_link_imi
+
+    arm = from_urdf(shipped_urdf("two_link"))
+    base = base_parameters(arm)
+    names, l1 = arm.parameter_names, 0.359
+    assert base.n_base == 8  # four inertial groups (p1, p2, p3 and m2 y2), fv and fc per joint
+    thesis = two_link_imi().parameter_dict()
+    beta = base.beta(arm.parameters)
+    for label, terms in (("p1", {"link1.Izz": 1.0, "link2.Izz": 1.0, "link2.m": l1 ** 2}),
+                         ("p2", {"link2.Izz": 1.0}), ("p3", {"link2.mx": l1})):
+        c = _functional(names, terms)
+        a, *_ = lstsq(base.regrouping.T, c)  # c = a K: the combination is identifiable
+        assert np.max(np.abs(base.regrouping.T @ a - c)) < 1e-9, label
+        assert a @ beta == pytest.approx(thesis[label], rel=1e-12), label
+    for never in ("link1.Ixx", "link1.m", "link1.mx"):  # these never reach the joints of a horizontal arm
+        c = _functional(names, {never: 1.0})
+        a, *_ = lstsq(base.regrouping.T, c)
+        assert np.max(np.abs(base.regrouping.T @ a - c)) > 0.1, never
+    assert any("link2.m" in line for line in base.describe())
+
+
+def test_too_few_samples_is_a_clean_error():
+    with pytest.raises(ParameterError, match="samples"):
+        base_parameters(from_urdf(shipped_urdf("arm7")), samples=5)

@@ -394,10 +394,15 @@ def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import all_scenarios
 
     for sc in all_scenarios().values():
+        try:
+            defaults = sc.settings().model_dump(mode="json")
+        except ParameterError as exc:  # e.g. a URDF arm without Pinocchio installed
+            out.print(f"{sc.name}: {sc.description} (not available: {exc})", markup=False)
+            continue
         table = Table(title=escape(f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})"))
         table.add_column("setting")
         table.add_column("default")
-        for key, value in sc.settings().model_dump(mode="json").items():
+        for key, value in defaults.items():
             table.add_row(escape(key), escape(json.dumps(value)))
         out.print(table)
     return EXIT_OK

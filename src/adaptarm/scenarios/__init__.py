@@ -26,8 +26,9 @@ from .registry import (
     unregister_scenario,
 )
 from .thesis_ch4 import ThesisCh4, ThesisCh4Settings
+from .urdf_arm import UrdfArmScenario, UrdfArmSettings, shipped_scenarios
 
-for _scenario in (ThesisCh4(), *(QArmScenario(c) for c in CASES)):
+for _scenario in (ThesisCh4(), *(QArmScenario(c) for c in CASES), *shipped_scenarios()):
     register_scenario(_scenario, built_in=True)
 
 __all__ = [

@@ -1,0 +1,69 @@
+"""The thesis's controllers on the URDF arms: ``adaptarm run``, a per-joint step fault, a sweep, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from adaptarm.cli import main
+from adaptarm.scenarios import get_scenario
+
+pytest.importorskip("pinocchio")
+
+
+def _run_json(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("controller", ["sac", "bac", "pac"])
+def test_the_three_controllers_run_on_the_three_joint_arm(capsys, controller):
+    code, out, err = _run_json(capsys, "run", "planar3", "--controller", controller, "--set", "t_final=1", "--json")
+    assert code == 0, err
+    summary = json.loads(out)
+    # SAC does not compensate the 60 % deficiency (as in the thesis); BAC and PAC estimate it
+    bound = 60.0 if controller == "sac" else 5.0
+    assert len(summary["metrics"]["ise"]) == 3 and max(summary["metrics"]["max_error_deg"]) < bound
+    assert summary["engine"] == "compiled" or pytest.importorskip("numba") is None
+
+
+def test_a_step_fault_on_one_joint_of_the_seven_joint_arm_is_tracked(capsys):
+    before, after = [-0.5] * 7, [-0.5] * 7
+    after[0] = -0.85
+    code, out, err = _run_json(capsys, "run", "arm7", "--controller", "pac", "--set", "t_final=1.5", "--set",
+                               f"delta={json.dumps(before)}", "--set", f"delta_after={json.dumps(after)}", "--set",
+                               "t_fault=0.2", "--set", "gamma_delta=40", "--json")
+    assert code == 0, err
+    final = json.loads(out)["final"]["delta_hat"]
+    assert final[0] < -0.6 and all(abs(d + 0.5) < 0.1 for d in final[1:])  # only joint 1's estimate moved
+
+
+def test_engines_agree_on_the_three_joint_arm():
+    pytest.importorskip("numba")
+    scenario = get_scenario("planar3")
+    compiled = scenario.run(scenario.settings({"t_final": 0.05, "engine": "compiled"}), "bac")
+    python = scenario.run(scenario.settings({"t_final": 0.05, "engine": "python"}), "bac")
+    np.testing.assert_allclose(python.q, compiled.q, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(python.delta_hat, compiled.delta_hat, rtol=1e-10, atol=1e-13)
+
+
+def test_a_per_joint_deficiency_sweep_on_the_three_joint_arm(tmp_path):
+    from adaptarm.sweeps import load_runs, parse_spec, run_sweep
+
+    spec = parse_spec({"scenario": "planar3", "controllers": ["pac"], "settings": {"t_final": 0.5},
+                       "grid": [{"key": "delta[0]", "values": [-0.8, -0.3]}, {"key": "delta[2]", "values": [-0.5]}]})
+    run_sweep(spec, tmp_path, workers=1)
+    runs = load_runs(tmp_path)
+    assert runs["delta[0]"].tolist() == [-0.8, -0.3] and (runs["error"] == "").all() and not runs["diverged"].any()
+
+
+@pytest.mark.parametrize(("setting", "named"), [
+    ("amplitude=[0.1,0.2]", "amplitude"), ("kr=[1,2]", "kr"), ("plant_error={\"link9.m\":0.1}", "plant_error"),
+    ("gamma_phi=[1,2,3]", "gamma_phi"), ("q0=[0,0,0,0]", "q0"),
+])
+def test_bad_settings_on_a_urdf_arm_exit_2_naming_them(capsys, setting, named):
+    code, _, err = _run_json(capsys, "run", "planar3", "--set", setting)
+    assert code == 2 and err.startswith(f"error: {named}") and "Traceback" not in err

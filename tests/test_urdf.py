@@ -47,7 +47,8 @@ def test_dynamics_equal_pinocchio_at_random_states(name):
         c_pin = pin.computeCoriolisMatrix(model, data, q, dq)
         _close(arm.coriolis(q, dq), c_pin, "C")
         _close(arm.coriolis(q, dq) @ dq, pin.nonLinearEffects(model, data, q, dq) - data.g, "C dq")
-        _close(arm.inverse_dynamics(q, dq, ddq), pin.rnea(model, data, q, dq, ddq), "inverse dynamics")
+        # Pinocchio's rnea has no friction (the file's <dynamics> is ours to apply)
+        _close(arm.inverse_dynamics(q, dq, ddq) - arm.friction(dq), pin.rnea(model, data, q, dq, ddq), "inverse dynamics")
         y_pin = pin.computeJointTorqueRegressor(model, data, q, dq, ddq)
         _close(arm.regressor(q, dq, ddq)[:, :10 * arm.n_joints], y_pin, "regressor")
 

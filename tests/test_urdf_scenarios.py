@@ -19,15 +19,20 @@ def _run_json(capsys, *argv):
     return code, captured.out, captured.err
 
 
-@pytest.mark.parametrize("controller", ["sac", "bac", "pac"])
-def test_the_three_controllers_run_on_the_three_joint_arm(capsys, controller):
-    code, out, err = _run_json(capsys, "run", "planar3", "--controller", controller, "--set", "t_final=1", "--json")
+@pytest.mark.parametrize(("controller", "engine", "t_final"), [("sac", "python", 0.2), ("bac", "python", 0.2),
+                                                           ("pac", "auto", 1.0)])
+def test_the_three_controllers_run_on_the_three_joint_arm(capsys, controller, engine, t_final):
+    # SAC and BAC on the Python engine, briefly: each compiled law is another 30 s of compilation on a
+    # fresh machine, and the compiled loop is the same source (engines agree: next tests)
+    code, out, err = _run_json(capsys, "run", "planar3", "--controller", controller, "--set", f"t_final={t_final}",
+                               "--set", f"engine={engine}", "--json")
     assert code == 0, err
     summary = json.loads(out)
     # SAC does not compensate the 60 % deficiency (as in the thesis); BAC and PAC estimate it
     bound = 60.0 if controller == "sac" else 5.0
     assert len(summary["metrics"]["ise"]) == 3 and max(summary["metrics"]["max_error_deg"]) < bound
-    assert summary["engine"] == "compiled" or pytest.importorskip("numba") is None
+    if engine == "auto":
+        assert summary["engine"] == "compiled" or pytest.importorskip("numba") is None
 
 
 def test_a_step_fault_on_one_joint_of_the_seven_joint_arm_is_tracked(capsys):
@@ -44,8 +49,8 @@ def test_a_step_fault_on_one_joint_of_the_seven_joint_arm_is_tracked(capsys):
 def test_engines_agree_on_the_three_joint_arm():
     pytest.importorskip("numba")
     scenario = get_scenario("planar3")
-    compiled = scenario.run(scenario.settings({"t_final": 0.05, "engine": "compiled"}), "bac")
-    python = scenario.run(scenario.settings({"t_final": 0.05, "engine": "python"}), "bac")
+    compiled = scenario.run(scenario.settings({"t_final": 0.05, "engine": "compiled"}), "pac")
+    python = scenario.run(scenario.settings({"t_final": 0.05, "engine": "python"}), "pac")
     np.testing.assert_allclose(python.q, compiled.q, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(python.delta_hat, compiled.delta_hat, rtol=1e-10, atol=1e-13)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -442,6 +443,12 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             err_console.print(f"interrupted: {args.command} stopped; finished runs are kept, nothing is half-written",
                               markup=False)
+            if args.command == "sweep" and threading.current_thread() is threading.main_thread() and _from_entry:
+                # the workers are stopped and every chunk on disk is whole; leave without the process
+                # pool's exit hooks, which can wait for a feeder thread that writes to dead workers
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(EXIT_INTERRUPTED)
             return EXIT_INTERRUPTED
         finally:
             if handle_term:
@@ -453,7 +460,12 @@ def _terminate(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+_from_entry = False  # set by the console script: only then may an interrupted sweep leave by os._exit
+
+
 def entry() -> None:  # pragma: no cover - console script
+    global _from_entry
+    _from_entry = True
     sys.exit(main())
 
 

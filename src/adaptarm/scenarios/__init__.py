@@ -39,6 +39,8 @@ __all__ = [
     "EffectivenessBlock",
     "QArmScenario",
     "QArmSettings",
+    "UrdfArmScenario",
+    "UrdfArmSettings",
     "Scenario",
     "SettingsBlock",
     "SettingsWarning",

@@ -256,16 +256,6 @@ class Scenario(ABC):
         )
 
 
-def per_joint(name: str, value: Any, n: int) -> Any:
-    """A setting given as one number for all joints or one per joint, as an array of ``n``."""
-    import numpy as np
-
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] not in (1, n)):
-        raise ParameterError(name, f"expected one number or {n} (one per joint), got {value!r}")
-    return np.broadcast_to(arr, (n,)).copy()
-
-
 def perturbed_plant(model: KernelModel, errors: dict[str, float] | None, allowed: tuple[str, ...]) -> KernelModel:
     """``model`` with each named physical parameter scaled by ``1 + error`` (the setting ``plant_error``):
     the plant then differs from the model the controller knows."""

@@ -82,6 +82,50 @@ class Faulty(SimBackend):
         return r
 
 
+class Stalling(SimBackend):
+    """The simulated arm whose read stalls once, at ``at`` seconds, for ``stall`` seconds."""
+
+    def __init__(self, setup, at=0.3, stall=0.0125):
+        super().__init__(setup)
+        self.at, self.stall, self.told = at, stall, []
+
+    def skipped(self, cycles):
+        self.told.append((self.k, cycles))
+        super().skipped(cycles)
+
+    def read(self):
+        r = super().read()
+        if abs((self.k - 1) * self.h - self.at) < 1e-9:
+            time.sleep(self.stall)
+        return r
+
+
+def test_a_stall_skips_the_missed_cycles_and_keeps_plant_reference_and_log_on_the_wall_clock(tmp_path):
+    cfg = config(duration=1.0, supervisor={"max_missed_in_row": None})
+    backend = Stalling(build_setup(cfg))
+    out = run(cfg, backend, tmp_path)
+    assert out.status == "completed", out.trip
+    h = backend.h
+    log = load_log(tmp_path)
+    k = np.rint(log.t / h).astype(int)
+    np.testing.assert_allclose(log.t, k * h, atol=1e-12)
+    # a 12.5 ms stall at 500 Hz: at least the five cycles whose deadlines passed meanwhile are skipped
+    # (more on a loaded machine), the log's time jumps over them, and every cycle is run or skipped
+    assert out.timing["skipped"] >= 5 and np.max(np.diff(k)) >= 6, out.timing
+    assert len(log.t) + out.timing["skipped"] == int(round(cfg.duration / h)) + 1 == k[-1] + 1
+    assert out.timing["missed"] >= out.timing["skipped"]
+    assert sum(c for _, c in backend.told) == out.timing["skipped"]
+    # the simulated plant was advanced over the skipped periods: its time is the loop's at the end
+    assert (backend.k - 1) == k[-1]
+
+
+def test_a_stall_longer_than_the_missed_deadline_limit_trips_the_supervisor(tmp_path):
+    cfg = config(duration=1.0, supervisor={"max_missed_in_row": 4})
+    out = run(cfg, Stalling(build_setup(cfg)), tmp_path)
+    assert out.status == "tripped" and out.trip.rule == "missed_deadlines" and out.trip.value >= 4, out.trip
+    assert out.trip.time == pytest.approx(0.3, abs=0.05)
+
+
 @pytest.mark.parametrize(("fault", "rule", "paced"), [
     ("nan", "non_finite_reading", False), ("frozen", "frozen_reading", False), ("no_reply", "communication", False),
     ("error_bit", "hardware_error", False), ("hot", "temperature", False), ("slow", "missed_deadlines", True),

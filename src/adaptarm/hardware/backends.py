@@ -61,6 +61,10 @@ class Backend(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    def skipped(self, cycles: int) -> None:
+        """The runner skipped ``cycles`` cycles (it woke too late): an arm in the real world moved on
+        meanwhile by itself; a simulated one must be told (:class:`SimBackend`)."""
+
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name}
 
@@ -88,7 +92,8 @@ class SimBackend(Backend):
     Each :meth:`read` after the first advances the plant by one period ``h`` with the duty last
     written (RK4 sub-steps and joint stops as in the simulator), then measures it; so a loop that
     reads, computes and writes once per period reproduces the simulator's sampled-data run.  The
-    wall clock plays no part: pacing is the runner's.  ``record`` keeps what was written (tests).
+    wall clock plays no part: pacing is the runner's, and the cycles it skips pass for the plant
+    too (:meth:`skipped`).  ``record`` keeps what was written (tests).
     """
 
     name = "sim"
@@ -141,18 +146,31 @@ class SimBackend(Backend):
         self._ns["limit"](p["limit"], z)
         self._ns["measure"](p["measure"], self.sensor_state.copy(), self.z[:n].copy(), self.z[n:].copy(), self.h)
 
+    def _advance(self) -> None:
+        """One period of the plant with the held duty (RK4 sub-steps, then the joint stops)."""
+        h, p = self.h, self._params
+        hs = h / self.substeps
+        t0 = (self.k - 1) * h
+        for j in range(self.substeps):
+            self.z = self._ns["plant_step"](t0 + j * hs, self.z, hs, self.held, p["plant"], p["effectiveness"],
+                                            p["actuation"])
+            self.z, _on = self._ns["limit"](p["limit"], self.z)
+        self.k += 1
+
+    def skipped(self, cycles: int) -> None:
+        """The periods the runner skipped pass for the plant too, under the duty last written."""
+        if self.k > 0:
+            for _ in range(cycles):
+                self._advance()
+
     def read(self) -> Reading:
         if not self.is_open:
             raise BackendError("sim backend read while closed")
         n, h, p = self.n_joints, self.h, self._params
         if self.k > 0:
-            hs = h / self.substeps
-            t0 = (self.k - 1) * h
-            for j in range(self.substeps):
-                self.z = self._ns["plant_step"](t0 + j * hs, self.z, hs, self.held, p["plant"], p["effectiveness"],
-                                                p["actuation"])
-                self.z, _on = self._ns["limit"](p["limit"], self.z)
-        self.k += 1
+            self._advance()
+        else:
+            self.k = 1
         q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
         motor = self.act.motor
         servos = np.asarray(motor.servos, float)

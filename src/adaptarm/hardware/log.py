@@ -37,9 +37,9 @@ def columns(n_joints: int, n_state: int, n_bounded: int) -> list[str]:
 class RunLog:
     """Appends samples (a dict of arrays per sample) and flushes every ``chunk`` samples."""
 
-    def __init__(self, folder: Path, info: dict[str, Any], n_joints: int, n_state: int, n_bounded: int,
+    def __init__(self, folder: str | Path, info: dict[str, Any], n_joints: int, n_state: int, n_bounded: int,
                  chunk: int) -> None:
-        self.folder = folder
+        self.folder = folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         self.cols = columns(n_joints, n_state, n_bounded)
         self.index = {c: i for i, c in enumerate(self.cols)}

@@ -1,7 +1,10 @@
 """The real-time runner: a fixed-rate loop from backend readings to PWM commands, supervised and logged.
 
 Each cycle ``k`` (scheduled at ``t0 + k h`` on an absolute clock, so lateness never accumulates):
-read the backend, check the reading, evaluate the (soft-started) reference, run the controller and
+if the loop wakes after cycle ``k + 1``'s deadline too, the cycles whose deadlines have passed are
+skipped (counted as missed, and by the supervisor's missed-in-a-row rule) and the loop runs the
+latest one, so the reference and the log's time stay on the wall clock (the plant's) rather than
+falling behind it; the law still advances one period per cycle it runs.  Then: read the backend, check the reading, evaluate the (soft-started) reference, run the controller and
 the scenario's actuator chain (effectiveness injection, torque-to-PWM, saturation, rate limiter:
 the objects the simulator uses, or their compiled step), check the command, write it, log the
 sample, advance the controller.  On a supervisor trip the zero PWM goes out in the same cycle; on a
@@ -150,7 +153,7 @@ def _controller_step(cfg: HwConfig, setup: Any) -> Any:
     return controller_step_function(setup.controller, setup.effectiveness)
 
 
-def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None, paced: bool = True,
+def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any = None, paced: bool = True,
         duration: float | None = None) -> RunOutcome:
     """Run ``cfg`` on ``backend`` (opened and stopped here); log into ``out`` (None: no log).
 
@@ -174,8 +177,9 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
         raise ParameterError("--out", f"cannot write the log to {out}: {exc.strerror or exc}") from None
     compute = np.zeros(n_cycles)
     jitter = np.zeros(n_cycles)
-    missed = np.zeros(n_cycles, dtype=bool)
-    status, k = "completed", 0
+    missed = np.zeros(n_cycles, dtype=bool)  # a cycle run late (its command after the next deadline)
+    ran = np.zeros(n_cycles, dtype=bool)  # the cycles run (the others were skipped or not reached)
+    status, k, n_skipped = "completed", 0, 0
     x, a_state = ctrl.init(), act.init()
     zero = np.zeros(n)
     stop_errors: list[str] = []
@@ -188,13 +192,22 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
             duty = zero
             t0 = time.perf_counter()
             q_start = None
-            for k in range(n_cycles):
+            k = -1
+            while k + 1 < n_cycles:
                 if requested:
                     raise StopRequested(requested[0])
+                k += 1
+                skipped = 0
+                if paced:
+                    _sleep_until(t0 + k * h)
+                    behind = int((time.perf_counter() - t0) / h) - k  # deadlines passed since cycle k's
+                    if behind >= 1:  # cycle k + 1's deadline has passed too: skip to the latest one
+                        skipped = min(behind, n_cycles - 1 - k)
+                        k += skipped
+                        n_skipped += skipped
+                        backend.skipped(skipped)
                 t = k * h
                 scheduled = t0 + t
-                if paced:
-                    _sleep_until(scheduled)
                 woke = time.perf_counter()
                 jitter[k] = max(0.0, woke - scheduled) if paced else 0.0
                 reading = backend.read()
@@ -235,25 +248,25 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
                                 "bound_hits": hits})
                 done = time.perf_counter()
                 compute[k] = (before_write - started) + (done - after_write)
-                missed[k] = late
+                missed[k], ran[k] = late, True
                 x = x_next
-                trip = sup.check_timing(t, bool(missed[k]))
+                trip = sup.check_timing(t, bool(late), skipped=skipped)
                 if trip is not None:
                     backend.write(zero)
                     status = "tripped"
                     break
         except StopRequested as exc:
             status = "interrupted"
-            sup.external(k * h, "interrupted", f"{exc} received")
+            sup.external(max(k, 0) * h, "interrupted", f"{exc} received")
         except KeyboardInterrupt:  # raised by code rather than delivered to our handler
             status = "interrupted"
-            sup.external(k * h, "interrupted", "KeyboardInterrupt")
+            sup.external(max(k, 0) * h, "interrupted", "KeyboardInterrupt")
         except BackendError as exc:
             status = "tripped"
-            sup.external(k * h, "communication", str(exc))
+            sup.external(max(k, 0) * h, "communication", str(exc))
         except Exception as exc:
             status = "error"
-            sup.external(k * h, "exception", f"{type(exc).__name__}: {exc}")
+            sup.external(max(k, 0) * h, "exception", f"{type(exc).__name__}: {exc}")
             raise
         finally:
             # zero PWM on every joint, torque off, close: on every path, each step tried whatever the
@@ -266,11 +279,7 @@ def run(cfg: HwConfig, backend: Backend, out: Path | None, *, setup: Any = None,
             stop_errors += list(getattr(backend, "stop_failures", []) or [])
             if stop_errors and status in ("completed", "interrupted"):
                 status = "stop_failed"
-            used = compute[: max(k, 1)]
-            timing = {"compute_median_us": float(1e6 * np.median(used)),
-                      "compute_p99_us": float(1e6 * np.percentile(used, 99)),
-                      "jitter_p99_us": float(1e6 * np.percentile(jitter[: max(k, 1)], 99)),
-                      "missed": int(missed.sum()), "missed_fraction": float(missed[: max(k, 1)].mean())}
+            timing = _timing(compute, jitter, missed, ran, n_skipped)
             outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing,
                        "stop_errors": stop_errors}
             if log is not None:
@@ -288,6 +297,21 @@ def _warm_up(step: Any, ctrl: Any, act: Any, traj: Any, n: int, h: float) -> Non
         tau, dx = ctrl.evaluate(ctrl.init(), 0.0, z, z, qd, dqd, ddqd)
         act.sample_stages(act.init(), 0.0, tau, h)
         ctrl.advance(ctrl.init(), dx, h)
+
+
+def _timing(compute: np.ndarray, jitter: np.ndarray, late: np.ndarray, ran: np.ndarray,
+            n_skipped: int) -> dict[str, float]:
+    """Percentiles over the cycles run; missed deadlines = the cycles run late + the cycles skipped,
+    out of the cycles run or skipped."""
+    n_ran = int(ran.sum())
+    n_missed = int(late.sum()) + n_skipped
+    if n_ran == 0:  # a trip or a stop before the first command: zeros, not NaN
+        ran = np.zeros_like(ran)
+        ran[0] = True
+    return {"compute_median_us": float(1e6 * np.median(compute[ran])),
+            "compute_p99_us": float(1e6 * np.percentile(compute[ran], 99)),
+            "jitter_p99_us": float(1e6 * np.percentile(jitter[ran], 99)),
+            "missed": n_missed, "skipped": n_skipped, "missed_fraction": n_missed / max(n_ran + n_skipped, 1)}
 
 
 def _sleep_until(deadline: float) -> None:

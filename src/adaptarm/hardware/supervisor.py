@@ -125,12 +125,17 @@ class Supervisor:
             return self._trip("pwm_cap", j + 1, t, float(duty[j]), f"|duty| above the cap {self.config.pwm_cap}")
         return None
 
-    def check_timing(self, t: float, missed: bool) -> Trip | None:
-        self._missed_in_row = self._missed_in_row + 1 if missed else 0
+    def check_timing(self, t: float, missed: bool, skipped: int = 0) -> Trip | None:
+        """After a cycle: ``skipped`` cycles were skipped before it (each a missed deadline), and the
+        cycle itself ``missed`` its deadline or not (on time: the count in a row starts again)."""
         limit = self.config.max_missed_in_row
-        if limit is not None and self._missed_in_row >= limit:
-            return self._trip("missed_deadlines", None, t, float(self._missed_in_row),
-                              f"{self._missed_in_row} deadlines missed in a row")
+        for miss in (skipped, int(missed)):
+            self._missed_in_row += miss
+            if limit is not None and self._missed_in_row >= limit:
+                return self._trip("missed_deadlines", None, t, float(self._missed_in_row),
+                                  f"{self._missed_in_row} deadlines missed in a row")
+        if not missed:
+            self._missed_in_row = 0
         return None
 
     def external(self, t: float, rule: str, detail: str) -> Trip:

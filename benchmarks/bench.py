@@ -15,7 +15,11 @@ Workloads (engine issue, targets for the 2-core development machine):
    calls each sample), through the controller objects and through the compiled step
    (:func:`adaptarm.simulation.compiled.controller_step_function`): target 99th percentile < 50 us.
 
-6. Sweeps (sweep issue): a thesis-ch4 sweep of 300 runs of 20 s on all cores, on local processes and
+6. The seven-joint URDF arm (URDF issue): inverse dynamics, mass matrix and regressor per call in
+   compiled code against Pinocchio's per call from Python (target: no slower); a 20 s, 1 kHz PAC
+   run (target >= 300x real time).  ``--only tree`` runs this group alone.
+
+7. Sweeps (sweep issue): a thesis-ch4 sweep of 300 runs of 20 s on all cores, on local processes and
    on a Dask ``LocalCluster`` (target: within 1.5x of local); the 10,000-run target (< 20 s) projected
    from its rate; 30 QArm runs of 100 s (motor fidelity, model error), the 1,000-run target (< 60 s)
    projected; the sweep process's peak RSS at 1,000 and 10,000 short runs (flat).
@@ -244,6 +248,79 @@ def sweeps() -> list[dict[str, Any]]:
     return rows
 
 
+def tree(repeats: int, calls: int = 20000) -> list[dict[str, Any]]:
+    """URDF issue: the seven-joint arm's inverse dynamics, mass matrix and regressor per call inside
+    compiled code, against Pinocchio's ``rnea``, ``crba`` and ``computeJointTorqueRegressor`` per
+    call from Python in a tight loop; and a 20 s, 1 kHz PAC run on it (target >= 300x real time)."""
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return [{"workload": "seven-joint arm (URDF)", "variant": "skipped: pinocchio is not installed",
+                 "wall_s": 0.0}]
+    import numba
+
+    from adaptarm.models import tree as T
+    from adaptarm.models.urdf import shipped_urdf
+
+    sc = get_scenario("arm7")
+    theta = sc.model.theta
+    n = sc.model.n_joints
+    model = pin.buildModelFromUrdf(str(shipped_urdf("arm7")))
+    data = model.createData()
+    rng = np.random.default_rng(7)
+    qs, dqs, ddqs = (rng.uniform(-1.0, 1.0, (calls, n)) for _ in range(3))
+
+    @numba.njit(cache=False)
+    def rnea_loop(theta, qs, dqs, ddqs):  # type: ignore[no-untyped-def]
+        acc = 0.0
+        for k in range(qs.shape[0]):
+            acc += T.tree_rnea(theta, qs[k], dqs[k], ddqs[k], True)[0]
+        return acc
+
+    @numba.njit(cache=False)
+    def crba_loop(theta, qs):  # type: ignore[no-untyped-def]
+        acc = 0.0
+        for k in range(qs.shape[0]):
+            acc += T.tree_inertia(theta, qs[k])[0, 0]
+        return acc
+
+    @numba.njit(cache=False)
+    def regressor_loop(theta, qs, dqs, ddqs):  # type: ignore[no-untyped-def]
+        acc = 0.0
+        for k in range(qs.shape[0]):
+            acc += T.tree_regressor(theta, qs[k], dqs[k], ddqs[k])[0, 0]
+        return acc
+
+    def pin_loop(fn, *arrays):  # type: ignore[no-untyped-def]
+        def run() -> None:
+            for k in range(calls):
+                fn(model, data, *(a[k] for a in arrays))
+        return run
+
+    for warm in (rnea_loop(theta, qs[:2], dqs[:2], ddqs[:2]), crba_loop(theta, qs[:2]),
+                 regressor_loop(theta, qs[:2], dqs[:2], ddqs[:2])):
+        del warm  # compiled before timing
+    fns = {"adaptarm rnea": lambda: rnea_loop(theta, qs, dqs, ddqs), "pinocchio rnea": pin_loop(pin.rnea, qs, dqs, ddqs),
+           "adaptarm mass matrix": lambda: crba_loop(theta, qs), "pinocchio crba": pin_loop(pin.crba, qs),
+           "adaptarm regressor": lambda: regressor_loop(theta, qs, dqs, ddqs),
+           "pinocchio computeJointTorqueRegressor": pin_loop(pin.computeJointTorqueRegressor, qs, dqs, ddqs)}
+    t = median_time(fns, repeats)
+    rows = []
+    for ours, theirs in (("adaptarm rnea", "pinocchio rnea"), ("adaptarm mass matrix", "pinocchio crba"),
+                         ("adaptarm regressor", "pinocchio computeJointTorqueRegressor")):
+        rows.append({"workload": "seven-joint arm, per call", "variant": f"{ours} (compiled) vs {theirs} (from Python)",
+                     "wall_s": t[ours] / calls, "reference_s": t[theirs] / calls,
+                     "ratio_to_reference": t[ours] / t[theirs],
+                     "target": {"what": "no slower than Pinocchio from Python", "met": bool(t[ours] <= t[theirs])}})
+    settings = sc.settings({"t_final": 20.0})
+    sc.run(settings, "pac")  # compile (or load) the loop
+    run_t = median_time({"pac": lambda: sc.run(settings, "pac")}, max(1, repeats // 2))["pac"]
+    rows.append({"workload": "seven-joint arm, PAC 20 s at 1 kHz", "variant": "compiled, with result assembly",
+                 "wall_s": run_t, "real_time_factor": 20.0 / run_t,
+                 "target": {"what": ">= 300x real time", "met": bool(20.0 / run_t >= 300.0)}})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=Path("bench-out"))
@@ -252,11 +329,15 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--skip-cold-start", action="store_true")
     parser.add_argument("--skip-sweeps", action="store_true")
+    parser.add_argument("--only", choices=("tree",), help="run one workload group only")
     args = parser.parse_args()
-    rows = ch4(args.repeats, args.t_final) + qarm(args.repeats) + campaign() + python_step(args.calls)
-    if not args.skip_cold_start:
+    if args.only == "tree":
+        rows = tree(args.repeats)
+    else:
+        rows = ch4(args.repeats, args.t_final) + qarm(args.repeats) + campaign() + python_step(args.calls) + tree(args.repeats)
+    if not args.skip_cold_start and args.only is None:
         rows += cold_start()
-    if not args.skip_sweeps:
+    if not args.skip_sweeps and args.only is None:
         rows += sweeps()
     table = Table(title="adaptarm benchmarks (medians; ratios against the reference of the same workload)")
     for col in ("workload", "variant", "wall", "x reference", "x real time", "target", "met"):

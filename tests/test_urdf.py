@@ -174,3 +174,28 @@ def test_the_shipped_two_link_urdf_is_the_thesis_arm():
                            ("G", tree.gravity(q), lumped.gravity(q)), ("F", tree.friction(dq), lumped.friction(dq)),
                            ("ID", tree.inverse_dynamics(q, dq, ddq), lumped.inverse_dynamics(q, dq, ddq))):
             _close(a, b, what)
+
+
+@pytest.mark.parametrize("locked", [False, True])
+def test_the_shipped_qarm_urdf_is_the_first_principles_qarm(locked):
+    """Two routes to the QArm: its URDF (written from qarm.md, DH offsets folded into the joint
+    frames) through the tree kernels, and the sympy-derived kernels; locking the base and wrist at 0
+    gives the thesis's shoulder/elbow model."""
+    from adaptarm.models import qarm, qarm_shoulder_elbow
+
+    if locked:
+        tree = from_urdf(shipped_urdf("qarm"), fixed={"base": 0.0, "wrist": 0.0}, coulomb_width=0.0)
+        derived = qarm_shoulder_elbow()
+    else:
+        tree, derived = from_urdf(shipped_urdf("qarm"), coulomb_width=0.0), qarm()
+    assert tree.n_joints == derived.n_joints
+    for q, dq, ddq in _states(tree.n_joints, count=12):
+        for what, a, b in (("M", tree.inertia(q), derived.inertia(q)),
+                           ("C", tree.coriolis(q, dq), derived.coriolis(q, dq)),
+                           ("G", tree.gravity(q), derived.gravity(q)), ("F", tree.friction(dq), derived.friction(dq)),
+                           ("ID", tree.inverse_dynamics(q, dq, ddq), derived.inverse_dynamics(q, dq, ddq))):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=what)
+        # and the regressors, each times its own parameters (different layouts, same torques)
+        np.testing.assert_allclose(tree.regressor(q, dq, ddq) @ tree.parameters,
+                                   derived.regressor(q, dq, ddq) @ derived.parameters + derived.friction(dq),
+                                   rtol=1e-10, atol=1e-12)

@@ -41,129 +41,204 @@ COMPLEX_STEP = 1e-30  # complex-step differentiation of M(q): exact to round-off
 
 
 @kernel
-def _unpack(theta):  # type: ignore[no-untyped-def]
+def _layout(theta):  # type: ignore[no-untyped-def]
+    """``n`` and the offsets in ``theta`` of the parents, axes, rotations, origins, bodies, fv and fc:
+    the kernels index ``theta`` directly (array views cost more than the arithmetic in compiled code)."""
     n = int(theta[0])
-    k = HEADER
-    parents = theta[k:k + n]
-    k += n
-    axes = theta[k:k + 3 * n].reshape((n, 3))
-    k += 3 * n
-    rot0 = theta[k:k + 9 * n].reshape((n, 3, 3))
-    k += 9 * n
-    origin = theta[k:k + 3 * n].reshape((n, 3))
-    k += 3 * n
-    bodies = theta[k:k + 10 * n].reshape((n, 10))
-    k += 10 * n
-    return n, parents, axes, rot0, origin, bodies, theta[k:k + n], theta[k + n:k + 2 * n]
+    o_par = HEADER
+    o_ax = o_par + n
+    o_rot = o_ax + 3 * n
+    o_org = o_rot + 9 * n
+    o_body = o_org + 3 * n
+    o_fv = o_body + 10 * n
+    return n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fv + n
 
 
 @kernel
-def _cross(a, b):  # type: ignore[no-untyped-def]
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _cross(ax, ay, az, bx, by, bz):  # type: ignore[no-untyped-def]
+    """``a x b`` on scalars (a tuple: no array is allocated in compiled code)."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @kernel
-def _mv(r, v):  # type: ignore[no-untyped-def]
-    """``r @ v`` for a 3x3 rotation (any dtype mix)."""
-    return np.array([r[0, 0] * v[0] + r[0, 1] * v[1] + r[0, 2] * v[2],
-                     r[1, 0] * v[0] + r[1, 1] * v[1] + r[1, 2] * v[2],
-                     r[2, 0] * v[0] + r[2, 1] * v[1] + r[2, 2] * v[2]])
-
-
-@kernel
-def _mtv(r, v):  # type: ignore[no-untyped-def]
-    """``r.T @ v``."""
-    return np.array([r[0, 0] * v[0] + r[1, 0] * v[1] + r[2, 0] * v[2],
-                     r[0, 1] * v[0] + r[1, 1] * v[1] + r[2, 1] * v[2],
-                     r[0, 2] * v[0] + r[1, 2] * v[1] + r[2, 2] * v[2]])
-
-
-@kernel
-def _joint_rotation(rot0, axis, angle):  # type: ignore[no-untyped-def]
-    """``rot0 @ Rot(axis, angle)`` (Rodrigues), in the dtype of ``angle``."""
-    c, s = np.cos(angle), np.sin(angle)
-    t = 1.0 - c
-    x, y, z = axis[0], axis[1], axis[2]
-    rj = np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-                   [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-                   [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])
-    out = rj * 0.0
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = rot0[i, 0] * rj[0, j] + rot0[i, 1] * rj[1, j] + rot0[i, 2] * rj[2, j]
-    return out
-
-
-@kernel
-def _inertia_times(b, w):  # type: ignore[no-untyped-def]
-    """``I w`` for the inertia entries ``b[4:10]`` = (Ixx, Ixy, Iyy, Ixz, Iyz, Izz)."""
-    return np.array([b[4] * w[0] + b[5] * w[1] + b[7] * w[2],
-                     b[5] * w[0] + b[6] * w[1] + b[8] * w[2],
-                     b[7] * w[0] + b[8] * w[1] + b[9] * w[2]])
-
-
-@kernel
-def _forward(theta, q, dq, ddq, with_gravity):  # type: ignore[no-untyped-def]
-    """The forward pass: each frame's rotation in its parent, angular velocity, angular acceleration
-    and linear acceleration of its origin (classical), in its own frame."""
-    n, parents, axes, rot0, origin, _, _, _ = _unpack(theta)
-    like = q[0] * 0.0 + dq[0] * 0.0 + ddq[0] * 0.0
-    rots = np.zeros((n, 3, 3)) + like
-    w = np.zeros((n, 3)) + like
-    al = np.zeros((n, 3)) + like
-    acc = np.zeros((n, 3)) + like
-    base_acc = -theta[2:5] if with_gravity else np.zeros(3)
+def _frames(theta, q, rots):  # type: ignore[no-untyped-def]
+    """``rots[i] = R0_i Rot(axis_i, q_i)`` (Rodrigues): frame ``i`` in its parent's, in ``q``'s dtype."""
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
     for i in range(n):
-        r = _joint_rotation(rot0[i], axes[i], q[i])
-        rots[i] = r
-        p = int(parents[i])
-        spin = axes[i] * dq[i]
-        if p < 0:
-            w[i] = spin
-            al[i] = axes[i] * ddq[i]
-            acc[i] = _mtv(r, base_acc + np.zeros(3) * like)
+        c, s = np.cos(q[i]), np.sin(q[i])
+        t = 1.0 - c
+        x, y, z = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        r00, r01, r02 = t * x * x + c, t * x * y - s * z, t * x * z + s * y
+        r10, r11, r12 = t * x * y + s * z, t * y * y + c, t * y * z - s * x
+        r20, r21, r22 = t * x * z - s * y, t * y * z + s * x, t * z * z + c
+        for a in range(3):
+            b0, b1, b2 = theta[o_rot + 9 * i + 3 * a + 0], theta[o_rot + 9 * i + 3 * a + 1], theta[o_rot + 9 * i + 3 * a + 2]
+            rots[i, a, 0] = b0 * r00 + b1 * r10 + b2 * r20
+            rots[i, a, 1] = b0 * r01 + b1 * r11 + b2 * r21
+            rots[i, a, 2] = b0 * r02 + b1 * r12 + b2 * r22
+
+
+@kernel
+def _forward(theta, q, dq, ddq, with_gravity, work):  # type: ignore[no-untyped-def]
+    """The forward pass, into ``work[i]`` (rows 0-2: frame ``i``'s rotation in its parent; 3, 4, 5: its
+    angular velocity, angular acceleration and the linear acceleration of its origin (classical), in
+    its own frame).  One work array for all: in compiled code an allocation or a view costs more
+    than a body's arithmetic."""
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
+    _frames(theta, q, work)
+    g = 1.0 if with_gravity else 0.0
+    for i in range(n):
+        p = int(theta[o_par + i])
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        sx, sy, sz = ux * dq[i], uy * dq[i], uz * dq[i]
+        if p < 0:  # the base: at rest, accelerating upwards against gravity
+            bx, by, bz = -g * theta[2], -g * theta[3], -g * theta[4]
+            wpx, wpy, wpz = 0.0 * sx, 0.0 * sy, 0.0 * sz
+            apx, apy, apz = 0.0 * sx, 0.0 * sy, 0.0 * sz
         else:
-            wp = _mtv(r, w[p])
-            w[i] = wp + spin
-            al[i] = _mtv(r, al[p]) + axes[i] * ddq[i] + _cross(wp, spin)
-            acc[i] = _mtv(r, acc[p] + _cross(al[p], origin[i]) + _cross(w[p], _cross(w[p], origin[i])))
-    return rots, w, al, acc
+            ox, oy, oz = theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2]
+            w0, w1, w2 = work[p, 3, 0], work[p, 3, 1], work[p, 3, 2]
+            a0, a1, a2 = work[p, 4, 0], work[p, 4, 1], work[p, 4, 2]
+            cx, cy, cz = _cross(w0, w1, w2, ox, oy, oz)
+            c1x, c1y, c1z = _cross(a0, a1, a2, ox, oy, oz)
+            c2x, c2y, c2z = _cross(w0, w1, w2, cx, cy, cz)
+            bx, by, bz = work[p, 5, 0] + c1x + c2x, work[p, 5, 1] + c1y + c2y, work[p, 5, 2] + c1z + c2z
+            # parent quantities in this frame: r^T v
+            wpx = work[i, 0, 0] * w0 + work[i, 1, 0] * w1 + work[i, 2, 0] * w2
+            wpy = work[i, 0, 1] * w0 + work[i, 1, 1] * w1 + work[i, 2, 1] * w2
+            wpz = work[i, 0, 2] * w0 + work[i, 1, 2] * w1 + work[i, 2, 2] * w2
+            apx = work[i, 0, 0] * a0 + work[i, 1, 0] * a1 + work[i, 2, 0] * a2
+            apy = work[i, 0, 1] * a0 + work[i, 1, 1] * a1 + work[i, 2, 1] * a2
+            apz = work[i, 0, 2] * a0 + work[i, 1, 2] * a1 + work[i, 2, 2] * a2
+        kx, ky, kz = _cross(wpx, wpy, wpz, sx, sy, sz)
+        work[i, 3, 0], work[i, 3, 1], work[i, 3, 2] = wpx + sx, wpy + sy, wpz + sz
+        work[i, 4, 0], work[i, 4, 1], work[i, 4, 2] = apx + ux * ddq[i] + kx, apy + uy * ddq[i] + ky, apz + uz * ddq[i] + kz
+        work[i, 5, 0] = work[i, 0, 0] * bx + work[i, 1, 0] * by + work[i, 2, 0] * bz
+        work[i, 5, 1] = work[i, 0, 1] * bx + work[i, 1, 1] * by + work[i, 2, 1] * bz
+        work[i, 5, 2] = work[i, 0, 2] * bx + work[i, 1, 2] * by + work[i, 2, 2] * bz
 
 
 @kernel
 def tree_rnea(theta, q, dq, ddq, with_gravity):  # type: ignore[no-untyped-def]
     """Inverse dynamics of the rigid bodies (recursive Newton-Euler), friction excluded."""
-    n, parents, axes, _, origin, bodies, _, _ = _unpack(theta)
-    rots, w, al, acc = _forward(theta, q, dq, ddq, with_gravity)
-    force = w * 0.0
-    moment = w * 0.0
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
+    like = q[0] * 0.0 + dq[0] * 0.0 + ddq[0] * 0.0
+    work = np.zeros((n, 8, 3)) + like  # per frame: rotation (3 rows), w, al, acc, force, moment
+    _forward(theta, q, dq, ddq, with_gravity, work)
     for i in range(n):
-        b = bodies[i]
-        h = b[1:4]
-        force[i] = b[0] * acc[i] + _cross(al[i], h) + _cross(w[i], _cross(w[i], h))
-        moment[i] = _inertia_times(b, al[i]) + _cross(w[i], _inertia_times(b, w[i])) + _cross(h, acc[i])
-    tau = np.zeros(n) + (q[0] * 0.0 + dq[0] * 0.0 + ddq[0] * 0.0)
+        ob = o_body + 10 * i
+        m, hx, hy, hz = theta[ob], theta[ob + 1], theta[ob + 2], theta[ob + 3]
+        w0, w1, w2 = work[i, 3, 0], work[i, 3, 1], work[i, 3, 2]
+        a0, a1, a2 = work[i, 4, 0], work[i, 4, 1], work[i, 4, 2]
+        c0, c1, c2 = work[i, 5, 0], work[i, 5, 1], work[i, 5, 2]
+        # f = m a + al x h + w x (w x h);  n = I al + w x (I w) + h x a
+        p0, p1, p2 = _cross(a0, a1, a2, hx, hy, hz)
+        k0, k1, k2 = _cross(w0, w1, w2, hx, hy, hz)
+        r0, r1, r2 = _cross(w0, w1, w2, k0, k1, k2)
+        work[i, 6, 0] += m * c0 + p0 + r0
+        work[i, 6, 1] += m * c1 + p1 + r1
+        work[i, 6, 2] += m * c2 + p2 + r2
+        iw0 = theta[ob + 4] * w0 + theta[ob + 5] * w1 + theta[ob + 7] * w2
+        iw1 = theta[ob + 5] * w0 + theta[ob + 6] * w1 + theta[ob + 8] * w2
+        iw2 = theta[ob + 7] * w0 + theta[ob + 8] * w1 + theta[ob + 9] * w2
+        j0, j1, j2 = _cross(w0, w1, w2, iw0, iw1, iw2)
+        e0, e1, e2 = _cross(hx, hy, hz, c0, c1, c2)
+        work[i, 7, 0] += theta[ob + 4] * a0 + theta[ob + 5] * a1 + theta[ob + 7] * a2 + j0 + e0
+        work[i, 7, 1] += theta[ob + 5] * a0 + theta[ob + 6] * a1 + theta[ob + 8] * a2 + j1 + e1
+        work[i, 7, 2] += theta[ob + 7] * a0 + theta[ob + 8] * a1 + theta[ob + 9] * a2 + j2 + e2
+    tau = np.zeros(n) + like
     for i in range(n - 1, -1, -1):
-        tau[i] = axes[i, 0] * moment[i, 0] + axes[i, 1] * moment[i, 1] + axes[i, 2] * moment[i, 2]
-        p = int(parents[i])
-        if p >= 0:
-            f_up = _mv(rots[i], force[i])
-            force[p] += f_up
-            moment[p] += _mv(rots[i], moment[i]) + _cross(origin[i], f_up)
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        tau[i] = ux * work[i, 7, 0] + uy * work[i, 7, 1] + uz * work[i, 7, 2]
+        p = int(theta[o_par + i])
+        if p >= 0:  # the child's wrench, in the parent's frame about the parent's origin
+            f0, f1, f2 = work[i, 6, 0], work[i, 6, 1], work[i, 6, 2]
+            u0 = work[i, 0, 0] * f0 + work[i, 0, 1] * f1 + work[i, 0, 2] * f2
+            u1 = work[i, 1, 0] * f0 + work[i, 1, 1] * f1 + work[i, 1, 2] * f2
+            u2 = work[i, 2, 0] * f0 + work[i, 2, 1] * f1 + work[i, 2, 2] * f2
+            n0, n1, n2 = work[i, 7, 0], work[i, 7, 1], work[i, 7, 2]
+            x0, x1, x2 = _cross(theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2], u0, u1, u2)
+            work[p, 6, 0] += u0
+            work[p, 6, 1] += u1
+            work[p, 6, 2] += u2
+            work[p, 7, 0] += work[i, 0, 0] * n0 + work[i, 0, 1] * n1 + work[i, 0, 2] * n2 + x0
+            work[p, 7, 1] += work[i, 1, 0] * n0 + work[i, 1, 1] * n1 + work[i, 1, 2] * n2 + x1
+            work[p, 7, 2] += work[i, 2, 0] * n0 + work[i, 2, 1] * n1 + work[i, 2, 2] * n2 + x2
     return tau
 
 
 @kernel
 def tree_inertia(theta, q):  # type: ignore[no-untyped-def]
-    """M(q), column by column: the inverse dynamics of a unit acceleration at rest without gravity."""
-    n = int(theta[0])
-    m = np.zeros((n, n)) + q[0] * 0.0
-    rest = np.zeros(n)
-    for j in range(n):
-        unit = np.zeros(n)
-        unit[j] = 1.0
-        m[:, j] = tree_rnea(theta, q, rest, unit, False)
-    return m
+    """M(q) by the composite-rigid-body algorithm: each subtree's ten inertial parameters are carried
+    into its parent's frame, then a unit acceleration of joint ``i`` moves the composite of subtree
+    ``i`` and its wrench, carried towards the base, gives column ``i`` (and row ``i``)."""
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
+    like = q[0] * 0.0
+    rots = np.zeros((n, 3, 3)) + like
+    _frames(theta, q, rots)
+    comp = np.zeros((n, 10)) + like  # (m, h, I about the origin) of each subtree, in its own frame
+    for i in range(n):
+        for k in range(10):
+            comp[i, k] = theta[o_body + 10 * i + k]
+    for i in range(n - 1, -1, -1):
+        p = int(theta[o_par + i])
+        if p < 0:
+            continue
+        m = comp[i, 0]
+        ox, oy, oz = theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2]
+        # h' = R h + m o
+        hx = rots[i, 0, 0] * comp[i, 1] + rots[i, 0, 1] * comp[i, 2] + rots[i, 0, 2] * comp[i, 3]
+        hy = rots[i, 1, 0] * comp[i, 1] + rots[i, 1, 1] * comp[i, 2] + rots[i, 1, 2] * comp[i, 3]
+        hz = rots[i, 2, 0] * comp[i, 1] + rots[i, 2, 1] * comp[i, 2] + rots[i, 2, 2] * comp[i, 3]
+        # I' = R I R^T + m (|o|^2 1 - o o^T) + 2 (Rh . o) 1 - o (Rh)^T - (Rh) o^T   (parallel axes)
+        i00, i01, i11, i02, i12, i22 = comp[i, 4], comp[i, 5], comp[i, 6], comp[i, 7], comp[i, 8], comp[i, 9]
+        a00 = rots[i, 0, 0] * i00 + rots[i, 0, 1] * i01 + rots[i, 0, 2] * i02  # (R I) entries
+        a01 = rots[i, 0, 0] * i01 + rots[i, 0, 1] * i11 + rots[i, 0, 2] * i12
+        a02 = rots[i, 0, 0] * i02 + rots[i, 0, 1] * i12 + rots[i, 0, 2] * i22
+        a10 = rots[i, 1, 0] * i00 + rots[i, 1, 1] * i01 + rots[i, 1, 2] * i02
+        a11 = rots[i, 1, 0] * i01 + rots[i, 1, 1] * i11 + rots[i, 1, 2] * i12
+        a12 = rots[i, 1, 0] * i02 + rots[i, 1, 1] * i12 + rots[i, 1, 2] * i22
+        a20 = rots[i, 2, 0] * i00 + rots[i, 2, 1] * i01 + rots[i, 2, 2] * i02
+        a21 = rots[i, 2, 0] * i01 + rots[i, 2, 1] * i11 + rots[i, 2, 2] * i12
+        a22 = rots[i, 2, 0] * i02 + rots[i, 2, 1] * i12 + rots[i, 2, 2] * i22
+        oo = ox * ox + oy * oy + oz * oz
+        ho = 2.0 * (hx * ox + hy * oy + hz * oz)
+        comp[p, 0] += m
+        comp[p, 1] += hx + m * ox
+        comp[p, 2] += hy + m * oy
+        comp[p, 3] += hz + m * oz
+        comp[p, 4] += a00 * rots[i, 0, 0] + a01 * rots[i, 0, 1] + a02 * rots[i, 0, 2] + m * (oo - ox * ox) + ho - 2.0 * ox * hx
+        comp[p, 5] += a00 * rots[i, 1, 0] + a01 * rots[i, 1, 1] + a02 * rots[i, 1, 2] - m * ox * oy - ox * hy - hx * oy
+        comp[p, 6] += a10 * rots[i, 1, 0] + a11 * rots[i, 1, 1] + a12 * rots[i, 1, 2] + m * (oo - oy * oy) + ho - 2.0 * oy * hy
+        comp[p, 7] += a00 * rots[i, 2, 0] + a01 * rots[i, 2, 1] + a02 * rots[i, 2, 2] - m * ox * oz - ox * hz - hx * oz
+        comp[p, 8] += a10 * rots[i, 2, 0] + a11 * rots[i, 2, 1] + a12 * rots[i, 2, 2] - m * oy * oz - oy * hz - hy * oz
+        comp[p, 9] += a20 * rots[i, 2, 0] + a21 * rots[i, 2, 1] + a22 * rots[i, 2, 2] + m * (oo - oz * oz) + ho - 2.0 * oz * hz
+    mass = np.zeros((n, n)) + like
+    for i in range(n):
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        # the composite's wrench under a unit acceleration of joint i: f = u x h, n = I u
+        f0, f1, f2 = _cross(ux, uy, uz, comp[i, 1], comp[i, 2], comp[i, 3])
+        n0 = comp[i, 4] * ux + comp[i, 5] * uy + comp[i, 7] * uz
+        n1 = comp[i, 5] * ux + comp[i, 6] * uy + comp[i, 8] * uz
+        n2 = comp[i, 7] * ux + comp[i, 8] * uy + comp[i, 9] * uz
+        mass[i, i] = ux * n0 + uy * n1 + uz * n2
+        j = i
+        p = int(theta[o_par + j])
+        while p >= 0:
+            g0 = rots[j, 0, 0] * f0 + rots[j, 0, 1] * f1 + rots[j, 0, 2] * f2
+            g1 = rots[j, 1, 0] * f0 + rots[j, 1, 1] * f1 + rots[j, 1, 2] * f2
+            g2 = rots[j, 2, 0] * f0 + rots[j, 2, 1] * f1 + rots[j, 2, 2] * f2
+            x0, x1, x2 = _cross(theta[o_org + 3 * j + 0], theta[o_org + 3 * j + 1], theta[o_org + 3 * j + 2], g0, g1, g2)
+            m0 = rots[j, 0, 0] * n0 + rots[j, 0, 1] * n1 + rots[j, 0, 2] * n2 + x0
+            m1 = rots[j, 1, 0] * n0 + rots[j, 1, 1] * n1 + rots[j, 1, 2] * n2 + x1
+            m2 = rots[j, 2, 0] * n0 + rots[j, 2, 1] * n1 + rots[j, 2, 2] * n2 + x2
+            f0, f1, f2, n0, n1, n2 = g0, g1, g2, m0, m1, m2
+            value = theta[o_ax + 3 * p + 0] * n0 + theta[o_ax + 3 * p + 1] * n1 + theta[o_ax + 3 * p + 2] * n2
+            mass[p, i] = value
+            mass[i, p] = value
+            j = p
+            p = int(theta[o_par + j])
+    return mass
 
 
 @kernel
@@ -202,50 +277,90 @@ def tree_bias(theta, q, dq):  # type: ignore[no-untyped-def]
 
 @kernel
 def tree_friction(theta, dq):  # type: ignore[no-untyped-def]
-    n, _, _, _, _, _, fv, fc = _unpack(theta)
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
     width = theta[1]
     out = np.zeros(n)
     for i in range(n):
-        out[i] = fv[i] * dq[i] + (fc[i] * np.tanh(dq[i] / width) if width > 0.0 else fc[i] * np.sign(dq[i]))
+        fv, fc = theta[o_fv + i], theta[o_fc + i]
+        out[i] = fv * dq[i] + (fc * np.tanh(dq[i] / width) if width > 0.0 else fc * np.sign(dq[i]))
     return out
 
 
 @kernel
 def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
     """``Y(q, dq, ddq)`` (n x 12 n): ten columns per body (m, m c, inertia about the joint-frame
-    origin), then fv and fc per joint; ``Y @ phi = M ddq + C dq + G + F``."""
-    n, parents, axes, _, origin, _, _, _ = _unpack(theta)
-    rots, w, al, acc = _forward(theta, q, dq, ddq, True)
-    y = np.zeros((n, 12 * n))
+    origin), then fv and fc per joint; ``Y @ phi = M ddq + C dq + G + F``.
+
+    Each body's wrench, linear in its ten parameters, is formed in its own frame, turned into the
+    base frame, and projected on every ancestor's axis about that joint's origin:
+    ``Y[j, col] = z_j . n_col + f_col . (z_j x (p_i - p_j))``."""
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
+    work = np.zeros((n, 8, 3))
+    _forward(theta, q, dq, ddq, True, work)
+    # base-frame orientation, origin and axis of every frame
+    r0 = np.zeros((n, 3, 3))  # base-frame orientation, origin and axis of every frame
+    pos = np.zeros((n, 3))
+    z = np.zeros((n, 3))
     for i in range(n):
-        # the wrench of body i at its frame origin, linear in its ten parameters: rows force, moment
-        blk = np.zeros((6, 10))
-        a, wi, ali = acc[i], w[i], al[i]
-        blk[0:3, 0] = a
+        p = int(theta[o_par + i])
+        if p < 0:
+            for a in range(3):
+                for b in range(3):
+                    r0[i, a, b] = work[i, a, b]
+        else:
+            for a in range(3):
+                for b in range(3):
+                    r0[i, a, b] = r0[p, a, 0] * work[i, 0, b] + r0[p, a, 1] * work[i, 1, b] + r0[p, a, 2] * work[i, 2, b]
+                pos[i, a] = pos[p, a] + r0[p, a, 0] * theta[o_org + 3 * i] + r0[p, a, 1] * theta[o_org + 3 * i + 1] + r0[p, a, 2] * theta[o_org + 3 * i + 2]
+        for a in range(3):
+            z[i, a] = r0[i, a, 0] * theta[o_ax + 3 * i] + r0[i, a, 1] * theta[o_ax + 3 * i + 1] + r0[i, a, 2] * theta[o_ax + 3 * i + 2]
+    y = np.zeros((n, 12 * n))
+    blk = np.zeros((10, 6))  # per parameter: force, moment (body frame)
+    base = np.zeros((10, 6))  # the same in the base frame
+    for i in range(n):
+        w0, w1, w2 = work[i, 3, 0], work[i, 3, 1], work[i, 3, 2]
+        a0, a1, a2 = work[i, 4, 0], work[i, 4, 1], work[i, 4, 2]
+        c0, c1, c2 = work[i, 5, 0], work[i, 5, 1], work[i, 5, 2]
+        blk[:] = 0.0
+        blk[0, 0], blk[0, 1], blk[0, 2] = c0, c1, c2  # m: f = a
+        # h_x, h_y, h_z: f = al x e + w x (w x e), n = e x a
+        e = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
         for col in range(3):
-            unit = np.zeros(3)
-            unit[col] = 1.0
-            blk[0:3, 1 + col] = _cross(ali, unit) + _cross(wi, _cross(wi, unit))
-            blk[3:6, 1 + col] = _cross(unit, a)
+            ex, ey, ez = e[col]
+            p0, p1, p2 = _cross(a0, a1, a2, ex, ey, ez)
+            k0, k1, k2 = _cross(w0, w1, w2, ex, ey, ez)
+            s0, s1, s2 = _cross(w0, w1, w2, k0, k1, k2)
+            t0, t1, t2 = _cross(ex, ey, ez, c0, c1, c2)
+            blk[1 + col, 0], blk[1 + col, 1], blk[1 + col, 2] = p0 + s0, p1 + s1, p2 + s2
+            blk[1 + col, 3], blk[1 + col, 4], blk[1 + col, 5] = t0, t1, t2
+        # inertia entries (Ixx, Ixy, Iyy, Ixz, Iyz, Izz): n = E al + w x (E w), E the entry's pattern
         for col in range(6):
-            unit6 = np.zeros(10)
-            unit6[4 + col] = 1.0
-            blk[3:6, 4 + col] = _inertia_times(unit6, ali) + _cross(wi, _inertia_times(unit6, wi))
-        # carried up to every ancestor joint, whose torque is the axis component of the moment
+            if col == 0:
+                ea, eb, ec, fa, fb, fc_ = a0, 0.0, 0.0, w0, 0.0, 0.0
+            elif col == 1:
+                ea, eb, ec, fa, fb, fc_ = a1, a0, 0.0, w1, w0, 0.0
+            elif col == 2:
+                ea, eb, ec, fa, fb, fc_ = 0.0, a1, 0.0, 0.0, w1, 0.0
+            elif col == 3:
+                ea, eb, ec, fa, fb, fc_ = a2, 0.0, a0, w2, 0.0, w0
+            elif col == 4:
+                ea, eb, ec, fa, fb, fc_ = 0.0, a2, a1, 0.0, w2, w1
+            else:
+                ea, eb, ec, fa, fb, fc_ = 0.0, 0.0, a2, 0.0, 0.0, w2
+            j0, j1, j2 = _cross(w0, w1, w2, fa, fb, fc_)
+            blk[4 + col, 3], blk[4 + col, 4], blk[4 + col, 5] = ea + j0, eb + j1, ec + j2
+        for col in range(10):
+            for half in range(2):
+                v0, v1, v2 = blk[col, 3 * half], blk[col, 3 * half + 1], blk[col, 3 * half + 2]
+                for a in range(3):
+                    base[col, 3 * half + a] = r0[i, a, 0] * v0 + r0[i, a, 1] * v1 + r0[i, a, 2] * v2
         j = i
         while j >= 0:
+            zx, zy, zz = z[j, 0], z[j, 1], z[j, 2]
+            ux, uy, uz = _cross(zx, zy, zz, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2])
             for col in range(10):
-                y[j, 10 * i + col] = axes[j, 0] * blk[3, col] + axes[j, 1] * blk[4, col] + axes[j, 2] * blk[5, col]
-            p = int(parents[j])
-            if p < 0:
-                break
-            up = np.zeros((6, 10))
-            for col in range(10):
-                f_up = _mv(rots[j], blk[0:3, col])
-                up[0:3, col] = f_up
-                up[3:6, col] = _mv(rots[j], blk[3:6, col]) + _cross(origin[j], f_up)
-            blk = up
-            j = p
+                y[j, 10 * i + col] = zx * base[col, 3] + zy * base[col, 4] + zz * base[col, 5] + ux * base[col, 0] + uy * base[col, 1] + uz * base[col, 2]
+            j = int(theta[o_par + j])
     width = theta[1]
     for i in range(n):
         y[i, 10 * n + i] = dq[i]

@@ -410,7 +410,6 @@ CLI_CASES = [
     P(run_case(CH4, "delta_after=-0.5"), "t_fault", "cross-delta_after-without-t_fault"),
     P(run_case(CH4, "t_fault=0.2"), "delta_after", "cross-t_fault-without-delta_after"),
     P(run_case(CH4, "delta_after=-0.5", "t_fault=100"), "t_fault", "cross-t_fault-after-t_final"),
-    P(run_case(CH4, "mode=continuous", "engine=compiled"), "engine", "cross-continuous-compiled"),
     P(run_case(CH4, 'plant_error={"p9":0.1}'), "plant_error", "cross-plant_error-unknown-param"),
     P(run_case(CH4, 'plant_error={"p1":-1}'), "plant_error", "cross-plant_error-minus1"),
     P(run_case(CH4, "kr=0.1", "strict=true"), "kr", "cross-gain-condition-strict"),

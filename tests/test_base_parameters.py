@@ -67,3 +67,38 @@ def test_on_the_two_link_arm_the_base_parameters_are_the_thesis_p1_p2_p3():
 def test_too_few_samples_is_a_clean_error():
     with pytest.raises(ParameterError, match="samples"):
         base_parameters(from_urdf(shipped_urdf("arm7")), samples=5)
+
+
+def test_the_base_model_reproduces_the_torques_with_the_fewest_parameters_and_runs_compiled():
+    """``base_model``: its regressor times its parameters (beta) is the full model's at fresh states;
+    M, C, G, F are the full model's; the laws then estimate beta, compiled and in Python alike, and
+    their Lyapunov function compares the estimates with the plant's beta."""
+    from adaptarm.errors import ParameterError
+    from adaptarm.models import two_link_imi
+    from adaptarm.models.identifiable import base_model, parameters_in
+    from adaptarm.scenarios import get_scenario
+
+    arm = from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint2": 0.3, "joint5": 0.1})
+    reduced = base_model(arm)
+    assert reduced.n_parameters == base_parameters(arm).n_base < arm.n_parameters
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q, dq, ddq = rng.uniform(-2.5, 2.5, (3, 7))
+        full = arm.regressor(q, dq, ddq) @ arm.parameters
+        np.testing.assert_allclose(reduced.regressor(q, dq, ddq) @ reduced.parameters, full, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(reduced.inertia(q), arm.inertia(q), rtol=0, atol=0)
+    np.testing.assert_allclose(parameters_in(reduced, arm), reduced.parameters, rtol=1e-12)
+    np.testing.assert_array_equal(parameters_in(arm, arm), arm.parameters)
+    with pytest.raises(ParameterError, match="no map"):
+        parameters_in(reduced, from_urdf(shipped_urdf("arm7")))
+    with pytest.raises(ParameterError, match="URDF"):
+        base_model(two_link_imi())
+    sc = get_scenario("planar3")
+    runs = {engine: sc.run(sc.settings({"t_final": 0.5, "base_parameters": True, "engine": engine}), "pac")
+            for engine in ("python", "compiled")}
+    assert runs["compiled"].meta["engine"] == "compiled"
+    assert runs["compiled"].phi_hat.shape[1] == sc.base_model.n_parameters == base_parameters(sc.model).n_base
+    np.testing.assert_allclose(runs["compiled"].q, runs["python"].q, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(runs["compiled"].lyapunov, runs["python"].lyapunov, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ParameterError, match="gamma_phi"):
+        sc.run(sc.settings({"t_final": 0.1, "base_parameters": True, "gamma_phi": [0.1] * sc.model.n_parameters}), "pac")

@@ -267,9 +267,29 @@ def test_a_component_method_replaced_on_the_instance_keeps_the_run_on_python(arm
     assert res.meta["engine"] == "python" and "ConstantEffectiveness.delta" in res.meta["engine_reason"]
 
 
-def test_compiled_engine_in_continuous_mode_is_refused_not_ignored(arm):
-    with pytest.raises(ParameterError, match="sampled mode only"):
-        run(arm, SAC(arm, **CH4_GAINS), engine="compiled", mode="continuous")
+def test_continuous_mode_compiles_the_loop_sources_derivative_and_agrees_with_python(arm):
+    """The continuous closed loop (``continuous_rhs`` of the loop source) compiled and as Python: the
+    same solver steps, so the same solution to round-off; and a component without kernels keeps the
+    run on Python, saying why, or refuses 'compiled'."""
+    pytest.importorskip("numba")
+    from adaptarm.laws import PAC
+
+    ctrl = PAC(arm, gamma_delta=25.0, delta_min=-0.8, delta_max=-0.1, **CH4_GAINS)
+    fast = run(arm, ctrl, engine="auto", mode="continuous")
+    slow = run(arm, ctrl, engine="python", mode="continuous")
+    assert fast.meta["engine"] == "compiled" and fast.meta["engine_reason"] is None
+    assert slow.meta["engine"] == "python" and slow.meta["engine_reason"] == "engine='python' requested"
+    # round-off differences can move the adaptive solver's step choices: agreement is to its tolerances
+    # (rtol 1e-8, atol 1e-10) with room for their growth over the run, relative to each signal's peak
+    for name in ("q", "dq", "phi_hat", "delta_hat"):
+        a, b = getattr(fast, name), getattr(slow, name)
+        assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(b)), name
+    lam = ConstantEffectiveness([-0.5, -0.5])
+    lam.delta = lambda t: np.array([-0.5, -0.5])  # type: ignore[method-assign]
+    res = run(arm, SAC(arm, **CH4_GAINS), lam=lam, mode="continuous")
+    assert res.meta["engine"] == "python" and "ConstantEffectiveness.delta" in res.meta["engine_reason"]
+    with pytest.raises(ParameterError, match="'compiled' cannot run"):
+        run(arm, SAC(arm, **CH4_GAINS), lam=lam, engine="compiled", mode="continuous")
 
 
 def test_user_trajectory_and_effectiveness_with_kernels_run_compiled_and_agree(arm):

@@ -199,3 +199,34 @@ def test_the_shipped_qarm_urdf_is_the_first_principles_qarm(locked):
         np.testing.assert_allclose(tree.regressor(q, dq, ddq) @ tree.parameters,
                                    derived.regressor(q, dq, ddq) @ derived.parameters + derived.friction(dq),
                                    rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("estimated", [True, False])
+def test_rotor_inertia_is_pinocchios_armature_and_a_regressor_column_when_estimated(estimated):
+    """Rotor inertias (armature) on M's diagonal equal Pinocchio's ``model.armature`` in crba and rnea;
+    estimated, each is a regressor column ``ddq_i`` named ``<joint>.Ia``; known, it stays outside the
+    regressor (a ``regressor_excludes`` entry) and the regressor covers the rest."""
+    ia = {"joint1": 0.3, "joint2": 0.25, "joint4": 0.1, "joint7": 0.02}
+    arm = from_urdf(shipped_urdf("arm7"), rotor_inertia=ia, estimate_rotor_inertia=estimated)
+    model, data = _pin("arm7")
+    model.armature = np.array([ia.get(f"joint{i + 1}", 0.0) for i in range(7)])
+    assert ("joint2.Ia" in arm.parameter_names) == estimated and arm.n_parameters == (13 if estimated else 12) * 7
+    if estimated:
+        assert arm.parameter_dict()["joint2.Ia"] == 0.25 and arm.parameter_dict()["joint3.Ia"] == 0.0
+    for q, dq, ddq in _states(7):
+        m_pin = pin.crba(model, data, q)
+        _close(arm.inertia(q), np.triu(m_pin) + np.triu(m_pin, 1).T, "M")
+        _close(arm.inverse_dynamics(q, dq, ddq) - arm.friction(dq), pin.rnea(model, data, q, dq, ddq), "ID")
+        rigid = arm.rigid_body()
+        y = arm.regressor(q, dq, ddq)
+        _close(y @ arm.parameters, rigid.inverse_dynamics(q, dq, ddq), "Y phi")
+        if not estimated:  # the known rotor inertias are what the regressor leaves out
+            _close(arm.inverse_dynamics(q, dq, ddq) - y @ arm.parameters, model.armature * ddq, "Ia ddq")
+
+
+def test_bad_rotor_inertia_names_the_joint():
+    with pytest.raises(ParameterError, match="rotor_inertia.*joint9"):
+        from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint9": 0.1})
+    for bad in (-0.1, float("nan"), True, "0.1"):
+        with pytest.raises(ParameterError, match="rotor_inertia.*joint2"):
+            from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint2": bad})

@@ -72,3 +72,32 @@ def test_a_per_joint_deficiency_sweep_on_the_three_joint_arm(tmp_path):
 def test_bad_settings_on_a_urdf_arm_exit_2_naming_them(capsys, setting, named):
     code, _, err = _run_json(capsys, "run", "planar3", "--set", setting)
     assert code == 2 and err.startswith(f"error: {named}") and "Traceback" not in err
+
+
+def test_any_urdf_file_is_a_scenario_in_run_and_in_a_sweep_spec(tmp_path, capsys, monkeypatch):
+    """``urdf:PATH`` runs the study on a file's arm; in a sweep specification a relative path is
+    taken from the specification's folder; a missing file or no path exits 2 naming the scenario."""
+    import shutil
+    from pathlib import Path
+
+    from adaptarm.models.urdf import shipped_urdf
+    from adaptarm.sweeps import load_runs, load_spec, run_sweep
+
+    shutil.copy(shipped_urdf("planar3"), tmp_path / "my_arm.urdf")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "urdf:my_arm.urdf", "--controller", "bac", "--set", "t_final=0.3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["metrics"]["rms_error_deg"]) == 3
+    for bad in ("urdf:", "urdf:nowhere.urdf"):
+        assert main(["run", bad]) == 2 and "error: scenario: " in capsys.readouterr().err
+    example = Path(__file__).resolve().parents[1] / "examples" / "urdf-deficiency.toml"
+    spec = load_spec(example)
+    assert spec.scenario == f"urdf:{shipped_urdf('planar3').resolve()}"
+    (tmp_path / "specs").mkdir()
+    (tmp_path / "specs" / "s.toml").write_text(
+        'scenario = "urdf:../my_arm.urdf"\ncontrollers = ["pac"]\n[settings]\nt_final = 0.3\n'
+        '[[grid]]\nkey = "delta[1]"\nvalues = [-0.7, -0.2]\n')
+    small = load_spec(tmp_path / "specs" / "s.toml")
+    run_sweep(small, tmp_path / "out", workers=1)
+    runs = load_runs(tmp_path / "out")
+    assert runs["delta[1]"].tolist() == [-0.7, -0.2] and (runs["error"] == "").all()

@@ -11,10 +11,10 @@ an exact combination of them, which gives the regrouping ``beta = K phi`` with
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lstsq, qr
 
 from .._validation import FloatArray
 from ..errors import ParameterError
@@ -78,6 +78,8 @@ def base_parameters(model: KernelModel, *, samples: int = 200, seed: int = 0, to
     >>> base.n_base  # four inertial groups (the thesis's p1, p2, p3, and m2 y2, zero in its arm), fv, fc
     8
     """
+    from scipy.linalg import lstsq, qr  # here: adaptarm's import does not need scipy.linalg
+
     n, p = model.n_joints, model.n_parameters
     if not (isinstance(samples, int) and samples * n >= p):
         raise ParameterError("samples", f"need samples * n_joints >= {p} parameters, got {samples}")
@@ -100,3 +102,62 @@ def base_parameters(model: KernelModel, *, samples: int = 200, seed: int = 0, to
         coef, *_ = lstsq(w[:, independent], w[:, dependent])
         k[:, dependent] = coef
     return BaseParameters(tuple(int(i) for i in independent), k, tuple(model.parameter_names))
+
+
+def base_model(model: KernelModel, base: BaseParameters | None = None) -> KernelModel:
+    """The same arm with its regressor reduced to the base parameters: ``Y_b beta = Y phi``, so that an
+    adaptive law given this model estimates the fewest parameters that determine the dynamics (the
+    plant stays the full model).  For models from URDF files (:func:`~adaptarm.models.urdf.from_urdf`).
+
+    A base parameter is named after its independent column; ``_r`` marks one that regroups others
+    (``base.describe()`` gives the combination).  M, C, G and F are the full model's.
+
+    Examples
+    --------
+    >>> from adaptarm.models.urdf import from_urdf, shipped_urdf
+    >>> arm = from_urdf(shipped_urdf("planar3"))
+    >>> reduced = base_model(arm)
+    >>> arm.n_parameters, reduced.n_parameters
+    (36, 15)
+    """
+    from . import tree as T
+    from .urdf import TREE_KERNELS
+
+    if model.kernels.regressor is not T.tree_regressor:
+        raise ParameterError("model", f"base_model needs a model from a URDF file (tree kernels); {model.name!r} "
+                                      "has its own regressor")
+    base = base or base_parameters(model)
+    names, units = [], []
+    for row, col in zip(base.regrouping, base.columns, strict=True):
+        regrouped = int(np.sum(np.abs(row) > 1e-12)) > 1
+        names.append(base.names[col] + ("_r" if regrouped else ""))
+        units.append(model.parameter_units[col] if model.parameter_units else "")
+    beta = base.beta(model.parameters)
+    b = base.n_base
+    tail = np.concatenate((np.asarray(base.columns, float), beta, [float(b)]))
+    kernels = TREE_KERNELS._replace(regressor=T.base_regressor, regressor_parameters=T.base_regressor_parameters)
+    reduced = KernelModel(
+        name=f"{model.name}-base", n_joints=model.n_joints,
+        theta_names=(*model.theta_names, *(f"base.column{j}" for j in range(b)), *(f"base.{name}" for name in names),
+                     "base.count"),
+        theta=np.concatenate((model.theta, tail)), parameter_names=tuple(names), kernels=kernels,
+        regressor_excludes=model.regressor_excludes, parameter_units=tuple(units) if model.parameter_units else (),
+    )
+    _REGROUPINGS[reduced] = base
+    return reduced
+
+
+_REGROUPINGS: weakref.WeakKeyDictionary[KernelModel, BaseParameters] = weakref.WeakKeyDictionary()
+
+
+def parameters_in(controller_model: KernelModel, plant: KernelModel) -> FloatArray:
+    """The plant's true parameters in the controller model's coordinates: the plant's own when both
+    name the same parameters, ``beta = K phi`` for a :func:`base_model` (what its estimates converge
+    to, and what the Lyapunov function compares them with)."""
+    if tuple(controller_model.parameter_names) == tuple(plant.parameter_names):
+        return plant.parameters
+    base = _REGROUPINGS.get(controller_model)
+    if base is not None and tuple(base.names) == tuple(plant.parameter_names):
+        return base.beta(plant.parameters)
+    raise ParameterError("controller", f"its model {controller_model.name!r} has other parameters than the plant "
+                                       f"{plant.name!r}, and no map between them")

@@ -11,6 +11,8 @@ entries                     meaning
 ``n_joints``                n
 ``coulomb_width``           velocity scale [rad/s] of the smooth Coulomb friction ``tanh(dq / w)``
 ``gravity.x/y/z``           gravity in the base frame [m/s^2]
+``armature_estimated``      1: the regressor has a rotor-inertia column per joint; 0: it has none
+                            (the rotor inertias are then known constants of the model)
 ``<joint>.parent``          index of the parent joint (-1: the base)
 ``<joint>.axis_x/y/z``      the joint axis in its own frame (unit)
 ``<joint>.R00`` ... ``R22``  rotation of the joint frame at q = 0 in its parent's frame
@@ -19,10 +21,12 @@ entries                     meaning
 ``Ixx, Ixy, Iyy, Ixz,``     joint frame (Pinocchio's order of ``Inertia.toDynamicParameters``)
 ``Iyz, Izz``
 ``<joint>.fv``, ``.fc``     viscous [N m s] and Coulomb [N m] friction
+``<joint>.Ia``              rotor inertia reflected to the joint (armature) [kg m^2], on M's diagonal
 ==========================  ======================================================================
 
-The regressor parameters are the last ``12 n`` entries: ten per body, then ``fv`` and ``fc`` per
-joint; ``Y(q, dq, ddq) @ phi`` is the inverse dynamics.  Conventions: a frame ``i`` is its joint's
+The regressor parameters are the last ``12 n`` entries (``13 n`` with ``armature_estimated``): ten
+per body, then ``fv`` and ``fc`` per joint (then ``Ia``); ``Y(q, dq, ddq) @ phi`` is the inverse
+dynamics (less ``Ia ddq`` when the rotor inertias are not estimated).  Conventions: a frame ``i`` is its joint's
 frame after the rotation ``q_i`` about ``axis_i``; velocities and accelerations are expressed in
 it; gravity enters as an upward acceleration of the base.
 """
@@ -34,7 +38,7 @@ import numpy as np
 from .._kernel import kernel
 from .._validation import FloatArray
 
-HEADER = 5  # n_joints, coulomb_width, gravity (3)
+HEADER = 6  # n_joints, coulomb_width, gravity (3), armature_estimated
 PER_JOINT_GEOMETRY = 1 + 3 + 9 + 3  # parent, axis, rotation, origin
 BODY_PARAMETERS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 COMPLEX_STEP = 1e-30  # complex-step differentiation of M(q): exact to round-off, no cancellation
@@ -42,7 +46,8 @@ COMPLEX_STEP = 1e-30  # complex-step differentiation of M(q): exact to round-off
 
 @kernel
 def _layout(theta):  # type: ignore[no-untyped-def]
-    """``n`` and the offsets in ``theta`` of the parents, axes, rotations, origins, bodies, fv and fc:
+    """``n`` and the offsets in ``theta`` of the parents, axes, rotations, origins, bodies, fv and fc
+    (the rotor inertias follow fc):
     the kernels index ``theta`` directly (array views cost more than the arithmetic in compiled code)."""
     n = int(theta[0])
     o_par = HEADER
@@ -221,7 +226,7 @@ def tree_inertia(theta, q):  # type: ignore[no-untyped-def]
         n0 = comp[i, 4] * ux + comp[i, 5] * uy + comp[i, 7] * uz
         n1 = comp[i, 5] * ux + comp[i, 6] * uy + comp[i, 8] * uz
         n2 = comp[i, 7] * ux + comp[i, 8] * uy + comp[i, 9] * uz
-        mass[i, i] = ux * n0 + uy * n1 + uz * n2
+        mass[i, i] = ux * n0 + uy * n1 + uz * n2 + theta[o_fc + n + i]  # + the rotor's inertia
         j = i
         p = int(theta[o_par + j])
         while p >= 0:
@@ -314,7 +319,8 @@ def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
                 pos[i, a] = pos[p, a] + r0[p, a, 0] * theta[o_org + 3 * i] + r0[p, a, 1] * theta[o_org + 3 * i + 1] + r0[p, a, 2] * theta[o_org + 3 * i + 2]
         for a in range(3):
             z[i, a] = r0[i, a, 0] * theta[o_ax + 3 * i] + r0[i, a, 1] * theta[o_ax + 3 * i + 1] + r0[i, a, 2] * theta[o_ax + 3 * i + 2]
-    y = np.zeros((n, 12 * n))
+    armature = theta[5] > 0.5
+    y = np.zeros((n, (13 if armature else 12) * n))
     blk = np.zeros((10, 6))  # per parameter: force, moment (body frame)
     base = np.zeros((10, 6))  # the same in the base frame
     for i in range(n):
@@ -365,39 +371,78 @@ def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
     for i in range(n):
         y[i, 10 * n + i] = dq[i]
         y[i, 11 * n + i] = np.tanh(dq[i] / width) if width > 0.0 else np.sign(dq[i])
+        if armature:
+            y[i, 12 * n + i] = ddq[i]
     return y
 
 
 @kernel
 def tree_regressor_parameters(theta):  # type: ignore[no-untyped-def]
     n = int(theta[0])
-    return theta[theta.shape[0] - 12 * n:].copy()
+    if theta[5] > 0.5:
+        return theta[theta.shape[0] - 13 * n:].copy()
+    return theta[theta.shape[0] - 13 * n:theta.shape[0] - n].copy()
+
+
+@kernel
+def _base_tail(theta):  # type: ignore[no-untyped-def]
+    """``(count, offset of the column indices, offset of beta)`` of a base model's theta, whose last
+    entries are ``columns (b), beta (b), b``."""
+    b = int(theta[theta.shape[0] - 1])
+    start = theta.shape[0] - 1 - 2 * b
+    return b, start, start + b
+
+
+@kernel
+def base_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
+    """``Y_b(q, dq, ddq)``: the tree regressor's independent columns (``Y_b beta = Y phi``)."""
+    y = tree_regressor(theta, q, dq, ddq)
+    b, cols, _ = _base_tail(theta)
+    out = np.zeros((y.shape[0], b))
+    for j in range(b):
+        c = int(theta[cols + j])
+        for i in range(y.shape[0]):
+            out[i, j] = y[i, c]
+    return out
+
+
+@kernel
+def base_regressor_parameters(theta):  # type: ignore[no-untyped-def]
+    b, _, start = _base_tail(theta)
+    return theta[start:start + b].copy()
 
 
 def pack_theta(parents: list[int], axes: FloatArray, rotations: FloatArray, origins: FloatArray, bodies: FloatArray,
-               fv: FloatArray, fc: FloatArray, gravity: FloatArray, coulomb_width: float) -> FloatArray:
-    """The flat ``theta`` of a tree (see the module docstring)."""
+               fv: FloatArray, fc: FloatArray, gravity: FloatArray, coulomb_width: float,
+               armature: FloatArray | None = None, armature_estimated: bool = False) -> FloatArray:
+    """The flat ``theta`` of a tree (see the module docstring).  Joints come parents first (each
+    parent's index below its children's, as Pinocchio orders them): the kernels rely on it."""
     n = len(parents)
-    return np.concatenate(([float(n), float(coulomb_width)], np.asarray(gravity, float), np.asarray(parents, float),
-                           np.asarray(axes, float).ravel(), np.asarray(rotations, float).ravel(),
-                           np.asarray(origins, float).ravel(), np.asarray(bodies, float).ravel(),
-                           np.asarray(fv, float), np.asarray(fc, float)))
+    for i, p in enumerate(parents):
+        if not -1 <= p < i:
+            raise ValueError(f"joint {i}'s parent {p} must be -1 (the base) or an earlier joint")
+    ia = np.zeros(n) if armature is None else np.asarray(armature, float)
+    return np.concatenate(([float(n), float(coulomb_width)], np.asarray(gravity, float), [float(armature_estimated)],
+                           np.asarray(parents, float), np.asarray(axes, float).ravel(),
+                           np.asarray(rotations, float).ravel(), np.asarray(origins, float).ravel(),
+                           np.asarray(bodies, float).ravel(), np.asarray(fv, float), np.asarray(fc, float), ia))
 
 
 def theta_names(joints: tuple[str, ...], bodies: tuple[str, ...]) -> tuple[str, ...]:
-    names = ["n_joints", "coulomb_width", "gravity.x", "gravity.y", "gravity.z"]
+    names = ["n_joints", "coulomb_width", "gravity.x", "gravity.y", "gravity.z", "armature_estimated"]
     names += [f"{j}.parent" for j in joints]
     names += [f"{j}.axis_{c}" for j in joints for c in "xyz"]
     names += [f"{j}.R{r}{c}" for j in joints for r in range(3) for c in range(3)]
     names += [f"{j}.{c}" for j in joints for c in "xyz"]
-    return (*names, *parameter_names(joints, bodies))
+    return (*names, *parameter_names(joints, bodies, armature=True))
 
 
-def parameter_names(joints: tuple[str, ...], bodies: tuple[str, ...]) -> tuple[str, ...]:
+def parameter_names(joints: tuple[str, ...], bodies: tuple[str, ...], armature: bool = False) -> tuple[str, ...]:
+    """The regressor parameters' names (with ``armature``: the rotor inertias ``<joint>.Ia`` too)."""
     return (*(f"{b}.{p}" for b in bodies for p in BODY_PARAMETERS), *(f"{j}.fv" for j in joints),
-            *(f"{j}.fc" for j in joints))
+            *(f"{j}.fc" for j in joints), *((f"{j}.Ia" for j in joints) if armature else ()))
 
 
-def parameter_units(n: int) -> tuple[str, ...]:
+def parameter_units(n: int, armature: bool = False) -> tuple[str, ...]:
     body = ("kg", "kg m", "kg m", "kg m", "kg m^2", "kg m^2", "kg m^2", "kg m^2", "kg m^2", "kg m^2")
-    return (*(body * n), *(("N m s",) * n), *(("N m",) * n))
+    return (*(body * n), *(("N m s",) * n), *(("N m",) * n), *((("kg m^2",) * n) if armature else ()))

@@ -7,8 +7,9 @@ kernels (:mod:`adaptarm.models.tree`), which the compiled engine compiles; the t
 with Pinocchio's ``rnea``, ``crba``, ``computeCoriolisMatrix`` and ``computeJointTorqueRegressor``.
 
 Shipped files (:func:`shipped_urdf`): ``two_link`` (the thesis's chapter 4 arm, equal to
-:func:`~adaptarm.models.two_link.two_link_imi` to round-off), ``planar3`` (a three-joint planar arm)
-and ``arm7`` (a synthetic seven-joint arm).
+:func:`~adaptarm.models.two_link.two_link_imi` to round-off), ``qarm`` (the Quanser QArm, equal to
+:func:`~adaptarm.models.qarm.qarm`), ``planar3`` (a three-joint planar arm) and ``arm7`` (a synthetic
+seven-joint arm).
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ def from_urdf(
     gravity: Sequence[float] | None = None,
     friction: Mapping[str, tuple[float, float]] | None = None,
     coulomb_width: float = 0.01,
+    rotor_inertia: Mapping[str, float] | None = None,
+    estimate_rotor_inertia: bool | None = None,
     name: str | None = None,
 ) -> KernelModel:
     """A :class:`KernelModel` of the arm in a URDF file.
@@ -71,6 +74,11 @@ def from_urdf(
     friction : per joint ``(fv, fc)``: viscous [N m s] and Coulomb [N m] friction (default: the
         file's ``<dynamics damping=... friction=...>``, else none).
     coulomb_width : velocity scale [rad/s] of the smooth Coulomb term ``fc tanh(dq / w)``.
+    rotor_inertia : per joint, the rotor inertia reflected to it (armature, ``Ia``) [kg m^2], added to
+        M's diagonal (default: none; URDF has no tag for it).
+    estimate_rotor_inertia : whether the regressor has an ``<joint>.Ia`` column per joint, so the
+        adaptive laws estimate the rotor inertias too (default: when ``rotor_inertia`` is given);
+        otherwise they are known constants of the model, outside the regressor.
     name : the model's name (default: the robot's).
 
     Raises
@@ -150,12 +158,23 @@ def from_urdf(
         fv[joint_names.index(jname)], fc[joint_names.index(jname)] = values
     if not (np.isfinite(coulomb_width) and coulomb_width >= 0):
         raise ParameterError("coulomb_width", f"must be >= 0 (0: sign), got {coulomb_width!r}")
+    armature = np.zeros(n)
+    for jname, value in (rotor_inertia or {}).items():
+        if jname not in joint_names:
+            raise ParameterError("rotor_inertia", f"no actuated joint {jname!r}; joints: {', '.join(joint_names)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value >= 0):
+            raise ParameterError("rotor_inertia", f"{jname} needs a finite rotor inertia >= 0 [kg m^2], got {value!r}")
+        armature[joint_names.index(jname)] = float(value)
+    estimated = bool(rotor_inertia) if estimate_rotor_inertia is None else bool(estimate_rotor_inertia)
     theta = T.pack_theta(parents, np.array(axes), np.array(rotations), np.array(origins), np.array(bodies), fv, fc, g,
-                         coulomb_width)
+                         coulomb_width, armature, estimated)
+    joints_t, bodies_t = tuple(joint_names), tuple(body_names)
     return KernelModel(
-        name=name or model.name or p.stem, n_joints=n, theta_names=T.theta_names(tuple(joint_names), tuple(body_names)),
-        theta=theta, parameter_names=T.parameter_names(tuple(joint_names), tuple(body_names)), kernels=TREE_KERNELS,
-        parameter_units=T.parameter_units(n),
+        name=name or model.name or p.stem, n_joints=n, theta_names=T.theta_names(joints_t, bodies_t),
+        theta=theta, parameter_names=T.parameter_names(joints_t, bodies_t, armature=estimated), kernels=TREE_KERNELS,
+        parameter_units=T.parameter_units(n, armature=estimated),
+        # known rotor inertias are outside the regressor (as the QArm model's jr*)
+        regressor_excludes=() if estimated else tuple(f"{j}.Ia" for j in joints_t),
     )
 
 

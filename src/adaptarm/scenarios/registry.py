@@ -97,9 +97,17 @@ def all_scenarios() -> dict[str, Any]:
     return dict(SCENARIOS)
 
 
+URDF_PREFIX = "urdf:"
+
+
 def get_scenario(name: str) -> Any:
-    """The registered scenario called ``name``."""
+    """The registered scenario called ``name``; ``urdf:PATH`` is the thesis's study on the arm of a
+    URDF file (every movable joint; :func:`~adaptarm.scenarios.urdf_arm.urdf_file_scenario`)."""
     load_plugins()
+    if isinstance(name, str) and name.startswith(URDF_PREFIX) and name not in SCENARIOS:
+        from .urdf_arm import urdf_file_scenario
+
+        return urdf_file_scenario(name[len(URDF_PREFIX):])
     try:
         return SCENARIOS[name]
     except (KeyError, TypeError):

@@ -9,13 +9,14 @@ sine per joint, as (4.1)), the initial state and ``plant_error`` on the bodies' 
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, Field
 
+from ..errors import ParameterError
 from ..models.base import KernelModel
 from ..trajectories.trajectories import SmoothSine
 from .base import Scenario, Setup, perturbed_plant
@@ -31,25 +32,35 @@ class UrdfArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
     amplitude: Vector = Field(0.3, description="amplitude of each joint's sine [rad]")
     omega: PositiveVector = Field(1.0, description="[rad/s]")
     c: PositiveVector = Field(0.3, description="smooth start 1 - exp(-c t^3)")
+    base_parameters: bool = Field(False, description="the adaptive laws estimate the base parameters only "
+                                                     "(the fewest that determine the dynamics)")
 
 
 class UrdfArmScenario(Scenario):
     """The thesis's study on the arm of a URDF file."""
 
     def __init__(self, name: str, path: Path | str, description: str, defaults: dict[str, Any],
-                 fixed: dict[str, float] | None = None) -> None:
+                 fixed: dict[str, float] | None = None, rotor_inertia: dict[str, float] | None = None) -> None:
         self.name = name  # type: ignore[misc]
         self.description = description  # type: ignore[misc]
         self.path = Path(path)
         self._defaults = dict(defaults)
         self._fixed = dict(fixed or {})
+        self._rotor_inertia = dict(rotor_inertia or {})
 
     @cached_property
     def model(self) -> KernelModel:
         """The arm, read from its file on first use."""
         from ..models.urdf import from_urdf
 
-        return from_urdf(self.path, fixed=self._fixed, name=self.name)
+        return from_urdf(self.path, fixed=self._fixed, rotor_inertia=self._rotor_inertia or None, name=self.name)
+
+    @cached_property
+    def base_model(self) -> KernelModel:
+        """The arm with its regressor reduced to the base parameters (computed once, seeded)."""
+        from ..models.identifiable import base_model
+
+        return base_model(self.model)
 
     @cached_property
     def settings_model(self) -> type[BaseModel]:  # type: ignore[override]
@@ -61,14 +72,19 @@ class UrdfArmScenario(Scenario):
         return dict(self._defaults)
 
     def uncertain_parameters(self) -> tuple[str, ...]:
-        return tuple(name for name in self.model.parameter_names if not name.endswith((".fv", ".fc")))
+        return tuple(name for name in self.model.parameter_names if not name.endswith((".fv", ".fc", ".Ia")))
 
     def build(self, settings: BaseModel, controller: str) -> Setup:
         s = settings if isinstance(settings, self.settings_model) else self.settings_model(**settings.model_dump())
         self.check_controller(controller)
-        nominal = self.model  # what the controller knows
-        n = nominal.n_joints
-        plant = perturbed_plant(nominal, s.plant_error, self.uncertain_parameters())  # type: ignore[attr-defined]
+        n = self.model.n_joints
+        plant = perturbed_plant(self.model, s.plant_error, self.uncertain_parameters())  # type: ignore[attr-defined]
+        nominal = self.model  # what the controller knows: the full parameters, or their base combinations
+        if s.base_parameters:  # type: ignore[attr-defined]
+            if np.ndim(s.gamma_phi) > 0:  # type: ignore[attr-defined]
+                raise ParameterError("gamma_phi", "with base_parameters = true, give one number (a list is one "
+                                                  "per full parameter)")
+            nominal = self.base_model
         q0 = np.zeros(n) if s.q0 is None else s.per_joint("q0")  # type: ignore[attr-defined]
         return Setup(
             model=plant, controller=self.controller(controller, nominal, s),
@@ -77,16 +93,52 @@ class UrdfArmScenario(Scenario):
         )
 
 
+# the gains of the shipped URDF scenarios, and of ``urdf:PATH``
+URDF_GAINS = {"rate_hz": 1000.0, "delta": -0.6, "delta_min": -0.9, "delta_max": -0.1, "kr": 2.0, "mu": 2.0, "kn": 0.5,
+              "rho": 0.5, "gamma_phi": 0.1, "gamma_delta": 5.0, "epsilon": 0.05, "state_bound": 1e3}
+
+
+@lru_cache(maxsize=16)
+def _urdf_file_scenario(path: Path) -> UrdfArmScenario:
+    sc = UrdfArmScenario(f"urdf:{path}", path, f"the arm of {path.name} (URDF), 60 % deficiency",
+                         {**URDF_GAINS, "t_final": 10.0})
+    sc.model  # noqa: B018 - read (and check) the file now: a bad one is an error naming it
+    return sc
+
+
+def urdf_file_scenario(path: str | Path) -> UrdfArmScenario:
+    """The thesis's study on the arm of a URDF file, every movable joint actuated: the scenario
+    ``urdf:PATH`` (``adaptarm run urdf:my_arm.urdf``, ``scenario = "urdf:my_arm.urdf"`` in a sweep).
+    The file is read once per process; a missing or malformed file is a ``ParameterError``.  To lock
+    joints, add rotor inertias or change the defaults, build a :class:`UrdfArmScenario` and register
+    it (:func:`~adaptarm.scenarios.register_scenario`)."""
+    if not str(path).strip():
+        raise ParameterError("scenario", "'urdf:' needs a file: urdf:PATH (e.g. urdf:my_arm.urdf)")
+    try:
+        return _urdf_file_scenario(Path(path).expanduser().resolve())
+    except ParameterError as exc:
+        raise ParameterError("scenario", f"urdf:{path}: {exc.message}") from None
+
+
+# reflected rotor inertias [kg m^2] of a geared 7-joint arm (motor rotor ~1e-5-3e-5 kg m^2 times a
+# 100:1 reduction squared): an assumption of this synthetic arm, not a published figure; the laws
+# estimate them with the bodies' parameters
+ARM7_ROTOR_INERTIA = {"joint1": 0.3, "joint2": 0.3, "joint3": 0.2, "joint4": 0.2, "joint5": 0.1, "joint6": 0.1,
+                      "joint7": 0.05}
+
+
+PLANAR3_ROTOR_INERTIA = {"joint1": 0.05, "joint2": 0.03, "joint3": 0.01}  # likewise assumed
+
+
 def shipped_scenarios() -> list[UrdfArmScenario]:
     """``planar3`` and ``arm7`` on the URDF files shipped with adaptarm."""
     from importlib import resources
 
     folder = Path(str(resources.files("adaptarm.models") / "urdf"))
-    gains = {"rate_hz": 1000.0, "delta": -0.6, "delta_min": -0.9, "delta_max": -0.1, "kr": 2.0, "mu": 2.0, "kn": 0.5,
-             "rho": 0.5, "gamma_phi": 0.1, "gamma_delta": 5.0, "epsilon": 0.05, "state_bound": 1e3}
+    gains = URDF_GAINS
     return [
         UrdfArmScenario("planar3", folder / "planar3.urdf", "three-joint planar arm (URDF), 60 % deficiency",
-                        {**gains, "t_final": 20.0, "amplitude": [0.5, 0.4, 0.3]}),
+                        {**gains, "t_final": 20.0, "amplitude": [0.5, 0.4, 0.3]}, rotor_inertia=PLANAR3_ROTOR_INERTIA),
         UrdfArmScenario("arm7", folder / "arm7.urdf", "seven-joint arm (URDF), 60 % deficiency",
-                        {**gains, "t_final": 10.0, "amplitude": 0.3}),
+                        {**gains, "t_final": 10.0, "amplitude": 0.3}, rotor_inertia=ARM7_ROTOR_INERTIA),
     ]

@@ -19,8 +19,9 @@ class SimulationOptions(BaseModel):
     is held (zero-order hold), its adaptation state advances by one forward-Euler step per sample with
     bounds enforced, and the plant is integrated by ``substeps`` RK4 steps per sample.
 
-    ``engine`` (sampled mode only): ``"python"`` (reference), ``"compiled"`` (numba, same kernels;
-    an error if unsupported) or ``"auto"`` (compiled where supported, else Python).
+    ``engine``: ``"python"`` (reference), ``"compiled"`` (numba, same kernels; an error if
+    unsupported) or ``"auto"`` (compiled where supported, else Python, saying why).  In continuous
+    mode it is the closed loop's state derivative that runs compiled; ``solve_ivp`` integrates it.
 
     ``mode="continuous"``: controller and adaptation inside the ODE, integrated by
     :func:`scipy.integrate.solve_ivp` with ``method``, ``rtol``, ``atol``; signals recorded every
@@ -48,7 +49,7 @@ class SimulationOptions(BaseModel):
     state_bound: float = Field(1e4, gt=0.0, description="|q|, |dq| and |controller state| beyond this = diverged")
     engine: Literal["python", "compiled", "auto"] = Field(
         "python",
-        description="sampled mode: 'compiled' runs the numba loop (same kernels), 'auto' uses it where supported",
+        description="'compiled' runs the numba loop (continuous mode: the state derivative), 'auto' uses it where supported",
     )
 
     def __init__(self, **values: Any) -> None:

@@ -27,7 +27,8 @@ from ..actuators.chain import Actuation, IdealActuation
 from ..actuators.effectiveness import Effectiveness
 from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import AdaptiveController, Controller
-from ..models.base import KernelModel, forward_dynamics_kernel
+from ..models.base import KernelModel
+from ..models.identifiable import parameters_in
 from ..trajectories.trajectories import Trajectory
 from .binding import (
     LoopComponents,
@@ -104,9 +105,6 @@ def simulate(
                                             f"{opts.state_bound:g}")
     started = _time.perf_counter()
     engine, reason, compiled_from = "python", None, None
-    if opts.mode == "continuous" and opts.engine == "compiled":
-        raise ParameterError("engine", "'compiled' applies to sampled mode only; continuous mode integrates with "
-                                       "scipy's solve_ivp (use engine='auto' or 'python')")
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     records = None
@@ -117,10 +115,11 @@ def simulate(
         t, z, x = records[0], records[1], records[2]
         dense = None
     else:
-        t, z, x, dense = _run_continuous(model, controller, trajectory, act.effectiveness, q_init, dq_init, opts)
+        parts = LoopComponents(model, controller, trajectory, act)
+        rhs, engine, reason, compiled_from = _continuous_rhs(parts, q_init, dq_init, opts)
+        t, z, x, dense = _run_continuous(rhs, model, controller, act.effectiveness, q_init, dq_init, opts)
     wall = _time.perf_counter() - started
-    info = {"mode": opts.mode, "engine": engine, "engine_reason": reason if opts.mode == "sampled" else None,
-            "compiled_from": compiled_from if opts.mode == "sampled" else None,
+    info = {"mode": opts.mode, "engine": engine, "engine_reason": reason, "compiled_from": compiled_from,
             "options": opts.model_dump(mode="json"), "wall_time_s": wall,
             "actuation": act.describe(), "sensor": sensor.describe() if sensor else None,
             "joint_limits": limits.describe() if limits else None}
@@ -270,7 +269,49 @@ def _run_python(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: Si
     return run_loop(python_namespace(parts)["loop"], loop_arguments(parts, q0, dq0, opts), opts)
 
 
-def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
+def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: SimulationOptions):
+    """The loop source's ``continuous_rhs`` as ``f(t, y)`` on the engine the options ask for:
+    ``(f, engine, reason, compiled_from)``, as :func:`_run_sampled` decides (``auto`` compiles when
+    every component has kernels and the compiled derivative at the initial state equals Python's)."""
+    n = parts.model.n_joints
+    python = python_namespace(parts)["continuous_rhs"]
+    y0 = np.concatenate((q0, dq0, np.asarray(parts.controller.init(), dtype=float)))
+    placeholders = (0.0,)
+
+    def on_python(t: float, y: FloatArray) -> FloatArray:
+        return python(t, y, n, parts.model.theta, placeholders, placeholders, placeholders)
+
+    reason = "engine='python' requested" if opts.engine == "python" else why_not_compiled(parts)
+    if reason is None:
+        from . import compiled
+
+        try:
+            module, where = compiled.loop_module(parts)
+            p = parts.kernel_parameters()
+            fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"])
+
+            def on_compiled(t: float, y: FloatArray) -> FloatArray:
+                return fn(t, y, *args)
+
+            from numba.core.errors import NumbaError
+
+            try:
+                ours, theirs = on_compiled(0.0, y0), on_python(0.0, y0)
+            except NumbaError as exc:
+                raise compiled.NotCompilable(str(exc).strip().splitlines()[0][:300]) from None
+            scale = max(1.0, float(np.max(np.abs(theirs))))
+            if np.allclose(ours, theirs, rtol=1e-9, atol=1e-9 * scale):
+                return on_compiled, "compiled", None, where
+            reason = (f"the compiled state derivative at t = 0 differs from the Python engine's (max difference "
+                      f"{float(np.max(np.abs(ours - theirs))):.3g})")
+        except compiled.NotCompilable as exc:
+            reason = str(exc)
+    if opts.engine == "compiled":
+        raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
+    return on_python, "python", reason, None
+
+
+def _run_continuous(closed_loop, model, controller, lam, q0, dq0, opts):
     from scipy.integrate import (
         solve_ivp,  # here: its import costs a third of a second, sampled runs do not need it
     )
@@ -279,11 +320,7 @@ def _run_continuous(model, controller, trajectory, lam, q0, dq0, opts):
     bound = opts.state_bound
 
     def rhs(t: float, y: FloatArray) -> FloatArray:
-        q, dq, x = y[:n], y[n : 2 * n], y[2 * n :]
-        qd, dqd, ddqd = trajectory.evaluate(t)
-        tau, dx = controller.evaluate(x, t, q, dq, qd, dqd, ddqd)
-        ddq = forward_dynamics_kernel(model.kernels, model.theta, q, dq, lam.apply(t, tau))
-        out = np.concatenate((dq, ddq, dx))
+        out = closed_loop(t, y)
         if not np.all(np.isfinite(out)):
             raise SimulationDiverged(t, "state derivative", float(out[~np.isfinite(out)][0]), bound)
         return out
@@ -347,7 +384,7 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
     r = controller.filtered_error(e, dqd - dq)
     lyap = None
     if isinstance(controller, AdaptiveController):
-        lyap = controller.lyapunov(x, inertia, e, r, model.parameters, delta)
+        lyap = controller.lyapunov(x, inertia, e, r, parameters_in(controller.model, model), delta)
     meta = {
         "model": model.name, "true_parameters": model.parameter_dict(),
         "parameter_units": list(getattr(model, "parameter_units", ()) or ()), "controller": controller.name,

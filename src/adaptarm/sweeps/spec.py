@@ -177,8 +177,15 @@ class PlannedRun:
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep specification; errors name the key."""
-    return parse_spec(read_toml(path, "SPEC"))
+    """Read and validate a sweep specification; errors name the key.  A relative ``urdf:PATH``
+    scenario is the file's path from the specification's folder."""
+    data = read_toml(path, "SPEC")
+    scenario = data.get("scenario")
+    if isinstance(scenario, str) and scenario.startswith("urdf:") and scenario[5:].strip():
+        file = Path(scenario[5:]).expanduser()
+        if not file.is_absolute():
+            data["scenario"] = f"urdf:{(Path(path).resolve().parent / file).resolve()}"
+    return parse_spec(data)
 
 
 def parse_spec(data: dict[str, Any]) -> SweepSpec:

@@ -20,6 +20,7 @@ from ..errors import SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
 from ..laws.kernels import projection
 from ..models.base import KernelModel
+from ..models.identifiable import parameters_in
 from ..scenarios.base import Scenario, Setup
 from ..simulation.options import SimulationOptions
 from ..simulation.simulator import simulate
@@ -143,7 +144,7 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         horizon = 0.9 * exc.time
         res = tight(horizon)
     n = model.n_joints
-    phi = model.parameters
+    phi = parameters_in(ctrl.model, model)
     left_at, excursion = None, 0.0
     if isinstance(ctrl, _EffectivenessEstimating):
         # slack for the solver's own error (~1e-10 here); a law that guards the wrong side goes far past it

@@ -100,5 +100,13 @@ def test_the_base_model_reproduces_the_torques_with_the_fewest_parameters_and_ru
     assert runs["compiled"].phi_hat.shape[1] == sc.base_model.n_parameters == base_parameters(sc.model).n_base
     np.testing.assert_allclose(runs["compiled"].q, runs["python"].q, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(runs["compiled"].lyapunov, runs["python"].lyapunov, rtol=1e-9, atol=1e-12)
-    with pytest.raises(ParameterError, match="gamma_phi"):
-        sc.run(sc.settings({"t_final": 0.1, "base_parameters": True, "gamma_phi": [0.1] * sc.model.n_parameters}), "pac")
+    # the estimates are labelled, and compared, in the base model's parameters
+    res = runs["compiled"]
+    assert tuple(res.parameter_names) == sc.base_model.parameter_names
+    assert list(res.meta["true_parameters"]) == list(sc.base_model.parameter_names)
+    np.testing.assert_allclose(list(res.meta["true_parameters"].values()), res.phi_hat[0], rtol=1e-12)
+    assert any(c.startswith("phi_hat_") and c.endswith("_r") for c in res.to_pandas().columns)
+    for key, value in (("gamma_phi", [0.1] * sc.model.n_parameters), ("gamma_phi_pac", [0.1] * sc.model.n_parameters),
+                       ("phi_hat0", [0.0] * sc.model.n_parameters)):
+        with pytest.raises(ParameterError, match=key):
+            sc.run(sc.settings({"t_final": 0.1, "base_parameters": True, key: value}), "pac")

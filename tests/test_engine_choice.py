@@ -291,6 +291,15 @@ def test_continuous_mode_compiles_the_loop_sources_derivative_and_agrees_with_py
     with pytest.raises(ParameterError, match="'compiled' cannot run"):
         run(arm, SAC(arm, **CH4_GAINS), lam=lam, engine="compiled", mode="continuous")
 
+    class Clipped(ConstantEffectiveness):  # a user's own apply: continuous mode delivers through it too
+        def apply(self, t, tau):
+            return np.clip(super().apply(t, tau), -0.5, 0.5)
+
+    plain = run(arm, SAC(arm, **CH4_GAINS), lam=ConstantEffectiveness([-0.5, -0.5]), mode="continuous")
+    clipped = run(arm, SAC(arm, **CH4_GAINS), lam=Clipped([-0.5, -0.5]), mode="continuous")
+    assert clipped.meta["engine"] == "python" and "Clipped.apply" in clipped.meta["engine_reason"]
+    assert np.max(np.abs(clipped.q - plain.q)) > 1e-3 and np.max(np.abs(clipped.tau_applied)) <= 0.5 + 1e-12
+
 
 def test_user_trajectory_and_effectiveness_with_kernels_run_compiled_and_agree(arm):
     pytest.importorskip("numba")

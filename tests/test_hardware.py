@@ -119,6 +119,22 @@ def test_a_stall_skips_the_missed_cycles_and_keeps_plant_reference_and_log_on_th
     assert (backend.k - 1) == k[-1]
 
 
+def test_skipped_periods_pass_for_the_sim_backends_sensor_too():
+    """After skipped cycles a velocity by difference spans one period, not the gap (else it reads
+    the gap's travel as speed)."""
+    cfg = config(settings={"velocity": "difference", "fidelity": "sensing"})
+    backend = SimBackend(build_setup(cfg), engine="python")
+    backend.open()
+    n = backend.n_joints
+    for _ in range(200):
+        backend.read()
+        backend.write(np.array([0.3, -0.3]))
+    backend.skipped(9)
+    reading = backend.read()
+    true = backend.z[n:]
+    assert np.all(np.abs(reading.dq - true) < 0.2 * np.abs(true) + 0.05), (reading.dq, true)
+
+
 def test_a_stall_longer_than_the_missed_deadline_limit_trips_the_supervisor(tmp_path):
     cfg = config(duration=1.0, supervisor={"max_missed_in_row": 4})
     out = run(cfg, Stalling(build_setup(cfg)), tmp_path)

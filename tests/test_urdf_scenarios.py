@@ -88,6 +88,12 @@ def test_any_urdf_file_is_a_scenario_in_run_and_in_a_sweep_spec(tmp_path, capsys
     assert main(["run", "urdf:my_arm.urdf", "--controller", "bac", "--set", "t_final=0.3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["metrics"]["rms_error_deg"]) == 3
+    edited = (tmp_path / "my_arm.urdf").read_text().replace('<mass value="1.5"/>', '<mass value="2.5"/>')
+    (tmp_path / "my_arm.urdf").write_text(edited + "\n")  # an edited file is read again
+    assert get_scenario("urdf:my_arm.urdf").model.parameter_dict()["link1.m"] == 2.5
+    empty = '<robot name="e"><link name="base"/></robot>'
+    (tmp_path / "empty.urdf").write_text(empty)
+    assert main(["run", "urdf:empty.urdf"]) == 2 and "no movable joint" in capsys.readouterr().err
     for bad in ("urdf:", "urdf:nowhere.urdf"):
         assert main(["run", bad]) == 2 and "error: scenario: " in capsys.readouterr().err
     example = Path(__file__).resolve().parents[1] / "examples" / "urdf-deficiency.toml"

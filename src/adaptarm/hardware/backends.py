@@ -158,10 +158,12 @@ class SimBackend(Backend):
         self.k += 1
 
     def skipped(self, cycles: int) -> None:
-        """The periods the runner skipped pass for the plant too, under the duty last written."""
-        if self.k > 0:
-            for _ in range(cycles):
-                self._advance()
+        """The periods the runner skipped pass for the plant too, under the duty last written, and for
+        its sensor (which samples every period: a velocity by difference spans one period, not the gap)."""
+        n, h, p = self.n_joints, self.h, self._params
+        for _ in range(cycles if self.k > 0 else 0):
+            self._advance()
+            _q, _dq, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
 
     def read(self) -> Reading:
         if not self.is_open:

@@ -198,7 +198,9 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                     raise StopRequested(requested[0])
                 k += 1
                 skipped = 0
-                if paced:
+                if paced and k == 0:
+                    t0 = time.perf_counter()  # the schedule starts with the first reading
+                elif paced:
                     _sleep_until(t0 + k * h)
                     behind = int((time.perf_counter() - t0) / h) - k  # deadlines passed since cycle k's
                     if behind >= 1:  # cycle k + 1's deadline has passed too: skip to the latest one

@@ -151,13 +151,14 @@ _REGROUPINGS: weakref.WeakKeyDictionary[KernelModel, BaseParameters] = weakref.W
 
 
 def parameters_in(controller_model: KernelModel, plant: KernelModel) -> FloatArray:
-    """The plant's true parameters in the controller model's coordinates: the plant's own when both
-    name the same parameters, ``beta = K phi`` for a :func:`base_model` (what its estimates converge
-    to, and what the Lyapunov function compares them with)."""
-    if tuple(controller_model.parameter_names) == tuple(plant.parameter_names):
-        return plant.parameters
+    """The plant's true parameters in the controller model's coordinates: ``beta = K phi`` for a
+    :func:`base_model` of the plant's arm, else the plant's own (models with as many parameters,
+    taken in order) -- what the estimates are compared with, in the Lyapunov function and the plots.
+    A base model copied with ``with_theta`` (or pickled) has lost its map: build a new one."""
     base = _REGROUPINGS.get(controller_model)
     if base is not None and tuple(base.names) == tuple(plant.parameter_names):
         return base.beta(plant.parameters)
+    if controller_model.n_parameters == plant.n_parameters:  # the same parametrisation (names may differ)
+        return plant.parameters
     raise ParameterError("controller", f"its model {controller_model.name!r} has other parameters than the plant "
                                        f"{plant.name!r}, and no map between them")

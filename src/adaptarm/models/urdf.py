@@ -125,6 +125,8 @@ def from_urdf(
                 q_ref[idx] = angle
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in lock], q_ref)
     n = model.njoints - 1
+    if n == 0:
+        raise ParameterError("joints", f"{p.name} leaves no movable joint to actuate")
     parents, axes, rotations, origins, bodies, joint_names, body_names = [], [], [], [], [], [], []
     for j in range(1, model.njoints):
         joint = model.joints[j]

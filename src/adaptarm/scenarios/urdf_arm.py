@@ -81,9 +81,12 @@ class UrdfArmScenario(Scenario):
         plant = perturbed_plant(self.model, s.plant_error, self.uncertain_parameters())  # type: ignore[attr-defined]
         nominal = self.model  # what the controller knows: the full parameters, or their base combinations
         if s.base_parameters:  # type: ignore[attr-defined]
-            if np.ndim(s.gamma_phi) > 0:  # type: ignore[attr-defined]
-                raise ParameterError("gamma_phi", "with base_parameters = true, give one number (a list is one "
-                                                  "per full parameter)")
+            # lists are one entry per full parameter (what the settings check): not the base ones
+            for key in ("gamma_phi", "gamma_phi_sac", "gamma_phi_bac", "gamma_phi_pac", "phi_hat0"):
+                value = getattr(s, key)
+                if isinstance(value, list) or (key != "phi_hat0" and value is not None and np.ndim(value) > 0):
+                    raise ParameterError(key, "with base_parameters = true, give one number ('true' or 'zero' for "
+                                              "phi_hat0): a list has one entry per full parameter")
             nominal = self.base_model
         q0 = np.zeros(n) if s.q0 is None else s.per_joint("q0")  # type: ignore[attr-defined]
         return Setup(
@@ -99,7 +102,7 @@ URDF_GAINS = {"rate_hz": 1000.0, "delta": -0.6, "delta_min": -0.9, "delta_max": 
 
 
 @lru_cache(maxsize=16)
-def _urdf_file_scenario(path: Path) -> UrdfArmScenario:
+def _urdf_file_scenario(path: Path, _state: tuple[int, int]) -> UrdfArmScenario:
     sc = UrdfArmScenario(f"urdf:{path}", path, f"the arm of {path.name} (URDF), 60 % deficiency",
                          {**URDF_GAINS, "t_final": 10.0})
     sc.model  # noqa: B018 - read (and check) the file now: a bad one is an error naming it
@@ -109,13 +112,20 @@ def _urdf_file_scenario(path: Path) -> UrdfArmScenario:
 def urdf_file_scenario(path: str | Path) -> UrdfArmScenario:
     """The thesis's study on the arm of a URDF file, every movable joint actuated: the scenario
     ``urdf:PATH`` (``adaptarm run urdf:my_arm.urdf``, ``scenario = "urdf:my_arm.urdf"`` in a sweep).
-    The file is read once per process; a missing or malformed file is a ``ParameterError``.  To lock
+    The file is read once per process and again when it changes; a missing or malformed file is a
+    ``ParameterError``.  To lock
     joints, add rotor inertias or change the defaults, build a :class:`UrdfArmScenario` and register
     it (:func:`~adaptarm.scenarios.register_scenario`)."""
     if not str(path).strip():
         raise ParameterError("scenario", "'urdf:' needs a file: urdf:PATH (e.g. urdf:my_arm.urdf)")
+    file = Path(path).expanduser().resolve()
     try:
-        return _urdf_file_scenario(Path(path).expanduser().resolve())
+        stat = file.stat()
+        state = (stat.st_mtime_ns, stat.st_size)  # an edited file is read again
+    except OSError:
+        state = (0, 0)
+    try:
+        return _urdf_file_scenario(file, state)
     except ParameterError as exc:
         raise ParameterError("scenario", f"urdf:{path}: {exc.message}") from None
 

@@ -100,13 +100,13 @@ def plant_rhs(t, z, held, plant_params, eff_params, act_params):
 
 
 @_jit
-def continuous_rhs(t, y, n, plant_params, ref_params, ctrl_params, eff_params):
+def continuous_rhs(t, y, n, plant_params, ref_params, ctrl_params, eff_params, act_params):
     """Continuous mode's closed loop ``y' = f(t, y)``, ``y = (q, dq, x)``, for scipy's ``solve_ivp``:
-    the law at the exact state, ``Lambda(t) tau`` applied exactly (the ideal actuator)."""
+    the law at the exact state, its torque delivered by the (ideal) actuation as it stands."""
     q, dq, x = y[:n], y[n:2 * n], y[2 * n:]
     qd, dqd, ddqd = reference(ref_params, t)
     tau, dx = control(ctrl_params, x, t, q, dq, qd, dqd, ddqd)
-    torque = (1.0 + effectiveness_delta(eff_params, t)) * tau
+    torque = deliver(act_params, t, 1.0 + effectiveness_delta(eff_params, t), tau, dq)
     out = np.empty(y.shape[0])
     out[:n] = dq
     out[n:2 * n] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))

@@ -108,6 +108,8 @@ def simulate(
     if opts.mode == "continuous" and (not isinstance(act, IdealActuation) or sensor or limits):
         raise ParameterError("mode", "continuous mode supports only the ideal actuator, exact sensing and no joint limits")
     records = None
+    if isinstance(controller, AdaptiveController):
+        parameters_in(controller.model, model)  # refused before the run, not after it
     check_memory(n, controller, act, opts)
     if opts.mode == "sampled":
         parts = LoopComponents(model, controller, trajectory, act, sensor, limits)
@@ -279,7 +281,7 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
     placeholders = (0.0,)
 
     def on_python(t: float, y: FloatArray) -> FloatArray:
-        return python(t, y, n, parts.model.theta, placeholders, placeholders, placeholders)
+        return python(t, y, n, parts.model.theta, placeholders, placeholders, placeholders, placeholders)
 
     reason = "engine='python' requested" if opts.engine == "python" else why_not_compiled(parts)
     if reason is None:
@@ -288,7 +290,8 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
         try:
             module, where = compiled.loop_module(parts)
             p = parts.kernel_parameters()
-            fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"])
+            fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"],
+                                               p["actuation"])
 
             def on_compiled(t: float, y: FloatArray) -> FloatArray:
                 return fn(t, y, *args)
@@ -383,11 +386,19 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
     e = qd - q
     r = controller.filtered_error(e, dqd - dq)
     lyap = None
+    # the estimates are in the controller model's parameters (a base model's beta, say): so are their
+    # labels and the true values beside them
+    labels, truth, units = model.parameter_names, model.parameter_dict(), getattr(model, "parameter_units", ()) or ()
     if isinstance(controller, AdaptiveController):
-        lyap = controller.lyapunov(x, inertia, e, r, parameters_in(controller.model, model), delta)
+        true_phi = parameters_in(controller.model, model)
+        lyap = controller.lyapunov(x, inertia, e, r, true_phi, delta)
+        if tuple(controller.model.parameter_names) != tuple(model.parameter_names):
+            labels = controller.model.parameter_names
+            truth = dict(zip(labels, (float(v) for v in true_phi), strict=True))
+            units = getattr(controller.model, "parameter_units", ()) or ()
     meta = {
-        "model": model.name, "true_parameters": model.parameter_dict(),
-        "parameter_units": list(getattr(model, "parameter_units", ()) or ()), "controller": controller.name,
+        "model": model.name, "true_parameters": truth,
+        "parameter_units": list(units), "controller": controller.name,
         "controller_settings": controller.settings(), "trajectory": trajectory.describe(),
         "effectiveness": act.effectiveness.describe(),
     }
@@ -396,7 +407,7 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
         t=t, q=q, dq=dq, qd=qd, dqd=dqd, e=e, r=r, tau=tau, tau_applied=tau_applied, delta=delta,
         phi_hat=controller.phi_hat(x), delta_hat=controller.delta_hat(x),
         bound_hits=hits if controller.n_delta else np.zeros((t.shape[0], n)),
-        lyapunov=lyap, meta=meta, parameter_names=model.parameter_names if controller.n_phi else (), dense=dense,
+        lyapunov=lyap, meta=meta, parameter_names=labels if controller.n_phi else (), dense=dense,
         states=controller.state_signals(x),
     )
 

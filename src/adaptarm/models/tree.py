@@ -66,6 +66,30 @@ def _cross(ax, ay, az, bx, by, bz):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def _rot(r, i, x, y, z):  # type: ignore[no-untyped-def]
+    """``R_i v`` for the rotation in rows 0-2 of ``r[i]`` (scalars in and out)."""
+    return (r[i, 0, 0] * x + r[i, 0, 1] * y + r[i, 0, 2] * z, r[i, 1, 0] * x + r[i, 1, 1] * y + r[i, 1, 2] * z,
+            r[i, 2, 0] * x + r[i, 2, 1] * y + r[i, 2, 2] * z)
+
+
+@kernel
+def _rot_t(r, i, x, y, z):  # type: ignore[no-untyped-def]
+    """``R_i^T v``."""
+    return (r[i, 0, 0] * x + r[i, 1, 0] * y + r[i, 2, 0] * z, r[i, 0, 1] * x + r[i, 1, 1] * y + r[i, 2, 1] * z,
+            r[i, 0, 2] * x + r[i, 1, 2] * y + r[i, 2, 2] * z)
+
+
+@kernel
+def _wrench_to_parent(r, i, ox, oy, oz, f0, f1, f2, n0, n1, n2):  # type: ignore[no-untyped-def]
+    """Frame ``i``'s wrench (force, moment about its origin) in its parent's frame, about the
+    parent's origin: ``(R f, R n + o x R f)``."""
+    g0, g1, g2 = _rot(r, i, f0, f1, f2)
+    m0, m1, m2 = _rot(r, i, n0, n1, n2)
+    x0, x1, x2 = _cross(ox, oy, oz, g0, g1, g2)
+    return g0, g1, g2, m0 + x0, m1 + x1, m2 + x2
+
+
+@kernel
 def _frames(theta, q, rots):  # type: ignore[no-untyped-def]
     """``rots[i] = R0_i Rot(axis_i, q_i)`` (Rodrigues): frame ``i`` in its parent's, in ``q``'s dtype."""
     n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
@@ -109,18 +133,12 @@ def _forward(theta, q, dq, ddq, with_gravity, work):  # type: ignore[no-untyped-
             c2x, c2y, c2z = _cross(w0, w1, w2, cx, cy, cz)
             bx, by, bz = work[p, 5, 0] + c1x + c2x, work[p, 5, 1] + c1y + c2y, work[p, 5, 2] + c1z + c2z
             # parent quantities in this frame: r^T v
-            wpx = work[i, 0, 0] * w0 + work[i, 1, 0] * w1 + work[i, 2, 0] * w2
-            wpy = work[i, 0, 1] * w0 + work[i, 1, 1] * w1 + work[i, 2, 1] * w2
-            wpz = work[i, 0, 2] * w0 + work[i, 1, 2] * w1 + work[i, 2, 2] * w2
-            apx = work[i, 0, 0] * a0 + work[i, 1, 0] * a1 + work[i, 2, 0] * a2
-            apy = work[i, 0, 1] * a0 + work[i, 1, 1] * a1 + work[i, 2, 1] * a2
-            apz = work[i, 0, 2] * a0 + work[i, 1, 2] * a1 + work[i, 2, 2] * a2
+            wpx, wpy, wpz = _rot_t(work, i, w0, w1, w2)
+            apx, apy, apz = _rot_t(work, i, a0, a1, a2)
         kx, ky, kz = _cross(wpx, wpy, wpz, sx, sy, sz)
         work[i, 3, 0], work[i, 3, 1], work[i, 3, 2] = wpx + sx, wpy + sy, wpz + sz
         work[i, 4, 0], work[i, 4, 1], work[i, 4, 2] = apx + ux * ddq[i] + kx, apy + uy * ddq[i] + ky, apz + uz * ddq[i] + kz
-        work[i, 5, 0] = work[i, 0, 0] * bx + work[i, 1, 0] * by + work[i, 2, 0] * bz
-        work[i, 5, 1] = work[i, 0, 1] * bx + work[i, 1, 1] * by + work[i, 2, 1] * bz
-        work[i, 5, 2] = work[i, 0, 2] * bx + work[i, 1, 2] * by + work[i, 2, 2] * bz
+        work[i, 5, 0], work[i, 5, 1], work[i, 5, 2] = _rot_t(work, i, bx, by, bz)
 
 
 @kernel
@@ -157,18 +175,15 @@ def tree_rnea(theta, q, dq, ddq, with_gravity):  # type: ignore[no-untyped-def]
         tau[i] = ux * work[i, 7, 0] + uy * work[i, 7, 1] + uz * work[i, 7, 2]
         p = int(theta[o_par + i])
         if p >= 0:  # the child's wrench, in the parent's frame about the parent's origin
-            f0, f1, f2 = work[i, 6, 0], work[i, 6, 1], work[i, 6, 2]
-            u0 = work[i, 0, 0] * f0 + work[i, 0, 1] * f1 + work[i, 0, 2] * f2
-            u1 = work[i, 1, 0] * f0 + work[i, 1, 1] * f1 + work[i, 1, 2] * f2
-            u2 = work[i, 2, 0] * f0 + work[i, 2, 1] * f1 + work[i, 2, 2] * f2
-            n0, n1, n2 = work[i, 7, 0], work[i, 7, 1], work[i, 7, 2]
-            x0, x1, x2 = _cross(theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2], u0, u1, u2)
-            work[p, 6, 0] += u0
-            work[p, 6, 1] += u1
-            work[p, 6, 2] += u2
-            work[p, 7, 0] += work[i, 0, 0] * n0 + work[i, 0, 1] * n1 + work[i, 0, 2] * n2 + x0
-            work[p, 7, 1] += work[i, 1, 0] * n0 + work[i, 1, 1] * n1 + work[i, 1, 2] * n2 + x1
-            work[p, 7, 2] += work[i, 2, 0] * n0 + work[i, 2, 1] * n1 + work[i, 2, 2] * n2 + x2
+            g0, g1, g2, m0, m1, m2 = _wrench_to_parent(
+                work, i, theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2],
+                work[i, 6, 0], work[i, 6, 1], work[i, 6, 2], work[i, 7, 0], work[i, 7, 1], work[i, 7, 2])
+            work[p, 6, 0] += g0
+            work[p, 6, 1] += g1
+            work[p, 6, 2] += g2
+            work[p, 7, 0] += m0
+            work[p, 7, 1] += m1
+            work[p, 7, 2] += m2
     return tau
 
 
@@ -192,9 +207,7 @@ def tree_inertia(theta, q):  # type: ignore[no-untyped-def]
         m = comp[i, 0]
         ox, oy, oz = theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2]
         # h' = R h + m o
-        hx = rots[i, 0, 0] * comp[i, 1] + rots[i, 0, 1] * comp[i, 2] + rots[i, 0, 2] * comp[i, 3]
-        hy = rots[i, 1, 0] * comp[i, 1] + rots[i, 1, 1] * comp[i, 2] + rots[i, 1, 2] * comp[i, 3]
-        hz = rots[i, 2, 0] * comp[i, 1] + rots[i, 2, 1] * comp[i, 2] + rots[i, 2, 2] * comp[i, 3]
+        hx, hy, hz = _rot(rots, i, comp[i, 1], comp[i, 2], comp[i, 3])
         # I' = R I R^T + m (|o|^2 1 - o o^T) + 2 (Rh . o) 1 - o (Rh)^T - (Rh) o^T   (parallel axes)
         i00, i01, i11, i02, i12, i22 = comp[i, 4], comp[i, 5], comp[i, 6], comp[i, 7], comp[i, 8], comp[i, 9]
         a00 = rots[i, 0, 0] * i00 + rots[i, 0, 1] * i01 + rots[i, 0, 2] * i02  # (R I) entries
@@ -230,14 +243,8 @@ def tree_inertia(theta, q):  # type: ignore[no-untyped-def]
         j = i
         p = int(theta[o_par + j])
         while p >= 0:
-            g0 = rots[j, 0, 0] * f0 + rots[j, 0, 1] * f1 + rots[j, 0, 2] * f2
-            g1 = rots[j, 1, 0] * f0 + rots[j, 1, 1] * f1 + rots[j, 1, 2] * f2
-            g2 = rots[j, 2, 0] * f0 + rots[j, 2, 1] * f1 + rots[j, 2, 2] * f2
-            x0, x1, x2 = _cross(theta[o_org + 3 * j + 0], theta[o_org + 3 * j + 1], theta[o_org + 3 * j + 2], g0, g1, g2)
-            m0 = rots[j, 0, 0] * n0 + rots[j, 0, 1] * n1 + rots[j, 0, 2] * n2 + x0
-            m1 = rots[j, 1, 0] * n0 + rots[j, 1, 1] * n1 + rots[j, 1, 2] * n2 + x1
-            m2 = rots[j, 2, 0] * n0 + rots[j, 2, 1] * n1 + rots[j, 2, 2] * n2 + x2
-            f0, f1, f2, n0, n1, n2 = g0, g1, g2, m0, m1, m2
+            f0, f1, f2, n0, n1, n2 = _wrench_to_parent(
+                rots, j, theta[o_org + 3 * j], theta[o_org + 3 * j + 1], theta[o_org + 3 * j + 2], f0, f1, f2, n0, n1, n2)
             value = theta[o_ax + 3 * p + 0] * n0 + theta[o_ax + 3 * p + 1] * n1 + theta[o_ax + 3 * p + 2] * n2
             mass[p, i] = value
             mass[i, p] = value
@@ -316,9 +323,9 @@ def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
             for a in range(3):
                 for b in range(3):
                     r0[i, a, b] = r0[p, a, 0] * work[i, 0, b] + r0[p, a, 1] * work[i, 1, b] + r0[p, a, 2] * work[i, 2, b]
-                pos[i, a] = pos[p, a] + r0[p, a, 0] * theta[o_org + 3 * i] + r0[p, a, 1] * theta[o_org + 3 * i + 1] + r0[p, a, 2] * theta[o_org + 3 * i + 2]
-        for a in range(3):
-            z[i, a] = r0[i, a, 0] * theta[o_ax + 3 * i] + r0[i, a, 1] * theta[o_ax + 3 * i + 1] + r0[i, a, 2] * theta[o_ax + 3 * i + 2]
+            dx, dy, dz = _rot(r0, p, theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2])
+            pos[i, 0], pos[i, 1], pos[i, 2] = pos[p, 0] + dx, pos[p, 1] + dy, pos[p, 2] + dz
+        z[i, 0], z[i, 1], z[i, 2] = _rot(r0, i, theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2])
     armature = theta[5] > 0.5
     y = np.zeros((n, (13 if armature else 12) * n))
     blk = np.zeros((10, 6))  # per parameter: force, moment (body frame)
@@ -357,9 +364,8 @@ def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
             blk[4 + col, 3], blk[4 + col, 4], blk[4 + col, 5] = ea + j0, eb + j1, ec + j2
         for col in range(10):
             for half in range(2):
-                v0, v1, v2 = blk[col, 3 * half], blk[col, 3 * half + 1], blk[col, 3 * half + 2]
-                for a in range(3):
-                    base[col, 3 * half + a] = r0[i, a, 0] * v0 + r0[i, a, 1] * v1 + r0[i, a, 2] * v2
+                k = 3 * half
+                base[col, k], base[col, k + 1], base[col, k + 2] = _rot(r0, i, blk[col, k], blk[col, k + 1], blk[col, k + 2])
         j = i
         while j >= 0:
             zx, zy, zz = z[j, 0], z[j, 1], z[j, 2]

@@ -247,24 +247,37 @@ def _run_sampled(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: S
     and numba compiles them, and the compiled run's first samples equal the Python engine's;
     otherwise it runs on Python and ``reason`` says why.  ``engine="compiled"`` raises instead.
     """
+
+    def on_compiled() -> tuple[Any, str, str | None]:
+        from . import compiled
+
+        out, guard, where = compiled.run_compiled(parts, q0, dq0, opts)
+        first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
+        return out, where, compiled.first_samples_mismatch(_run_python(parts, q0, dq0, first), guard)
+
+    return _on_engine(parts, opts, on_compiled, lambda: _run_python(parts, q0, dq0, opts))
+
+
+def _on_engine(parts: LoopComponents, opts: SimulationOptions, on_compiled: Any, on_python: Any):
+    """The engine choice of both modes: ``(value, engine, reason, compiled_from)``.
+
+    ``on_compiled()`` returns ``(value, where, mismatch)``, ``mismatch`` None when the compiled value
+    agrees with the Python engine's (or raises ``NotCompilable``); ``on_python()`` the Python value.
+    ``engine="compiled"`` raises where ``auto`` would fall back to Python.
+    """
     reason = "engine='python' requested" if opts.engine == "python" else why_not_compiled(parts)
-    if opts.engine == "compiled" and reason is not None:
-        raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
     if reason is None:
         from . import compiled
 
         try:
-            out, guard, where = compiled.run_compiled(parts, q0, dq0, opts)
-            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
-            wrong = compiled.first_samples_mismatch(_run_python(parts, q0, dq0, first), guard)
-            if wrong is None:
-                return out, "compiled", None, where
-            reason = wrong
+            value, where, reason = on_compiled()
+            if reason is None:
+                return value, "compiled", None, where
         except compiled.NotCompilable as exc:  # e.g. a user model whose kernels are plain Python
             reason = str(exc)
-        if opts.engine == "compiled":
-            raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
-    return _run_python(parts, q0, dq0, opts), "python", reason, None
+    if opts.engine == "compiled":
+        raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
+    return on_python(), "python", reason, None
 
 
 def _run_python(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts: SimulationOptions):
@@ -283,35 +296,30 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
     def on_python(t: float, y: FloatArray) -> FloatArray:
         return python(t, y, n, parts.model.theta, placeholders, placeholders, placeholders, placeholders)
 
-    reason = "engine='python' requested" if opts.engine == "python" else why_not_compiled(parts)
-    if reason is None:
+    def on_compiled() -> tuple[Any, str, str | None]:
+        from numba.core.errors import NumbaError
+
         from . import compiled
 
+        module, where = compiled.loop_module(parts)
+        p = parts.kernel_parameters()
+        fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"],
+                                           p["actuation"])
+
+        def rhs(t: float, y: FloatArray) -> FloatArray:
+            return fn(t, y, *args)
+
         try:
-            module, where = compiled.loop_module(parts)
-            p = parts.kernel_parameters()
-            fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"],
-                                               p["actuation"])
+            ours, theirs = rhs(0.0, y0), on_python(0.0, y0)
+        except NumbaError as exc:
+            raise compiled.NotCompilable(str(exc).strip().splitlines()[0][:300]) from None
+        scale = max(1.0, float(np.max(np.abs(theirs))))
+        if np.allclose(ours, theirs, rtol=1e-9, atol=1e-9 * scale):
+            return rhs, where, None
+        return rhs, where, (f"the compiled state derivative at t = 0 differs from the Python engine's (max "
+                            f"difference {float(np.max(np.abs(ours - theirs))):.3g})")
 
-            def on_compiled(t: float, y: FloatArray) -> FloatArray:
-                return fn(t, y, *args)
-
-            from numba.core.errors import NumbaError
-
-            try:
-                ours, theirs = on_compiled(0.0, y0), on_python(0.0, y0)
-            except NumbaError as exc:
-                raise compiled.NotCompilable(str(exc).strip().splitlines()[0][:300]) from None
-            scale = max(1.0, float(np.max(np.abs(theirs))))
-            if np.allclose(ours, theirs, rtol=1e-9, atol=1e-9 * scale):
-                return on_compiled, "compiled", None, where
-            reason = (f"the compiled state derivative at t = 0 differs from the Python engine's (max difference "
-                      f"{float(np.max(np.abs(ours - theirs))):.3g})")
-        except compiled.NotCompilable as exc:
-            reason = str(exc)
-    if opts.engine == "compiled":
-        raise ParameterError("engine", f"'compiled' cannot run this simulation: {reason}")
-    return on_python, "python", reason, None
+    return _on_engine(parts, opts, on_compiled, lambda: on_python)
 
 
 def _run_continuous(closed_loop, model, controller, lam, q0, dq0, opts):

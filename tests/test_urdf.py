@@ -224,6 +224,39 @@ def test_rotor_inertia_is_pinocchios_armature_and_a_regressor_column_when_estima
             _close(arm.inverse_dynamics(q, dq, ddq) - y @ arm.parameters, model.armature * ddq, "Ia ddq")
 
 
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_articulated_body_forward_dynamics_equals_pinocchio_aba_and_the_mass_matrix_solve(name):
+    """The tree's forward dynamics (articulated-body algorithm, no M formed) against Pinocchio's
+    ``aba`` with the same armature, and against ``M^-1 (tau - C dq - G - F)`` from adaptarm's own
+    mass matrix and Newton-Euler bias, with friction and rotor inertias on."""
+    from adaptarm.models import tree as T
+    from adaptarm.models.base import spd_solve
+
+    n = from_urdf(shipped_urdf(name)).n_joints
+    ia = {f"joint{i + 1}": 0.05 * (i + 1) for i in range(n)}
+    arm = from_urdf(shipped_urdf(name), rotor_inertia=ia,
+                    friction={f"joint{i + 1}": (0.1 * (i + 1), 0.05 * (i + 1)) for i in range(n)})
+    model, data = _pin(name)
+    model.armature = np.array([ia[f"joint{i + 1}"] for i in range(n)])
+    for q, dq, tau in _states(n):
+        ddq = arm.forward_dynamics(q, dq, tau)
+        _close(ddq, pin.aba(model, data, q, dq, tau - arm.friction(dq)), "ABA vs pinocchio.aba")
+        solve = spd_solve(T.tree_inertia(arm.theta, q), tau - T.tree_bias(arm.theta, q, dq))
+        _close(ddq, solve, "ABA vs M^-1 (tau - b)")
+        _close(arm.inverse_dynamics(q, dq, ddq), tau, "ID(FD(tau))")
+
+
+def test_the_forward_dynamics_kernel_compiles_and_agrees_with_python():
+    numba = pytest.importorskip("numba")
+    from adaptarm.models import tree as T
+
+    arm = from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint3": 0.2})
+    compiled = numba.njit(lambda th, q, dq, tau: T.tree_forward_dynamics(th, q, dq, tau))
+    for q, dq, tau in _states(7, count=3):
+        np.testing.assert_allclose(compiled(arm.theta, q, dq, tau), T.tree_forward_dynamics(arm.theta, q, dq, tau),
+                                   rtol=1e-12, atol=1e-12)
+
 def test_bad_rotor_inertia_names_the_joint():
     with pytest.raises(ParameterError, match="rotor_inertia.*joint9"):
         from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint9": 0.1})

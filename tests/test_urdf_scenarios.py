@@ -36,11 +36,12 @@ def test_the_three_controllers_run_on_the_three_joint_arm(capsys, controller, en
 
 
 def test_a_step_fault_on_one_joint_of_the_seven_joint_arm_is_tracked(capsys):
+    # the estimate starts at the deficiency before the fault: only the faulty joint's should move
     before, after = [-0.5] * 7, [-0.5] * 7
     after[0] = -0.85
     code, out, err = _run_json(capsys, "run", "arm7", "--controller", "pac", "--set", "t_final=1.5", "--set",
                                f"delta={json.dumps(before)}", "--set", f"delta_after={json.dumps(after)}", "--set",
-                               "t_fault=0.2", "--set", "gamma_delta=40", "--json")
+                               "t_fault=0.2", "--set", "gamma_delta=40", "--set", "delta_hat0=-0.5", "--json")
     assert code == 0, err
     final = json.loads(out)["final"]["delta_hat"]
     assert final[0] < -0.6 and all(abs(d + 0.5) < 0.1 for d in final[1:])  # only joint 1's estimate moved
@@ -107,3 +108,17 @@ def test_any_urdf_file_is_a_scenario_in_run_and_in_a_sweep_spec(tmp_path, capsys
     run_sweep(small, tmp_path / "out", workers=1)
     runs = load_runs(tmp_path / "out")
     assert runs["delta[1]"].tolist() == [-0.7, -0.2] and (runs["error"] == "").all()
+
+
+@pytest.mark.slow
+def test_verify_passes_on_the_seven_joint_arm_with_its_gains(capsys):
+    """The issue's bar: every check of ``adaptarm verify arm7`` passes with the scenario's gains,
+    the proof's premise (3.29) and PAC's projection inequality (3.47) included (about 90 s)."""
+    code, out, err = _run_json(capsys, "verify", "arm7", "--controller", "pac", "--json")
+    checks = json.loads(out)
+    checks = checks["checks"] if isinstance(checks, dict) else checks
+    failed = {c["name"]: c["detail"] for c in checks if not c["passed"]}
+    assert code == 0 and not failed, failed
+    by_name = {c["name"]: c for c in checks}
+    assert by_name["bounding_function_3_29"]["value"] < 1.0
+    assert "vacuous" not in by_name["lyapunov_proof_pac"]["detail"]

@@ -43,6 +43,10 @@ class ModelKernels(NamedTuple):
     # optional: ``bias(theta, q, dq) = C(q, dq) dq + G(q) + F(dq)``, what the simulated plant needs,
     # for a model that computes it more cheaply than its C matrix (a tree model: one Newton-Euler pass)
     bias: Callable[[FloatArray, FloatArray, FloatArray], FloatArray] | None = None
+    # optional: ``forward_dynamics(theta, q, dq, tau) = ddq`` by an algorithm of its own (a tree model:
+    # the articulated-body algorithm), which ``KernelModel.forward_dynamics`` then uses instead of
+    # solving with M: verify's forward/inverse check compares two independent algorithms
+    forward_dynamics: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray] | None = None
 
 
 @runtime_checkable
@@ -103,7 +107,10 @@ def spd_solve(a: FloatArray, b: FloatArray) -> FloatArray:
 def forward_dynamics_kernel(
     kernels: ModelKernels, theta: FloatArray, q: FloatArray, dq: FloatArray, tau: FloatArray
 ) -> FloatArray:
-    """ddq = M(q)^-1 (tau - C(q, dq) dq - G(q) - F(dq))."""
+    """ddq = M(q)^-1 (tau - C(q, dq) dq - G(q) - F(dq)), by the model's own ``forward_dynamics``
+    kernel where it has one."""
+    if kernels.forward_dynamics is not None:
+        return kernels.forward_dynamics(theta, q, dq, tau)
     m = kernels.inertia(theta, q)
     rhs = tau - kernels.coriolis(theta, q, dq) @ dq - kernels.gravity(theta, q) - kernels.friction(theta, dq)
     return np.linalg.solve(m, rhs)

@@ -299,6 +299,156 @@ def tree_friction(theta, dq):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def _motion_to_child(r, i, ox, oy, oz, w0, w1, w2, v0, v1, v2):  # type: ignore[no-untyped-def]
+    """A spatial motion (angular, linear at the parent's origin) in parent coordinates, seen in
+    frame ``i`` (linear at its origin): ``(R^T w, R^T (v - o x w))``."""
+    x0, x1, x2 = _cross(ox, oy, oz, w0, w1, w2)
+    a0, a1, a2 = _rot_t(r, i, w0, w1, w2)
+    b0, b1, b2 = _rot_t(r, i, v0 - x0, v1 - x1, v2 - x2)
+    return a0, a1, a2, b0, b1, b2
+
+
+@kernel
+def _inertia_to_parent(r, i, ox, oy, oz, ia, blocks, art, p):  # type: ignore[no-untyped-def]
+    """``art[p] += X^T ia X``: a spatial inertia ``[[A, B], [B^T, C]]`` of frame ``i`` about its
+    origin, in its parent's frame about the parent's origin.  Rotated blockwise (``A' = R A R^T``, ...),
+    then shifted by ``S = o x``: ``[[A' - B' S + S B'^T - S C' S, B' + S C'], [., C']]``."""
+    for blk in range(3):  # A, B, C rotated: blocks[0..2]
+        ra, ca = (0, 0) if blk == 0 else ((0, 3) if blk == 1 else (3, 3))
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += (r[i, a, 0] * ia[ra + 0, ca + k] + r[i, a, 1] * ia[ra + 1, ca + k]
+                          + r[i, a, 2] * ia[ra + 2, ca + k]) * r[i, b, k]
+                blocks[blk, a, b] = s
+    # blocks[3] = B' + S C' (column j: B'_j + o x C'_j)
+    for j in range(3):
+        x0, x1, x2 = _cross(ox, oy, oz, blocks[2, 0, j], blocks[2, 1, j], blocks[2, 2, j])
+        blocks[3, 0, j] = blocks[1, 0, j] + x0
+        blocks[3, 1, j] = blocks[1, 1, j] + x1
+        blocks[3, 2, j] = blocks[1, 2, j] + x2
+    for a in range(3):
+        for b in range(3):
+            art[p, a, 3 + b] += blocks[3, a, b]
+            art[p, 3 + b, a] += blocks[3, a, b]
+            art[p, 3 + a, 3 + b] += blocks[2, a, b]
+    # top left A' - (B' + S C') S + S B'^T: row a of -M S is o x (row a of M); column a of S B'^T is
+    # o x (row a of B')
+    for a in range(3):
+        y0, y1, y2 = _cross(ox, oy, oz, blocks[3, a, 0], blocks[3, a, 1], blocks[3, a, 2])
+        z0, z1, z2 = _cross(ox, oy, oz, blocks[1, a, 0], blocks[1, a, 1], blocks[1, a, 2])
+        art[p, a, 0] += blocks[0, a, 0] + y0
+        art[p, a, 1] += blocks[0, a, 1] + y1
+        art[p, a, 2] += blocks[0, a, 2] + y2
+        art[p, 0, a] += z0
+        art[p, 1, a] += z1
+        art[p, 2, a] += z2
+
+@kernel
+def tree_forward_dynamics(theta, q, dq, tau):  # type: ignore[no-untyped-def]
+    """``ddq = M(q)^-1 (tau - C dq - G - F)`` by the articulated-body algorithm (Featherstone), in
+    O(n): no mass matrix is formed or factorised.  Spatial vectors are (angular, linear) in each
+    joint's frame about its origin; the rotor inertias add to each joint's articulated inertia
+    ``D_i`` (as ``Ia`` adds to ``M``'s diagonal).  A singular articulated inertia gives NaN."""
+    n, o_par, o_ax, o_rot, o_org, o_body, o_fv, o_fc = _layout(theta)
+    rots = np.zeros((n, 3, 3))
+    _frames(theta, q, rots)
+    vel = np.zeros((n, 6))  # spatial velocity
+    cor = np.zeros((n, 6))  # velocity-product acceleration v x S dq
+    art = np.zeros((n, 6, 6))  # articulated inertia
+    pb = np.zeros((n, 6))  # articulated bias force
+    uu = np.zeros((n, 6))  # U = I^A S
+    dd = np.zeros(n)
+    ui = tau - tree_friction(theta, dq)
+    for i in range(n):
+        p = int(theta[o_par + i])
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        w0, w1, w2, v0, v1, v2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        if p >= 0:
+            w0, w1, w2, v0, v1, v2 = _motion_to_child(rots, i, theta[o_org + 3 * i], theta[o_org + 3 * i + 1],
+                                                      theta[o_org + 3 * i + 2], vel[p, 0], vel[p, 1], vel[p, 2],
+                                                      vel[p, 3], vel[p, 4], vel[p, 5])
+        sx, sy, sz = ux * dq[i], uy * dq[i], uz * dq[i]
+        w0, w1, w2 = w0 + sx, w1 + sy, w2 + sz
+        vel[i, 0], vel[i, 1], vel[i, 2], vel[i, 3], vel[i, 4], vel[i, 5] = w0, w1, w2, v0, v1, v2
+        # c = v x (S dq) = (w x s, vo x s)
+        cor[i, 0], cor[i, 1], cor[i, 2] = _cross(w0, w1, w2, sx, sy, sz)
+        cor[i, 3], cor[i, 4], cor[i, 5] = _cross(v0, v1, v2, sx, sy, sz)
+        ob = o_body + 10 * i
+        m, hx, hy, hz = theta[ob], theta[ob + 1], theta[ob + 2], theta[ob + 3]
+        # the body's spatial inertia [[I_o, S(h)], [S(h)^T, m 1]]
+        art[i, 0, 0], art[i, 0, 1], art[i, 1, 1] = theta[ob + 4], theta[ob + 5], theta[ob + 6]
+        art[i, 0, 2], art[i, 1, 2], art[i, 2, 2] = theta[ob + 7], theta[ob + 8], theta[ob + 9]
+        art[i, 1, 0], art[i, 2, 0], art[i, 2, 1] = theta[ob + 5], theta[ob + 7], theta[ob + 8]
+        art[i, 0, 4], art[i, 0, 5], art[i, 1, 3], art[i, 1, 5], art[i, 2, 3], art[i, 2, 4] = -hz, hy, hz, -hx, -hy, hx
+        for a in range(3):
+            for b in range(3, 6):
+                art[i, b, a] = art[i, a, b]
+            art[i, 3 + a, 3 + a] = m
+        # bias force v x* (I v): momentum (L, P) = (I_o w + h x vo, m vo - h x w)
+        k0, k1, k2 = _cross(hx, hy, hz, v0, v1, v2)
+        l0 = theta[ob + 4] * w0 + theta[ob + 5] * w1 + theta[ob + 7] * w2 + k0
+        l1 = theta[ob + 5] * w0 + theta[ob + 6] * w1 + theta[ob + 8] * w2 + k1
+        l2 = theta[ob + 7] * w0 + theta[ob + 8] * w1 + theta[ob + 9] * w2 + k2
+        j0, j1, j2 = _cross(hx, hy, hz, w0, w1, w2)
+        p0, p1, p2 = m * v0 - j0, m * v1 - j1, m * v2 - j2
+        a0, a1, a2 = _cross(w0, w1, w2, l0, l1, l2)
+        b0, b1, b2 = _cross(v0, v1, v2, p0, p1, p2)
+        pb[i, 0], pb[i, 1], pb[i, 2] = a0 + b0, a1 + b1, a2 + b2
+        pb[i, 3], pb[i, 4], pb[i, 5] = _cross(w0, w1, w2, p0, p1, p2)
+    tmp = np.zeros((6, 6))
+    blocks = np.zeros((4, 3, 3))
+    f = np.zeros(6)
+    for i in range(n - 1, -1, -1):
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        for a in range(6):
+            uu[i, a] = art[i, a, 0] * ux + art[i, a, 1] * uy + art[i, a, 2] * uz
+        dd[i] = ux * uu[i, 0] + uy * uu[i, 1] + uz * uu[i, 2] + theta[o_fc + n + i]  # + the rotor's inertia
+        ui[i] -= ux * pb[i, 0] + uy * pb[i, 1] + uz * pb[i, 2]
+        p = int(theta[o_par + i])
+        if p < 0:
+            continue
+        # what the parent sees: I^a = I^A - U U^T / D and p^a = p^A + I^a c + U u / D, carried to its frame
+        ratio = ui[i] / dd[i]
+        for a in range(6):
+            for b in range(6):
+                tmp[a, b] = art[i, a, b] - uu[i, a] * uu[i, b] / dd[i]
+        for a in range(6):
+            s = pb[i, a] + uu[i, a] * ratio
+            for b in range(6):
+                s += tmp[a, b] * cor[i, b]
+            f[a] = s
+        ox, oy, oz = theta[o_org + 3 * i], theta[o_org + 3 * i + 1], theta[o_org + 3 * i + 2]
+        g0, g1, g2, m0, m1, m2 = _wrench_to_parent(rots, i, ox, oy, oz, f[3], f[4], f[5], f[0], f[1], f[2])
+        pb[p, 0] += m0
+        pb[p, 1] += m1
+        pb[p, 2] += m2
+        pb[p, 3] += g0
+        pb[p, 4] += g1
+        pb[p, 5] += g2
+        _inertia_to_parent(rots, i, ox, oy, oz, tmp, blocks, art, p)
+    ddq = np.zeros(n)
+    acc = np.zeros((n, 6))
+    for i in range(n):
+        p = int(theta[o_par + i])
+        ux, uy, uz = theta[o_ax + 3 * i], theta[o_ax + 3 * i + 1], theta[o_ax + 3 * i + 2]
+        if p < 0:  # the base accelerates upwards against gravity
+            a0, a1, a2, a3, a4, a5 = _motion_to_child(rots, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                      -theta[2], -theta[3], -theta[4])
+        else:
+            a0, a1, a2, a3, a4, a5 = _motion_to_child(rots, i, theta[o_org + 3 * i], theta[o_org + 3 * i + 1],
+                                                      theta[o_org + 3 * i + 2], acc[p, 0], acc[p, 1], acc[p, 2],
+                                                      acc[p, 3], acc[p, 4], acc[p, 5])
+        a0, a1, a2, a3, a4, a5 = a0 + cor[i, 0], a1 + cor[i, 1], a2 + cor[i, 2], a3 + cor[i, 3], a4 + cor[i, 4], a5 + cor[i, 5]
+        s = uu[i, 0] * a0 + uu[i, 1] * a1 + uu[i, 2] * a2 + uu[i, 3] * a3 + uu[i, 4] * a4 + uu[i, 5] * a5
+        ddq[i] = (ui[i] - s) / dd[i]
+        acc[i, 0], acc[i, 1], acc[i, 2] = a0 + ux * ddq[i], a1 + uy * ddq[i], a2 + uz * ddq[i]
+        acc[i, 3], acc[i, 4], acc[i, 5] = a3, a4, a5
+    return ddq
+
+
+@kernel
 def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
     """``Y(q, dq, ddq)`` (n x 12 n): ten columns per body (m, m c, inertia about the joint-frame
     origin), then fv and fc per joint; ``Y @ phi = M ddq + C dq + G + F``.

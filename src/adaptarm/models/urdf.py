@@ -28,6 +28,7 @@ from . import tree as T
 TREE_KERNELS = ModelKernels(
     inertia=T.tree_inertia, coriolis=T.tree_coriolis, gravity=T.tree_gravity, friction=T.tree_friction,
     regressor=T.tree_regressor, regressor_parameters=T.tree_regressor_parameters, bias=T.tree_bias,
+    forward_dynamics=T.tree_forward_dynamics,
 )
 REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 

@@ -137,6 +137,14 @@ ARM7_ROTOR_INERTIA = {"joint1": 0.3, "joint2": 0.3, "joint3": 0.2, "joint4": 0.2
                       "joint7": 0.05}
 
 
+# arm7's gains where the proof's premises hold on its runs (``adaptarm verify arm7`` passes): along them
+# ||X|| / ||z|| of (3.28) reaches 11.3, so rho = 20 bounds it (3.29) where URDF_GAINS' 0.5 does not;
+# kn = 0.15 keeps kn rho^2 = 60 inside what the 1 kHz loop and the wrist's small inertia allow
+# (kn >= 1/(4 min(kr, mu)) = 0.125 for (3.37)); the estimate starts at the healthy end of its bounds,
+# where PAC's projection acts
+ARM7_PROOF_GAINS = {"rho": 20.0, "kn": 0.15, "delta_hat0": -0.12}
+
+
 PLANAR3_ROTOR_INERTIA = {"joint1": 0.05, "joint2": 0.03, "joint3": 0.01}  # likewise assumed
 
 
@@ -150,5 +158,5 @@ def shipped_scenarios() -> list[UrdfArmScenario]:
         UrdfArmScenario("planar3", folder / "planar3.urdf", "three-joint planar arm (URDF), 60 % deficiency",
                         {**gains, "t_final": 20.0, "amplitude": [0.5, 0.4, 0.3]}, rotor_inertia=PLANAR3_ROTOR_INERTIA),
         UrdfArmScenario("arm7", folder / "arm7.urdf", "seven-joint arm (URDF), 60 % deficiency",
-                        {**gains, "t_final": 10.0, "amplitude": 0.3}, rotor_inertia=ARM7_ROTOR_INERTIA),
+                        {**gains, **ARM7_PROOF_GAINS, "t_final": 10.0, "amplitude": 0.3}, rotor_inertia=ARM7_ROTOR_INERTIA),
     ]

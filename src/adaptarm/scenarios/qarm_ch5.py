@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from ..actuators.chain import (
     LinearTorqueToPWM,
@@ -73,12 +73,29 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
     pwm_scale: list[Annotated[float, Field(gt=0)]] = Field([1.0, 1.0], min_length=2, max_length=2)
     servos: list[Annotated[float, Field(gt=0)]] = Field([2.0, 1.0], min_length=2, max_length=2)
     back_emf: bool = True
-    velocity: Literal["speed", "difference"] = "speed"
+    # sensing: set at any level (below ``sensing`` the angle stays exact; from it, 4096 counts)
+    velocity: Literal["speed", "difference"] = Field(
+        "speed", description="the controller's velocity: the servo's speed channel, or the differenced encoder angle")
+    velocity_cutoff_hz: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="low-pass of the differenced angle [Hz] (velocity = difference; 50)")
+    speed_unit_rpm: float | None = Field(
+        None, gt=0, allow_inf_nan=False,
+        description="resolution of the speed channel [rpm]; the XM540's Present Velocity unit is 0.229 (off: exact)")
     # trajectory
     amplitude_deg: list[float] = Field([10.0, 15.0], min_length=2, max_length=2)
     omega: float = Field(1.0, gt=0)
     c: float = Field(0.3, gt=0)
     regressor: Literal["derived", "as_printed"] = "derived"
+
+    @model_validator(mode="after")
+    def _sensing(self) -> QArmSettings:
+        # each velocity option belongs to one channel: set on the other, it would be silently unused
+        if self.velocity == "difference" and self.speed_unit_rpm is not None:
+            raise ParameterError("speed_unit_rpm", "rounds the servo's speed channel: it needs velocity = speed "
+                                                   "(velocity = difference differences the encoder angle instead)")
+        if self.velocity == "speed" and self.velocity_cutoff_hz is not None:
+            raise ParameterError("velocity_cutoff_hz", "filters the differenced angle: it needs velocity = difference")
+        return self
 
 
 # The campaign's values of the shared blocks' settings (section 5.1; our choices where it is silent).
@@ -134,7 +151,12 @@ class QArmScenario(Scenario):
                 rate_limiter=RateLimiter(rate=s.pwm_rate),
                 motor=Motor(servos=tuple(s.servos), back_emf=s.back_emf),
             )
-        sensor = Sensor(counts_per_rev=4096, velocity=s.velocity) if level >= 3 else None
+        sensor = None
+        sensing_options = s.velocity != "speed" or s.speed_unit_rpm is not None
+        if level >= 3 or sensing_options:  # a sensing option acts at whatever level it is set
+            sensor = Sensor(counts_per_rev=4096 if level >= 3 else None, velocity=s.velocity,
+                            cutoff_hz=50.0 if s.velocity_cutoff_hz is None else s.velocity_cutoff_hz,
+                            speed_unit=None if s.speed_unit_rpm is None else s.speed_unit_rpm * 2.0 * np.pi / 60.0)
         limits = JointLimits(np.radians([-85.0, -95.0]), np.radians([85.0, 75.0])) if level >= 4 else None
         options = s.simulation_options()
         return Setup(

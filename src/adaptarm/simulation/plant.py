@@ -53,15 +53,15 @@ def exact_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: f
 def encoder_velocity(params, state: FloatArray, q_m: FloatArray, dq: FloatArray, h: float):
     """The velocity channel of :class:`Sensor` for the quantised angle ``q_m``: ``(dq_m, next state)``.
 
-    ``params = (step, difference, cutoff_hz)``; state = previous quantised angle and filtered velocity.
-    ``difference`` 0: the speed channel (exact); 1: backward difference of the quantised angle through
-    a first-order low-pass of ``cutoff_hz``."""
+    ``params = (step, difference, cutoff_hz, speed_step)``; state = previous quantised angle and
+    filtered velocity.  ``difference`` 0: the speed channel, rounded to ``speed_step`` (0: exact);
+    1: backward difference of the quantised angle through a first-order low-pass of ``cutoff_hz``."""
     difference, cutoff_hz = params[1], params[2]
     n = q_m.shape[0]
     out = np.empty(2 * n)
     out[:n] = q_m
     if difference == 0.0:
-        out[n:] = dq
+        out[n:] = quantise(dq, params[3])
     else:
         alpha = np.exp(-2.0 * np.pi * cutoff_hz * h)
         out[n:] = alpha * state[n:] + (1.0 - alpha) * (q_m - state[:n]) / h
@@ -88,18 +88,25 @@ def limit_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
     return joint_stops(z, params[0], params[1])
 
 
+DYNAMIXEL_SPEED_UNIT = 0.229 * 2.0 * np.pi / 60.0  # [rad/s]: one unit of a Dynamixel's Present Velocity
+
+
 @dataclass(frozen=True)
 class Sensor:
     """What the controller measures.
 
     ``counts_per_rev``: encoder quantisation of the angle (QArm: 4096, 12-bit absolute), ``None`` = exact.
-    ``velocity``: ``"speed"`` (the servo's speed channel, taken as exact) or ``"difference"``
-    (backward difference of the quantised angle through a first-order low-pass of ``cutoff_hz``).
+    ``velocity``: ``"speed"`` (the servo's speed channel) or ``"difference"`` (backward difference of
+    the quantised angle through a first-order low-pass of ``cutoff_hz``).
+    ``speed_unit``: the speed channel's resolution [rad/s], to which it is rounded; ``None`` = exact.
+    A Dynamixel servo reports its Present Velocity as a whole number of 0.229 rpm
+    (:data:`DYNAMIXEL_SPEED_UNIT`, XM540-W270 / XM430 e-manual, address 128).
     """
 
     counts_per_rev: int | None = 4096
     velocity: Literal["speed", "difference"] = "speed"
     cutoff_hz: float = 50.0
+    speed_unit: float | None = None
 
     def __post_init__(self) -> None:
         from ..errors import ParameterError
@@ -112,6 +119,11 @@ class Sensor:
 
             raise ParameterError("velocity", f"must be 'speed' or 'difference', got {self.velocity!r}")
         as_positive_scalar("cutoff_hz", self.cutoff_hz)
+        if self.speed_unit is not None:
+            as_positive_scalar("speed_unit", self.speed_unit)
+            if self.velocity != "speed":
+                raise ParameterError("speed_unit", "rounds the servo's speed channel: it needs velocity='speed' "
+                                                   "(velocity='difference' differences the angle instead)")
 
     measure_kernel = staticmethod(encoder_measure)
 
@@ -120,7 +132,8 @@ class Sensor:
         return np.concatenate((self.quantise(q0), np.zeros_like(q0)))
 
     def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.step, 1.0 if self.velocity == "difference" else 0.0, float(self.cutoff_hz))
+        return (self.step, 1.0 if self.velocity == "difference" else 0.0, float(self.cutoff_hz),
+                0.0 if self.speed_unit is None else float(self.speed_unit))
 
     @property
     def step(self) -> float:
@@ -137,7 +150,8 @@ class Sensor:
         return q_m, dq_m, out
 
     def describe(self) -> dict[str, Any]:
-        return {"counts_per_rev": self.counts_per_rev, "velocity": self.velocity, "cutoff_hz": self.cutoff_hz}
+        return {"counts_per_rev": self.counts_per_rev, "velocity": self.velocity, "cutoff_hz": self.cutoff_hz,
+                "speed_unit": self.speed_unit}
 
 
 class JointLimits:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..simulation.plant import DYNAMIXEL_SPEED_UNIT
+
 HEADER = bytes((0xFF, 0xFF, 0xFD, 0x00))
 BROADCAST_ID = 0xFE
 INST_PING, INST_READ, INST_WRITE, INST_STATUS = 0x01, 0x02, 0x03, 0x55
@@ -33,7 +35,7 @@ PRESENT_TEMPERATURE = (146, 1)  # C
 MODE_PWM = 16
 PWM_FULL = 885
 CURRENT_UNIT = 2.69e-3  # A
-VELOCITY_UNIT = 0.229 * 2.0 * 3.141592653589793 / 60.0  # rad/s
+VELOCITY_UNIT = DYNAMIXEL_SPEED_UNIT  # rad/s per unit (0.229 rpm), shared with the simulated sensor
 POSITION_UNIT = 2.0 * 3.141592653589793 / 4096.0  # rad
 HW_OVERHEATING, HW_OVERLOAD = 0x04, 0x20
 

@@ -78,3 +78,134 @@ def test_bad_sensing_settings_exit_2_naming_them(capsys, setting, named):
     code = main(argv)
     err = capsys.readouterr().err
     assert code == 2 and named in err and "Traceback" not in err
+
+
+# -- stick-slip (Stribeck) friction ---------------------------------------------------------------
+
+from adaptarm.actuators.chain import (  # noqa: E402
+    COPPER_TEMPERATURE_COEFFICIENT,
+    MAGNET_TEMPERATURE_COEFFICIENT,
+    XM540_CURRENT_LIMIT,
+    Motor,
+)
+from adaptarm.models.qarm import FRICTION_COULOMB, FRICTION_VISCOUS, qarm_shoulder_elbow, stribeck_friction  # noqa: E402
+
+
+def test_the_stribeck_peak_is_the_breakaway_torque_at_the_breakaway_velocity():
+    bv, bc, bs = np.array([0.05, 0.0]), np.array([0.67, 0.6]), np.array([0.3, 0.2])
+    w_brk = 0.08
+    w = np.linspace(1e-4, 1.0, 100001)
+    f = np.array([stribeck_friction(bv, bc, 1e-4, bs, w_brk, np.array([x, x])) for x in w[::10]])
+    peak = np.argmax(f, axis=0)
+    for j in range(2):
+        assert w[::10][peak[j]] == pytest.approx(w_brk, rel=0.05)  # the peak sits at the breakaway velocity
+        assert f[peak[j], j] == pytest.approx(bc[j] + bs[j] + bv[j] * w_brk, rel=1e-3)  # and is the breakaway torque
+    fast = stribeck_friction(bv, bc, 1e-4, bs, w_brk, np.array([1.0, -1.0]))
+    np.testing.assert_allclose(fast, [bc[0] + bv[0], -bc[1]], rtol=1e-9)  # far above it: Coulomb + viscous again
+
+
+def test_without_a_stribeck_peak_the_friction_is_the_two_parameter_law_bit_for_bit():
+    rng = np.random.default_rng(2)
+    bv, bc = np.array(FRICTION_VISCOUS[1:3]), np.array(FRICTION_COULOMB[1:3])
+    for width in (0.0, 0.01):
+        for dq in rng.normal(scale=0.3, size=(20, 2)):
+            ref = bv * dq + bc * (np.tanh(dq / width) if width else np.sign(dq))
+            assert np.array_equal(stribeck_friction(bv, bc, width, np.zeros(2), 0.1, dq), ref)
+    plain, with_zero = qarm_shoulder_elbow(friction_width=0.01), qarm_shoulder_elbow(friction_width=0.01, bs2=0.0, bs3=0.0)
+    assert np.array_equal(plain.theta, with_zero.theta)
+
+
+def test_a_torque_between_coulomb_and_breakaway_sticks_and_one_above_slides():
+    """A joint pushed by a torque above its Coulomb level but below breakaway creeps below the breakaway
+    velocity (stuck); without the peak, the same torque accelerates it (J w' = tau - f(w), 2 s)."""
+    from scipy.integrate import solve_ivp
+
+    bv, bc, bs, w_brk, width = np.array([0.0457]), np.array([0.6701]), np.array([0.3]), 0.1, 0.01
+
+    def final_speed(tau: float, peak: np.ndarray) -> float:
+        sol = solve_ivp(lambda t, w: (tau - stribeck_friction(bv, bc, width, peak, w_brk, w)) / 0.2, (0.0, 2.0), [0.0],
+                        rtol=1e-9, atol=1e-12, method="LSODA")
+        return float(sol.y[0, -1])
+
+    assert final_speed(0.85, bs) < w_brk  # stuck: 0.85 N m is below the 0.97 N m breakaway
+    assert final_speed(0.85, np.zeros(1)) > 1.0  # no peak: it slides (10 x w_brk, towards 3.9 rad/s)
+    assert final_speed(1.1, bs) > 1.0  # above breakaway it breaks away
+
+
+def test_the_qarm_breakaway_setting_acts_and_at_the_coulomb_level_changes_nothing():
+    sc = get_scenario("qarm-deficiency60")
+    base = sc.run(sc.settings({"t_final": 2.0}), "pac")
+    same = sc.run(sc.settings({"t_final": 2.0, "breakaway_torque": list(FRICTION_COULOMB[1:3])}), "pac")
+    assert np.array_equal(same.q, base.q) and np.array_equal(same.tau, base.tau)  # a zero peak: bit for bit
+    stuck = sc.run(sc.settings({"t_final": 2.0, "breakaway_torque": [1.0, 0.9], "breakaway_velocity": 0.05}), "pac")
+    assert not np.array_equal(stuck.q, base.q)
+    setup = sc.build(sc.settings({"breakaway_torque": [1.0, 0.9]}), "pac")
+    model = setup.model
+    np.testing.assert_allclose([model.theta_dict()["bs2"], model.theta_dict()["bs3"]],
+                               [1.0 - FRICTION_COULOMB[1], 0.9 - FRICTION_COULOMB[2]], rtol=1e-12)
+    assert model.theta_dict()["breakaway_velocity"] == 0.1
+
+
+# -- current limit and thermal derating -----------------------------------------------------------
+
+
+def test_the_current_limit_caps_the_torque_and_off_changes_nothing():
+    free, capped = Motor(servos=(2.0, 1.0)), Motor(servos=(2.0, 1.0), current_limit=1.0)
+    duty, dq = np.array([0.4, -0.4]), np.array([-1.0, 1.0])  # braking against the back-EMF: above 1 A
+    np.testing.assert_allclose(capped.torque(duty, dq), [2.0 * free.kt, -free.kt], rtol=1e-12)
+    assert np.all(np.abs(free.current(duty, dq)) > 1.0)
+    small = np.array([0.05, -0.02])
+    assert np.array_equal(capped.torque(small, np.zeros(2)), free.torque(small, np.zeros(2)))  # below the cap: exact
+    i_ref = (duty * free.supply - free.ke * dq) / free.resistance  # off: the motor law bit for bit
+    assert np.array_equal(free.torque(duty, dq), np.array([2.0, 1.0]) * free.kt * i_ref)
+    assert XM540_CURRENT_LIMIT == pytest.approx(5.50643, rel=1e-5)
+
+
+def test_a_hot_winding_derates_the_servo_and_at_25_degrees_changes_nothing():
+    cold, rated, hot = Motor(servos=(1.0,)), Motor(servos=(1.0,), temperature=25.0), Motor(servos=(1.0,), temperature=75.0)
+    duty, dq = np.array([0.3]), np.array([0.4])
+    assert np.array_equal(rated.torque(duty, dq), cold.torque(duty, dq))
+    stall = hot.torque(duty, np.zeros(1)) / cold.torque(duty, np.zeros(1))
+    expected = (1 + 50 * MAGNET_TEMPERATURE_COEFFICIENT) / (1 + 50 * COPPER_TEMPERATURE_COEFFICIENT)
+    assert stall[0] == pytest.approx(expected, rel=1e-12) and expected == pytest.approx(0.7856, abs=1e-4)
+    assert hot.effective_ke == pytest.approx(cold.ke * (1 + 50 * MAGNET_TEMPERATURE_COEFFICIENT), rel=1e-12)
+
+
+@pytest.mark.parametrize("kwargs", [{"current_limit": 0.0}, {"current_limit": -1.0}, {"current_limit": float("inf")},
+                                    {"temperature": 200.0}, {"temperature": float("nan")}, {"temperature": "hot"},
+                                    {"temperature": True}])
+def test_bad_motor_effects_are_refused_naming_them(kwargs):
+    with pytest.raises(ParameterError, match=next(iter(kwargs))):
+        Motor(servos=(1.0,), **kwargs)
+
+
+def test_the_qarm_servo_effects_act_on_both_engines_alike():
+    sc = get_scenario("qarm-deficiency60")
+    over = {"t_final": 1.0, "current_limit_a": 0.5, "winding_temperature_c": 70.0,
+            "breakaway_torque": [0.9, 0.8], "friction_width": 0.002}
+    res = {e: sc.run(sc.settings({**over, "engine": e}), "bac") for e in ("python", "compiled")}
+    assert res["compiled"].meta["engine"] == "compiled"
+    np.testing.assert_allclose(res["compiled"].q, res["python"].q, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(res["compiled"].tau_applied, res["python"].tau_applied, rtol=0, atol=1e-8)
+    base = sc.run(sc.settings({"t_final": 1.0, "friction_width": 0.002}), "bac")
+    assert np.max(np.abs(res["compiled"].tau_applied)) < np.max(np.abs(base.tau_applied))  # 0.5 A caps the torque
+    motor = res["compiled"].meta["actuation"]["motor"]
+    assert motor["current_limit"] == 0.5 and motor["temperature"] == 70.0
+
+
+@pytest.mark.parametrize(("setting", "named"), [
+    (["breakaway_torque=[0.5,0.7]"], "breakaway_torque"),  # below the shoulder's Coulomb level
+    (["fidelity=ideal", "breakaway_torque=[1,1]"], "breakaway_torque"),
+    (["breakaway_velocity=0.05"], "breakaway_velocity"),
+    (["breakaway_torque=[1,1]", "breakaway_velocity=0"], "breakaway_velocity"),
+    (["fidelity=friction", "current_limit_a=2"], "current_limit_a"), (["current_limit_a=-1"], "current_limit_a"),
+    (["winding_temperature_c=400"], "winding_temperature_c"),
+    (["fidelity=ideal", "winding_temperature_c=60"], "winding_temperature_c"),
+])
+def test_bad_plant_and_servo_settings_exit_2_naming_them(capsys, setting, named):
+    argv = ["run", "qarm-deficiency60"]
+    for item in setting:
+        argv += ["--set", item]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err

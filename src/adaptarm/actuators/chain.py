@@ -34,6 +34,10 @@ KT = 10.6 / 4.4  # N m / A (thesis 2.11)
 RESISTANCE = 12.0 / 4.4  # ohm (thesis 2.12)
 SUPPLY_VOLTAGE = 12.0  # V: duty 1 = 12 V
 BACK_EMF = 12.0 / (30.0 * 2.0 * np.pi / 60.0)  # V s / rad (12 V at the 30 rev/min no-load speed)
+XM540_CURRENT_LIMIT = 2047 * 2.69e-3  # A: the XM540's Current Limit (address 38) default, 2047 units of 2.69 mA
+RATED_TEMPERATURE = 25.0  # deg C: the winding temperature the datasheet's R, Kt and no-load speed hold at
+COPPER_TEMPERATURE_COEFFICIENT = 0.00393  # 1/K: winding resistance R(T) = R (1 + a (T - 25))
+MAGNET_TEMPERATURE_COEFFICIENT = -0.0012  # 1/K: NdFeB remanence, so Kt and Ke scale by (1 + b (T - 25))
 
 
 # -- stage kernels (pure; the compiled engine calls the same functions) --------------------------
@@ -60,10 +64,18 @@ def rate_limit(previous: FloatArray, u: FloatArray, step: float) -> tuple[FloatA
 
 
 @kernel
+def motor_current(duty: FloatArray, dq: FloatArray, resistance: float, supply: float, ke: float,
+                  current_limit: float) -> FloatArray:
+    """Current per servo: ``(duty supply - Ke dq) / R``, clipped to ``+-current_limit`` (inf: none)."""
+    i = (duty * supply - ke * dq) / resistance
+    return np.minimum(np.maximum(i, -current_limit), current_limit)
+
+
+@kernel
 def motor_torque(duty: FloatArray, dq: FloatArray, servos: FloatArray, kt: float, resistance: float,
-                 supply: float, ke: float) -> FloatArray:
-    """``servos Kt (duty supply - Ke dq) / R``."""
-    return servos * kt * (duty * supply - ke * dq) / resistance
+                 supply: float, ke: float, current_limit: float) -> FloatArray:
+    """``servos Kt i`` with the current of :func:`motor_current`."""
+    return servos * kt * motor_current(duty, dq, resistance, supply, ke, current_limit)
 
 
 @kernel
@@ -102,7 +114,7 @@ def pwm_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatA
 def pwm_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
     """:class:`PWMActuation`: the motor's torque for the held duty (Lambda acted at the sample)."""
     servos, motor = params[5], params[6]
-    return motor_torque(held, dq, servos, motor[0], motor[1], motor[2], motor[3])
+    return motor_torque(held, dq, servos, motor[0], motor[1], motor[2], motor[3], motor[4])
 
 
 # -- torque to PWM ------------------------------------------------------------------------------
@@ -246,10 +258,19 @@ class RateLimiter:
 
 @dataclass(frozen=True)
 class Motor:
-    """Per joint: ``V = duty x supply``, ``i = (V - Ke w) / R``, ``tau = servos Kt i``.
+    """Per joint: ``V = duty x supply``, ``i = (V - Ke w) / R`` per servo, ``tau = servos Kt i``.
 
     ``back_emf=False`` drops ``Ke w`` (the assumption behind (2.10)).  The reflected rotor inertia is a
     property of the plant model (``qarm_shoulder_elbow(rotor_inertia=True)``).
+
+    Hardware effects, off by default (``None``):
+
+    * ``current_limit`` [A per servo] clips ``i`` (the XM540's Current Limit register defaults to
+      :data:`XM540_CURRENT_LIMIT`, 5.5 A; in PWM mode a duty of 0.4 reaches it only while braking
+      against the back-EMF);
+    * ``temperature`` [deg C], the winding temperature: the datasheet's figures hold at 25 deg C;
+      warmer, the winding resistance rises by 0.393 %/K (copper) and Kt and Ke fall by 0.12 %/K
+      (NdFeB magnets), so the same duty gives less torque: a hot servo is derated.
     """
 
     servos: tuple[float, ...]
@@ -258,6 +279,8 @@ class Motor:
     supply: float = SUPPLY_VOLTAGE
     ke: float = BACK_EMF
     back_emf: bool = True
+    current_limit: float | None = None
+    temperature: float | None = None
 
     def __post_init__(self) -> None:
         servos = as_vector("servos", list(self.servos) if isinstance(self.servos, (list, tuple)) else self.servos)
@@ -269,17 +292,56 @@ class Motor:
         object.__setattr__(self, "ke", as_positive_scalar("ke", self.ke, allow_zero=True))
         if not isinstance(self.back_emf, bool):
             raise ParameterError("back_emf", f"expected true or false, got {self.back_emf!r}")
+        if self.current_limit is not None:
+            object.__setattr__(self, "current_limit", as_positive_scalar("current_limit", self.current_limit))
+        if self.temperature is not None:
+            reject_bool("temperature", self.temperature)
+            try:
+                temp = float(self.temperature)
+            except (TypeError, ValueError):
+                raise ParameterError("temperature", f"expected a number [deg C], got {self.temperature!r}") from None
+            if not (np.isfinite(temp) and -40.0 <= temp <= 150.0):  # below that no XM540 runs; 150: class F insulation
+                raise ParameterError("temperature", f"must be a winding temperature in [-40, 150] deg C, got {self.temperature!r}")
+            object.__setattr__(self, "temperature", temp)
+
+    def _thermal(self, coefficient: float) -> float:
+        return 1.0 if self.temperature is None else 1.0 + coefficient * (self.temperature - RATED_TEMPERATURE)
+
+    @property
+    def hot_kt(self) -> float:
+        """Kt at the winding temperature (``kt`` when ``temperature`` is None)."""
+        return self.kt * self._thermal(MAGNET_TEMPERATURE_COEFFICIENT)  # x 1.0 exactly when off
+
+    @property
+    def hot_resistance(self) -> float:
+        """R at the winding temperature (``resistance`` when ``temperature`` is None)."""
+        return self.resistance * self._thermal(COPPER_TEMPERATURE_COEFFICIENT)
 
     @property
     def effective_ke(self) -> float:
-        return self.ke if self.back_emf else 0.0
+        """Ke as the motor acts (0 without back-EMF; at the winding temperature)."""
+        if not self.back_emf:
+            return 0.0
+        return self.ke * self._thermal(MAGNET_TEMPERATURE_COEFFICIENT)
+
+    def kernel_parameters(self) -> FloatArray:
+        """``(Kt, R, supply, Ke, current limit)`` as the motor acts (inf: no limit)."""
+        return np.array([self.hot_kt, self.hot_resistance, self.supply, self.effective_ke,
+                         np.inf if self.current_limit is None else self.current_limit])
+
+    def current(self, duty: FloatArray, dq: FloatArray) -> FloatArray:
+        """Current per servo [A] (limited)."""
+        p = self.kernel_parameters()
+        return motor_current(np.asarray(duty, float), np.asarray(dq, float), p[1], p[2], p[3], p[4])
 
     def torque(self, duty: FloatArray, dq: FloatArray) -> FloatArray:
-        return motor_torque(duty, dq, np.asarray(self.servos, float), self.kt, self.resistance, self.supply, self.effective_ke)
+        p = self.kernel_parameters()
+        return motor_torque(duty, dq, np.asarray(self.servos, float), p[0], p[1], p[2], p[3], p[4])
 
     def describe(self) -> dict[str, Any]:
         return {"servos": list(self.servos), "kt": self.kt, "resistance": self.resistance, "supply": self.supply,
-                "ke": self.ke if self.back_emf else 0.0}
+                "ke": self.ke if self.back_emf else 0.0, "current_limit": self.current_limit,
+                "temperature": self.temperature}
 
 
 # -- actuation: what the plant receives ---------------------------------------------------------
@@ -419,7 +481,7 @@ class PWMActuation(Actuation):
         return (cv.scale, cv.servos, np.array([cv.kt, cv.resistance, cv.supply]),
                 float(self.saturation.limit) if self.saturation.enabled else np.inf,
                 float(self.rate_limiter.rate) if self.rate_limiter.enabled else np.inf,
-                np.asarray(mo.servos, float), np.array([mo.kt, mo.resistance, mo.supply, mo.effective_ke]))
+                np.asarray(mo.servos, float), mo.kernel_parameters())
 
     def sample_stages(self, state, t, tau, h):  # type: ignore[override]
         # the stage objects, in the order of pwm_sample (the compiled engine's kernel for the standard stages)

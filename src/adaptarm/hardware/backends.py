@@ -176,9 +176,10 @@ class SimBackend(Backend):
         q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
         motor = self.act.motor
         servos = np.asarray(motor.servos, float)
-        current = servos * (self.held * motor.supply - motor.effective_ke * self.z[n:]) / motor.resistance
+        current = servos * motor.current(self.held, self.z[n:])  # the joint's servos together
+        temperature = 30.0 if motor.temperature is None else motor.temperature
         return Reading(q=np.asarray(q_m, float), dq=np.asarray(dq_m, float), current=current, pwm=self.held.copy(),
-                       temperature=np.full(n, 30.0), error_bits=np.zeros(n))
+                       temperature=np.full(n, temperature), error_bits=np.zeros(n))
 
     def write(self, duty: FloatArray) -> None:
         if not self.is_open:

@@ -7,7 +7,8 @@ derivation are ``theta = phi + [0, beta - pi/2, -beta, 0]`` and are formed insid
 
 Figures (``../shared/reference/qarm.md``): geometry [UM, PY], masses, COM distances and inertias [DP],
 friction ``tau_f = Bv dphi + Bc sign(dphi)`` [SL].  ``friction_width > 0`` replaces ``sign`` by
-``tanh(dphi / friction_width)`` (smooth, for simulation).  ``jr*`` are reflected rotor inertias added
+``tanh(dphi / friction_width)`` (smooth, for simulation).  ``bs*`` > 0 adds a Stribeck peak, so the
+torque at breakaway is ``Bc + bs`` (see :func:`stribeck_friction`; zero by default).  ``jr*`` are reflected rotor inertias added
 to the diagonal of M (zero unless the motor fidelity layer is on).  The wrist inertia I4A is 6.528e-4
 [DP] (5.528e-4 in [SL]); only the 4-joint model uses it.
 """
@@ -39,8 +40,10 @@ FRICTION_VISCOUS = (0.2119, 0.0457, 0.001, 0.008)  # base, shoulder, elbow, wris
 FRICTION_COULOMB = (0.0838, 0.6701, 0.6156, 0.0275)  # [N m]
 ROTOR_INERTIA = (0.28, 0.56, 0.14, 0.0)  # reflected rotor inertia [SL] [kg m^2]; wrist not given
 
-EXTRA_NAMES_4 = ("beta", "bv1", "bv2", "bv3", "bv4", "bc1", "bc2", "bc3", "bc4", "friction_width", "jr1", "jr2", "jr3", "jr4")
-EXTRA_NAMES_2 = ("beta", "bv2", "bv3", "bc2", "bc3", "friction_width", "jr2", "jr3")
+EXTRA_NAMES_4 = ("beta", "bv1", "bv2", "bv3", "bv4", "bc1", "bc2", "bc3", "bc4", "friction_width", "jr1", "jr2", "jr3", "jr4",
+                 "bs1", "bs2", "bs3", "bs4", "breakaway_velocity")
+EXTRA_NAMES_2 = ("beta", "bv2", "bv3", "bc2", "bc3", "friction_width", "jr2", "jr3", "bs2", "bs3", "breakaway_velocity")
+BREAKAWAY_VELOCITY = 0.1  # [rad/s]: Simscape's Rotational Friction default; used only where a bs* is set
 THETA_NAMES_4 = PARAM_NAMES_4 + EXTRA_NAMES_4
 THETA_NAMES_2 = PARAM_NAMES_4 + EXTRA_NAMES_2
 _P = len(PARAM_NAMES_4)
@@ -58,10 +61,25 @@ _PHI4_INDEX = np.array([PARAM_NAMES_4.index(k) for k in PHI_NAMES_4])
 
 
 @kernel
-def _friction(bv: FloatArray, bc: FloatArray, width: float, dq: FloatArray) -> FloatArray:
+def stribeck_friction(bv: FloatArray, bc: FloatArray, width: float, bs: FloatArray, breakaway_velocity: float,
+                      dq: FloatArray) -> FloatArray:
+    """Viscous, Coulomb and Stribeck friction per joint (the Stribeck form of MathWorks Simscape's
+    Rotational Friction block; Armstrong-Helouvry, Dupont and Canudas de Wit, Automatica 30(7), 1994):
+
+        tau_f = bv w + bc sgn(w) + sqrt(2 e) bs exp(-(w / w_st)^2) w / w_st,   w_st = sqrt(2) w_brk
+
+    ``sgn`` is ``tanh(w / width)`` for ``width > 0``, else the sign.  The Stribeck term peaks at the
+    breakaway velocity ``w_brk`` with exactly ``bs``: the breakaway torque is ``bc + bs`` there and
+    falls to the Coulomb level as the joint speeds up (stick-slip when a controller holds the joint
+    near rest).  ``bs = 0`` leaves the term out (the two-parameter friction of [SL], bit for bit)."""
     if width > 0.0:
-        return bv * dq + bc * np.tanh(dq / width)
-    return bv * dq + bc * np.sign(dq)
+        out = bv * dq + bc * np.tanh(dq / width)
+    else:
+        out = bv * dq + bc * np.sign(dq)
+    if np.any(bs != 0.0):
+        w = dq / (np.sqrt(2.0) * breakaway_velocity)
+        out = out + np.sqrt(2.0 * np.e) * bs * np.exp(-w * w) * w
+    return out
 
 
 # -- shoulder/elbow model: q = [phi2, phi3] --------------------------------------------------
@@ -96,7 +114,8 @@ def qarm2_gravity(theta: FloatArray, q: FloatArray) -> FloatArray:
 
 @kernel
 def qarm2_friction(theta: FloatArray, dq: FloatArray) -> FloatArray:
-    return _friction(theta[_P + 1 : _P + 3], theta[_P + 3 : _P + 5], theta[_P + 5], dq)
+    return stribeck_friction(theta[_P + 1 : _P + 3], theta[_P + 3 : _P + 5], theta[_P + 5], theta[_P + 8 : _P + 10],
+                             theta[_P + 10], dq)
 
 
 @kernel
@@ -176,7 +195,8 @@ def qarm4_gravity(theta: FloatArray, q: FloatArray) -> FloatArray:
 
 @kernel
 def qarm4_friction(theta: FloatArray, dq: FloatArray) -> FloatArray:
-    return _friction(theta[_P + 1 : _P + 5], theta[_P + 5 : _P + 9], theta[_P + 9], dq)
+    return stribeck_friction(theta[_P + 1 : _P + 5], theta[_P + 5 : _P + 9], theta[_P + 9], theta[_P + 14 : _P + 18],
+                             theta[_P + 18], dq)
 
 
 @kernel
@@ -194,8 +214,9 @@ QARM2_PRINTED_KERNELS = QARM2_KERNELS._replace(regressor=qarm2_regressor_as_prin
 QARM4_KERNELS = ModelKernels(qarm4_inertia, qarm4_coriolis, qarm4_gravity, qarm4_friction, qarm4_regressor, qarm4_parameters)
 
 # The regressors cover the rigid body only: they are exact when these entries are zero.
-REGRESSOR_EXCLUDES_2 = ("m_L", "bv2", "bv3", "bc2", "bc3", "jr2", "jr3")
-REGRESSOR_EXCLUDES_4 = ("bv1", "bv2", "bv3", "bv4", "bc1", "bc2", "bc3", "bc4", "jr1", "jr2", "jr3", "jr4")
+REGRESSOR_EXCLUDES_2 = ("m_L", "bv2", "bv3", "bc2", "bc3", "jr2", "jr3", "bs2", "bs3")
+REGRESSOR_EXCLUDES_4 = ("bv1", "bv2", "bv3", "bv4", "bc1", "bc2", "bc3", "bc4", "jr1", "jr2", "jr3", "jr4", "bs1", "bs2", "bs3",
+                        "bs4")
 
 
 def _theta(names: tuple[str, ...], values: dict[str, float], overrides: dict[str, float]) -> np.ndarray:
@@ -212,6 +233,8 @@ def _theta(names: tuple[str, ...], values: dict[str, float], overrides: dict[str
             raise ParameterError(k, f"must be finite, got {v}")
         if v < 0 and k != "beta":
             raise ParameterError(k, f"must be >= 0, got {v}")
+        if k == "breakaway_velocity" and v <= 0:
+            raise ParameterError(k, f"must be > 0 [rad/s], got {v}")
     return theta
 
 
@@ -239,7 +262,8 @@ def qarm_shoulder_elbow(
     """
     if regressor not in ("derived", "as_printed"):
         raise ParameterError("regressor", f"must be 'derived' or 'as_printed', got {regressor!r}")
-    values = dict(RIGID_BODY_VALUES, beta=BETA, friction_width=0.0)
+    values = dict(RIGID_BODY_VALUES, beta=BETA, friction_width=0.0, bs2=0.0, bs3=0.0,
+                  breakaway_velocity=BREAKAWAY_VELOCITY)
     values.update(bv2=FRICTION_VISCOUS[1], bv3=FRICTION_VISCOUS[2], bc2=FRICTION_COULOMB[1], bc3=FRICTION_COULOMB[2])
     if not friction:
         values.update(bv2=0.0, bv3=0.0, bc2=0.0, bc3=0.0)
@@ -261,8 +285,9 @@ def qarm(*, friction: bool = True, rotor_inertia: bool = False, **overrides: flo
 
     The regressor is for phi = [I1A, m2, I2A, I2L, m3, I3A, I3L, m4, I4A, I4L, m_L] (lengths known).
     """
-    values = dict(RIGID_BODY_VALUES, beta=BETA, friction_width=0.0)
+    values = dict(RIGID_BODY_VALUES, beta=BETA, friction_width=0.0, breakaway_velocity=BREAKAWAY_VELOCITY)
     for i in range(4):
+        values[f"bs{i + 1}"] = 0.0
         values[f"bv{i + 1}"] = FRICTION_VISCOUS[i] if friction else 0.0
         values[f"bc{i + 1}"] = FRICTION_COULOMB[i] if friction else 0.0
         values[f"jr{i + 1}"] = ROTOR_INERTIA[i] if rotor_inertia else 0.0

@@ -28,7 +28,7 @@ from ..actuators.chain import (
     Saturation,
 )
 from ..errors import ParameterError
-from ..models.qarm import qarm_shoulder_elbow
+from ..models.qarm import BREAKAWAY_VELOCITY, FRICTION_COULOMB, qarm_shoulder_elbow
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
 from .base import Scenario, Setup, perturbed_plant
@@ -67,12 +67,23 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
     friction_width: float = Field(0.01, ge=0)
     plant_error: dict[str, float] | None = Field(
         None, description="relative error of the plant's inertial, friction and rotor parameters, e.g. {\"m2\": 0.1}")
+    breakaway_torque: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        None, min_length=2, max_length=2,
+        description="static friction at breakaway [N m] per joint, >= the identified Coulomb level (0.6701, 0.6156): "
+                    "adds the Stribeck peak (off: Coulomb + viscous only)")
+    breakaway_velocity: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="where the Stribeck peak lies [rad/s] (with breakaway_torque; 0.1)")
     # actuator chain
     pwm_limit: float = Field(0.4, gt=0, le=1)
     pwm_rate: float = Field(0.5, gt=0)
     pwm_scale: list[Annotated[float, Field(gt=0)]] = Field([1.0, 1.0], min_length=2, max_length=2)
     servos: list[Annotated[float, Field(gt=0)]] = Field([2.0, 1.0], min_length=2, max_length=2)
     back_emf: bool = True
+    current_limit_a: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="servo current limit [A] (the XM540's register default: 5.5; off: none)")
+    winding_temperature_c: float | None = Field(
+        None, ge=-40, le=150, allow_inf_nan=False,
+        description="servo winding temperature [deg C]: R +0.393 %/K, Kt and Ke -0.12 %/K from 25 (off: datasheet figures)")
     # sensing: set at any level (below ``sensing`` the angle stays exact; from it, 4096 counts)
     velocity: Literal["speed", "difference"] = Field(
         "speed", description="the controller's velocity: the servo's speed channel, or the differenced encoder angle")
@@ -95,6 +106,22 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
                                                    "(velocity = difference differences the encoder angle instead)")
         if self.velocity == "speed" and self.velocity_cutoff_hz is not None:
             raise ParameterError("velocity_cutoff_hz", "filters the differenced angle: it needs velocity = difference")
+        # plant and motor options act only where their layer is on: below it they would be silently unused
+        level = FIDELITY_LEVELS.index(self.fidelity)
+        if self.breakaway_velocity is not None and self.breakaway_torque is None:
+            raise ParameterError("breakaway_velocity", "places the Stribeck peak: it needs breakaway_torque")
+        if self.breakaway_torque is not None:
+            if level < 1:
+                raise ParameterError("breakaway_torque", "is friction: it needs fidelity friction or above "
+                                                         f"(fidelity is {self.fidelity!r})")
+            for value, coulomb, joint in zip(self.breakaway_torque, FRICTION_COULOMB[1:3], ("shoulder", "elbow"),
+                                             strict=True):
+                if value < coulomb:
+                    raise ParameterError("breakaway_torque", f"must be >= the {joint}'s Coulomb friction {coulomb} N m "
+                                                             f"(static friction is not below sliding), got {value}")
+        for name in ("current_limit_a", "winding_temperature_c"):
+            if getattr(self, name) is not None and level < 2:
+                raise ParameterError(name, f"is a servo property: it needs fidelity motor or above (fidelity is {self.fidelity!r})")
         return self
 
 
@@ -135,8 +162,12 @@ class QArmScenario(Scenario):
         s = settings if isinstance(settings, QArmSettings) else QArmSettings(**settings.model_dump())
         self.check_controller(controller)
         level = FIDELITY_LEVELS.index(s.fidelity)
+        stribeck: dict[str, float] = {}
+        if s.breakaway_torque is not None:  # the peak above the Coulomb level
+            stribeck = {"bs2": s.breakaway_torque[0] - FRICTION_COULOMB[1], "bs3": s.breakaway_torque[1] - FRICTION_COULOMB[2],
+                        "breakaway_velocity": BREAKAWAY_VELOCITY if s.breakaway_velocity is None else s.breakaway_velocity}
         plant = qarm_shoulder_elbow(
-            friction=level >= 1, rotor_inertia=level >= 2, m_L=s.m_L, friction_width=s.friction_width
+            friction=level >= 1, rotor_inertia=level >= 2, m_L=s.m_L, friction_width=s.friction_width, **stribeck
         )
         plant = perturbed_plant(plant, s.plant_error, self.uncertain_parameters())
         nominal = qarm_shoulder_elbow(friction=False, regressor=s.regressor)  # what the controller knows
@@ -149,7 +180,8 @@ class QArmScenario(Scenario):
                 conversion=LinearTorqueToPWM(servos=s.servos, scale=s.pwm_scale),
                 saturation=Saturation(limit=s.pwm_limit),
                 rate_limiter=RateLimiter(rate=s.pwm_rate),
-                motor=Motor(servos=tuple(s.servos), back_emf=s.back_emf),
+                motor=Motor(servos=tuple(s.servos), back_emf=s.back_emf, current_limit=s.current_limit_a,
+                            temperature=s.winding_temperature_c),
             )
         sensor = None
         sensing_options = s.velocity != "speed" or s.speed_unit_rpm is not None

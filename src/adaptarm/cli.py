@@ -1,4 +1,5 @@
-"""Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | scenarios``.
+"""Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | hw | identify | validate |
+scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped its supervisor), 2 bad
 input, 3 the simulation diverged or its result is invalid (non-finite metrics, an estimate outside its
@@ -104,6 +105,17 @@ def _parser() -> argparse.ArgumentParser:
     hw_check = hw_sub.add_parser("check", help="pre-flight checks only: nothing moves")
     hw_check.add_argument("config", type=Path)
     hw_check.add_argument("--json", action="store_true")
+
+    ident = sub.add_parser("identify", help="fit a model's parameters, friction and effectiveness to a log")
+    ident.add_argument("log", type=Path, help="a hw run log folder, a run --out folder, or a .csv / .mat file (with --map)")
+    ident.add_argument("--map", type=Path, help="column map of an imported .csv / .mat file (TOML; see the README)")
+    ident.add_argument("--model", help="qarm-shoulder-elbow, or a scenario name (its plant); default: the log's scenario's plant")
+    ident.add_argument("--cutoff-hz", type=float, default=10.0, help="zero-phase low-pass [Hz] (default 10)")
+    ident.add_argument("--torque", default="auto", help="applied (delivered), commanded, or auto (default)")
+    ident.add_argument("--min-speed", type=float, default=0.1, help="leave out rows slower than this [rad/s] (default 0.1)")
+    ident.add_argument("--confidence", type=float, default=0.95, help="of the intervals (default 0.95)")
+    ident.add_argument("--out", type=Path, help="write DIR/identify.json, .md and .csv")
+    ident.add_argument("--json", action="store_true", help="print one JSON object")
 
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
@@ -391,6 +403,71 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
     return EXIT_OK
 
 
+def _identification_model(name: str | None, log: Any) -> Any:
+    """The model ``adaptarm identify`` fits: ``--model`` (a model or scenario name) or the log's scenario's plant."""
+    from .models.qarm import qarm_shoulder_elbow
+    from .scenarios import get_scenario
+
+    if name == "qarm-shoulder-elbow":
+        return qarm_shoulder_elbow(rotor_inertia=True, friction_width=0.01)
+    cfg = log.meta.get("config") or {}
+    scenario_name = name or cfg.get("scenario") or log.meta.get("scenario")
+    if not scenario_name:
+        raise ParameterError("--model", "the log does not say which arm it is: give --model (qarm-shoulder-elbow or a "
+                                        "scenario name)")
+    try:
+        scenario = get_scenario(scenario_name)
+    except ParameterError as exc:
+        raise ParameterError("--model", f"{exc.message} (or qarm-shoulder-elbow)") from None
+    settings = (cfg.get("settings") or log.meta.get("settings") or {}) if name is None else {}
+    controller = cfg.get("controller") or log.meta.get("controller") or scenario.controllers[0]
+    if controller not in scenario.controllers:
+        controller = scenario.controllers[0]
+    return scenario.build(scenario.settings(settings), controller).model
+
+
+def _identify(args: argparse.Namespace, out: Console) -> int:
+    from .identification import identify
+    from .logs import read_log
+
+    log = read_log(args.log, args.map)
+    model = _identification_model(args.model, log)
+    if args.out:
+        _check_writable("--out", args.out)
+    try:
+        fit = identify(log, model, cutoff_hz=args.cutoff_hz, torque=args.torque, confidence=args.confidence,
+                       min_speed=args.min_speed)
+    except ParameterError as exc:  # name the command-line option, not the keyword
+        option = {"cutoff_hz": "--cutoff-hz", "min_speed": "--min-speed", "torque": "--torque",
+                  "confidence": "--confidence"}.get(exc.parameter, exc.parameter)
+        raise ParameterError(option, exc.message) from None
+    if args.out:
+        fit.save(args.out)
+    if args.json:
+        print(dumps_strict(fit.to_dict()))
+        return EXIT_OK
+    pct = f"{100 * fit.confidence:g} %"
+    table = Table(title=escape(f"identification: {fit.model} from {args.log.name} ({fit.rows} equations)"))
+    for col in ("parameter", "estimate", f"{pct} interval", "nominal", "unit"):
+        table.add_column(escape(col))
+    for name, e, lo, hi, nom, unit in zip(fit.names, fit.estimate, fit.ci_low, fit.ci_high, fit.nominal, fit.units,
+                                          strict=True):
+        table.add_row(escape(name), f"{e:.5g}", f"[{lo:.5g}, {hi:.5g}]", f"{nom:.5g}", escape(unit))
+    out.print(table)
+    out.print(f"condition number {fit.condition_number:.3g}; RMS torque residual "
+              + ", ".join(f"{v:.3g}" for v in fit.residual_rms) + f" N m; relative residual {fit.relative_residual:.3g}",
+              markup=False)
+    if fit.effectiveness is not None and fit.effectiveness_ci is not None:
+        out.print("effectiveness: " + "; ".join(f"joint {j + 1} {v:.4g} [{c[0]:.4g}, {c[1]:.4g}]" for j, (v, c) in
+                                                enumerate(zip(fit.effectiveness, fit.effectiveness_ci, strict=True))),
+                  markup=False)
+    for note in fit.notes:
+        out.print(f"note: {note}", markup=False)
+    if args.out:
+        out.print(f"wrote {args.out / 'identify.md'}, identify.json and identify.csv", markup=False)
+    return EXIT_OK
+
+
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import all_scenarios
 
@@ -415,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Console(stderr=bool(getattr(args, "json", False)), emoji=False, highlight=False)  # stdout pure JSON with --json
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
-        "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw,
+        "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw, "identify": _identify,
     }
     previous = signal.getsignal(signal.SIGTERM)
     # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one

@@ -127,11 +127,17 @@ def load_log(folder: str | Path) -> SimulationResult:
     ``tau_applied`` is the torque the measured currents imply (``Kt i``, ``i`` the joint's total current); ``lyapunov`` is left
     out (it needs the true plant).  ``meta`` holds the configuration, the outcome and the timing.
     """
+    info, table = read_log_table(folder)
+    return result_from_table(table.to_pandas(), info, where=Path(folder) / "run.json")
+
+
+def result_from_table(df: Any, info: dict[str, Any], *, where: str | Path = "run.json") -> SimulationResult:
+    """A :class:`SimulationResult` from a table with the run log's columns (:func:`columns`) and the
+    log's ``run.json`` content (``config``: scenario, controller, settings; ``n_joints``, ``n_state``,
+    ``n_bounded``): the one reading of a log, native or imported (:mod:`adaptarm.logs`)."""
     from ..actuators.chain import PWMActuation
     from ..scenarios import get_scenario
 
-    info, table = read_log_table(folder)
-    df = table.to_pandas()
     n, ns, nb = info["n_joints"], info["n_state"], info["n_bounded"]
 
     def group(name: str, width: int = n) -> np.ndarray:
@@ -143,7 +149,7 @@ def load_log(folder: str | Path) -> SimulationResult:
         scenario = get_scenario(cfg["scenario"])
         setup = scenario.build(scenario.settings(cfg.get("settings") or {}), cfg["controller"])
     except (KeyError, TypeError) as exc:
-        raise ParameterError("DIR", f"{Path(folder) / 'run.json'} lacks the run's configuration ({exc})") from None
+        raise ParameterError("DIR", f"{where} lacks the run's configuration ({exc})") from None
     ctrl = setup.controller
     x = group("x", ns)
     q, dq, qd, dqd = group("q"), group("dq"), group("qd"), group("dqd")

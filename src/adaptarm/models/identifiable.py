@@ -78,8 +78,6 @@ def base_parameters(model: KernelModel, *, samples: int = 200, seed: int = 0, to
     >>> base.n_base  # four inertial groups (the thesis's p1, p2, p3, and m2 y2, zero in its arm), fv, fc
     8
     """
-    from scipy.linalg import lstsq, qr  # here: adaptarm's import does not need scipy.linalg
-
     n, p = model.n_joints, model.n_parameters
     if not (isinstance(samples, int) and samples * n >= p):
         raise ParameterError("samples", f"need samples * n_joints >= {p} parameters, got {samples}")
@@ -89,7 +87,18 @@ def base_parameters(model: KernelModel, *, samples: int = 200, seed: int = 0, to
         q = rng.uniform(-q_range, q_range, n)
         dq, ddq = rng.uniform(-rate_range, rate_range, n), rng.uniform(-rate_range, rate_range, n)
         rows.append(model.regressor(q, dq, ddq))
-    w = np.vstack(rows)
+    return regrouping(np.vstack(rows), tuple(model.parameter_names), tolerance=tolerance)
+
+
+def regrouping(w: FloatArray, names: tuple[str, ...], *, tolerance: float = 1e-9) -> BaseParameters:
+    """The base parameters of the columns of a stacked regressor ``w`` (rows: equations, columns:
+    the parameters ``names``): rank-revealing QR with column pivoting on the column-normalised matrix;
+    each dependent column is regrouped onto the independent ones."""
+    from scipy.linalg import lstsq, qr
+
+    p = w.shape[1]
+    if len(names) != p:
+        raise ParameterError("names", f"has {len(names)} entries for {p} columns")
     scale = np.linalg.norm(w, axis=0)
     scale[scale == 0.0] = 1.0  # a column that never acts: dependent (on nothing)
     _, r, piv = qr(w / scale, mode="economic", pivoting=True)
@@ -101,7 +110,7 @@ def base_parameters(model: KernelModel, *, samples: int = 200, seed: int = 0, to
     if dependent.size:
         coef, *_ = lstsq(w[:, independent], w[:, dependent])
         k[:, dependent] = coef
-    return BaseParameters(tuple(int(i) for i in independent), k, tuple(model.parameter_names))
+    return BaseParameters(tuple(int(i) for i in independent), k, tuple(names))
 
 
 def base_model(model: KernelModel, base: BaseParameters | None = None) -> KernelModel:

@@ -1,0 +1,416 @@
+"""Least-squares identification of a model's parameters, friction and control effectiveness from a log.
+
+The inverse dynamics are linear in the parameters: ``tau = Y(q, dq, ddq) phi + F(dq) + J_r ddq``.
+From a log (any :class:`~adaptarm.simulation.result.SimulationResult`: a hardware run, a simulation
+trace, an imported file):
+
+1. ``q`` passes through a zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``: no lag);
+   ``dq`` is the log's, filtered the same way, and ``ddq`` its gradient (or both from ``q``); the regressor is evaluated on them, and its
+   columns and the torque then pass through the same filter ("parallel filtering": ``tau_f = Y_f phi``
+   holds for the filtered signals, the Coulomb column's switching included); the filter's edge
+   transients are cut off;
+2. the filtered samples are decimated to about twice the cutoff, so that the residuals of the
+   kept rows are close to independent (filtered noise is correlated over ``1 / (2 cutoff)``), which
+   the confidence intervals assume;
+3. the regressor is stacked with one column per viscous, Coulomb and rotor-inertia term the model
+   keeps outside its regressor (``regressor_excludes``), reduced to its base parameters (the columns
+   that never act, or act only together, regrouped: :func:`~adaptarm.models.identifiable.regrouping`);
+4. weighted least squares (each joint weighted by its own residual variance, from a first
+   ordinary pass), with a Newey-West covariance (robust to what correlation the filter leaves in the
+   decimated residuals) and Student-t intervals;
+5. the control effectiveness per joint is the least-squares gain from the commanded to the delivered
+   torque, ``tau_applied_i = lambda_i tau_i - k_i dq_i``, over the rows where no actuator stage clipped
+   (``k_i dq_i``: a motor's back-EMF damping, fitted beside it; with the PWM chain lambda is Lambda times
+   the torque-to-PWM map's gain, e.g. Quanser's 1.5 / 0.5 scales).
+
+References: Gautier and Khalil, "Exciting trajectories for the identification of base inertial
+parameters of robots", IJRR 11(4), 1992; Gautier, "Dynamic identification of robots with power model",
+ICRA 1997 (parallel filtering and decimation).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._io import atomic_write_text, dumps_strict
+from .._validation import FloatArray
+from ..errors import ParameterError
+from ..models.base import KernelModel
+from ..models.identifiable import BaseParameters, regrouping
+from ..simulation.result import SimulationResult
+
+# the terms a model may keep outside its regressor that identification adds as columns, by theta name
+_EXTRA_TERMS = {"viscous": re.compile(r"^(bv\d+|joint\d+\.fv)$"), "coulomb": re.compile(r"^(bc\d+|joint\d+\.fc)$"),
+                "rotor": re.compile(r"^(jr\d+|joint\d+\.Ia)$")}
+_EXTRA_UNITS = {"viscous": "N m s/rad", "coulomb": "N m", "rotor": "kg m^2"}
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Estimates of the base parameters of a model from one log.
+
+    Attributes
+    ----------
+    names : each base parameter as its combination of the model's (``I3L + I4L``, ``I2L + jr2``)
+    estimate, std : least-squares estimate and its standard deviation
+    ci_low, ci_high : the ``confidence`` interval (Student t)
+    nominal : the model's own values of the same combinations
+    units : of each base parameter
+    condition_number : 2-norm condition number of the column-normalised regression matrix
+        (invariant to units; above about 1e3 the log excites some combination poorly)
+    residual_rms : per joint, the fit's RMS torque residual [N m]
+    relative_residual : ``||b - A x|| / ||b||``
+    effectiveness, effectiveness_ci : per joint (None when the log has no commanded torque)
+    rows : equations used (samples x joints); ``settings``: how the fit was made; ``notes``: what
+        a reader must know (columns not excited, terms not fitted, the torque used)
+    """
+
+    names: tuple[str, ...]
+    estimate: FloatArray
+    std: FloatArray
+    ci_low: FloatArray
+    ci_high: FloatArray
+    nominal: FloatArray
+    units: tuple[str, ...]
+    confidence: float
+    condition_number: float
+    residual_rms: FloatArray
+    relative_residual: float
+    effectiveness: FloatArray | None
+    effectiveness_ci: FloatArray | None
+    rows: int
+    model: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    base: BaseParameters | None = field(default=None, repr=False)
+
+    def to_pandas(self) -> Any:
+        """One row per base parameter: estimate, std, interval, nominal, unit."""
+        import pandas as pd
+
+        return pd.DataFrame({"parameter": self.names, "estimate": self.estimate, "std": self.std,
+                             "ci_low": self.ci_low, "ci_high": self.ci_high, "nominal": self.nominal,
+                             "unit": self.units})
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "model": self.model, "confidence": self.confidence, "condition_number": self.condition_number,
+            "residual_rms": self.residual_rms.tolist(), "relative_residual": self.relative_residual, "rows": self.rows,
+            "parameters": [{"name": n, "estimate": float(e), "std": float(s), "ci": [float(lo), float(hi)],
+                            "nominal": float(nom), "unit": u}
+                           for n, e, s, lo, hi, nom, u in zip(self.names, self.estimate, self.std, self.ci_low,
+                                                              self.ci_high, self.nominal, self.units, strict=True)],
+            "effectiveness": None if self.effectiveness is None else self.effectiveness.tolist(),
+            "effectiveness_ci": None if self.effectiveness_ci is None else self.effectiveness_ci.tolist(),
+            "settings": self.settings, "notes": list(self.notes),
+        }
+        return out
+
+    def to_markdown(self) -> str:
+        pct = f"{100 * self.confidence:g} %"
+        lines = [f"# Identification: {self.model}", "",
+                 f"{self.rows} equations; condition number {self.condition_number:.3g} (column-normalised); "
+                 f"relative residual {self.relative_residual:.3g}; RMS torque residual per joint "
+                 + ", ".join(f"{v:.3g}" for v in self.residual_rms) + " N m.", "",
+                 f"| parameter | estimate | {pct} interval | std | nominal | unit |", "|---|---:|---:|---:|---:|---|"]
+        for n, e, s, lo, hi, nom, u in zip(self.names, self.estimate, self.std, self.ci_low, self.ci_high,
+                                           self.nominal, self.units, strict=True):
+            lines.append(f"| `{n}` | {e:.5g} | [{lo:.5g}, {hi:.5g}] | {s:.2g} | {nom:.5g} | {u} |")
+        if self.effectiveness is not None and self.effectiveness_ci is not None:
+            lines += ["", f"| joint | effectiveness lambda | {pct} interval |", "|---|---:|---:|"]
+            for j, (lam, ci) in enumerate(zip(self.effectiveness, self.effectiveness_ci, strict=True)):
+                lines.append(f"| {j + 1} | {lam:.4g} | [{ci[0]:.4g}, {ci[1]:.4g}] |")
+        lines += ["", "Settings: " + ", ".join(f"{k} = {v}" for k, v in self.settings.items()) + "."]
+        if self.notes:
+            lines += ["", *[f"- {note}" for note in self.notes]]
+        return "\n".join(lines) + "\n"
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``identify.json``, ``identify.md`` and ``identify.csv`` (atomically)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(d / "identify.json", dumps_strict(self.to_dict(), indent=2) + "\n")
+        atomic_write_text(d / "identify.md", self.to_markdown())
+        atomic_write_text(d / "identify.csv", self.to_pandas().to_csv(index=False))
+        return d
+
+
+def extra_terms(model: KernelModel) -> list[tuple[str, str, int]]:
+    """The (theta name, kind, joint index) of each friction and rotor term ``model`` keeps outside its
+    regressor, in joint order per kind (QArm: ``bv2, bv3, bc2, bc3, jr2, jr3``)."""
+    out: list[tuple[str, str, int]] = []
+    for kind, pattern in _EXTRA_TERMS.items():
+        names = [name for name in model.theta_names if pattern.match(name) and name in model.regressor_excludes]
+        if len(names) == model.n_joints:
+            out += [(name, kind, j) for j, name in enumerate(names)]
+    return out
+
+
+def _extra_columns(kind_joint: list[tuple[str, str, int]], n: int, dq: FloatArray, ddq: FloatArray,
+                   width: float) -> FloatArray:
+    """The extra columns for one sample: (n, k)."""
+    out = np.zeros((n, len(kind_joint)))
+    for c, (_, kind, j) in enumerate(kind_joint):
+        if kind == "viscous":
+            out[j, c] = dq[j]
+        elif kind == "coulomb":
+            out[j, c] = math.tanh(dq[j] / width) if width > 0 else float(np.sign(dq[j]))
+        else:
+            out[j, c] = ddq[j]
+    return out
+
+
+def _stack(model: KernelModel, terms: list[tuple[str, str, int]], q: FloatArray, dq: FloatArray, ddq: FloatArray,
+           width: float) -> FloatArray:
+    rows = [np.hstack((model.regressor(q[k], dq[k], ddq[k]), _extra_columns(terms, model.n_joints, dq[k], ddq[k], width)))
+            for k in range(q.shape[0])]
+    return np.vstack(rows)
+
+
+def structural_base(model: KernelModel, terms: list[tuple[str, str, int]], width: float, *, seed: int = 0) -> BaseParameters:
+    """The base parameters of the augmented regressor, from random states (which combinations any log
+    could identify; a log identifies them if it excites them)."""
+    rng = np.random.default_rng(seed)
+    n = model.n_joints
+    samples = max(200, 4 * (model.n_parameters + len(terms)) // n)
+    q, dq, ddq = rng.uniform(-np.pi, np.pi, (samples, n)), rng.uniform(-2, 2, (samples, n)), rng.uniform(-2, 2, (samples, n))
+    names = (*model.parameter_names, *(name for name, _, _ in terms))
+    return regrouping(_stack(model, terms, q, dq, ddq, width), names)
+
+
+def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10.0, order: int = 4,
+             torque: str = "auto", confidence: float = 0.95, friction_width: float | None = None,
+             decimation: int | None = None, hold: str = "zoh", derivative_factor: float = 4.0,
+             min_speed: float = 0.1, velocity: str = "logged") -> IdentificationResult:
+    """Fit ``model``'s base parameters, friction, rotor inertia and effectiveness to ``log`` (module docstring).
+
+    Parameters
+    ----------
+    log : the record (``adaptarm.logs.read_log``).
+    model : gives the regressor and the nominal values (its friction and rotor terms outside the
+        regressor are fitted as extra columns).
+    cutoff_hz : of the zero-phase low-pass, below half the sample rate.
+    order : of the Butterworth filter (applied forwards and backwards: twice this order, no lag).
+    torque : ``"applied"`` (the delivered torque: a hardware log's ``Kt i``, a simulation's exact one),
+        ``"commanded"`` (the controller's torque; then the fitted parameters are the true ones divided by
+        the effectiveness, and no effectiveness is estimated) or ``"auto"`` (applied where the log has it).
+    confidence : of the reported intervals, in (0, 1).
+    friction_width : the Coulomb term's ``tanh`` width [rad/s]; default the model's, and ``sign`` if 0.
+    decimation : keep every k-th filtered sample; default ``floor(rate / (2 cutoff))``.
+    hold : ``"zoh"`` (default): the logged torque was held from its sample to the next (a sampled-data
+        controller's output, every adaptarm log), so it acts on average half a sample later than its
+        time stamp and is re-timed to the sample instants (the mean of neighbouring samples); without
+        this, inertias come out about 1 % high at 500 Hz.  ``"none"``: the torque is a sample of a
+        continuous signal (e.g. a continuous-time Simulink model's output).
+    derivative_factor : the motion's filter (before the regressor) has ``derivative_factor x cutoff_hz``.
+    min_speed : rows where a joint moves slower than this [rad/s] are left out: near a reversal the
+        Coulomb column is only as good as the velocity's resolution (a Dynamixel's 0.024 rad/s unit)
+        and the friction's smoothing width.  0 keeps every row.
+    velocity : ``"logged"`` (default): the log's ``dq``, filtered, and ``ddq`` its gradient;
+        ``"position"``: both from the filtered angle.  Sensor resolution enters the regressor (errors in
+        the variables), which the intervals do not cover: a servo's 0.024 rad/s speed unit, or a
+        4096-count angle differentiated twice, can bias the inertias by several of their standard
+        deviations on a fast motion.
+
+    Examples
+    --------
+    >>> from adaptarm.scenarios import get_scenario
+    >>> sc = get_scenario("qarm-deficiency60")
+    >>> s = sc.settings({"t_final": 30.0, "amplitude_deg": [40.0, 50.0], "omega": 1.3, "fidelity": "friction"})
+    >>> fit = identify(sc.run(s, "ct"), sc.build(s, "ct").model)
+    >>> fit.names[:2]
+    ('m2 + 0.6886 m3', 'I2L + 0.01818 m3 + jr2')
+    >>> bool(abs(fit.estimate[0] / fit.nominal[0] - 1) < 0.01), fit.effectiveness.round(3).tolist()
+    (True, [0.4, 0.4])
+    """
+    from scipy import signal, stats
+
+    if not (isinstance(confidence, float | int) and 0.0 < confidence < 1.0):
+        raise ParameterError("confidence", f"must be in (0, 1), got {confidence!r}")
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
+        raise ParameterError("order", f"must be a whole number in 1..8, got {order!r}")
+    for name, value in (("derivative_factor", derivative_factor), ("min_speed", min_speed)):
+        if isinstance(value, bool) or not isinstance(value, float | int) or not math.isfinite(value) or value < 0:
+            raise ParameterError(name, f"must be a finite number >= 0, got {value!r}")
+    if derivative_factor < 1:
+        raise ParameterError("derivative_factor", f"must be >= 1 (the motion's filter passes at least the parallel one), "
+                                                  f"got {derivative_factor!r}")
+    if velocity not in ("position", "logged"):
+        raise ParameterError("velocity", f"must be 'position' or 'logged', got {velocity!r}")
+    if hold not in ("zoh", "none"):
+        raise ParameterError("hold", f"must be 'zoh' or 'none', got {hold!r}")
+    if torque not in ("auto", "applied", "commanded"):
+        raise ParameterError("torque", f"must be 'auto', 'applied' or 'commanded', got {torque!r}")
+    n = model.n_joints
+    if log.n_joints != n:
+        raise ParameterError("model", f"has {n} joints, the log {log.n_joints}")
+    t = np.asarray(log.t, float)
+    if t.shape[0] < 10:
+        raise ParameterError("LOG", f"has {t.shape[0]} samples; identification needs many more")
+    dt = np.diff(t)
+    h = float(np.median(dt))
+    if not (h > 0 and np.all(np.abs(dt - h) <= 0.05 * h)):
+        raise ParameterError("LOG", "its samples are not evenly spaced (within 5 %): resample it first")
+    rate = 1.0 / h
+    if not (math.isfinite(cutoff_hz) and 0.0 < cutoff_hz < 0.5 * rate):
+        raise ParameterError("cutoff_hz", f"must be in (0, {0.5 * rate:g}) Hz (half the log's rate), got {cutoff_hz!r}")
+    applied_ok = bool(np.all(np.isfinite(log.tau_applied)))
+    source = ("applied" if applied_ok else "commanded") if torque == "auto" else torque
+    if source == "applied" and not applied_ok:
+        raise ParameterError("torque", "'applied': the log has no finite delivered torque (no current, no tau_applied)")
+    notes: list[str] = []
+    if torque == "auto" and source == "commanded":
+        notes.append("the log has no delivered torque: fitted to the commanded torque, so every parameter is the "
+                     "true one divided by the joint's effectiveness, and no effectiveness is estimated")
+    b_raw = log.tau_applied if source == "applied" else log.tau
+    for name, arr in (("q", log.q), ("dq", log.dq), ("tau", log.tau if source == "commanded" else b_raw)):
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError("LOG", f"{name} has non-finite samples: identification needs every sample")
+    sos = signal.butter(order, cutoff_hz, fs=rate, output="sos")
+    # the motion's filter passes more than the parallel filter, so that the regressor is evaluated on
+    # the motion the parallel filter then sees (not on an already attenuated one)
+    motion_hz = min(derivative_factor * cutoff_hz, 0.45 * rate)
+    sos_motion = signal.butter(order, motion_hz, fs=rate, output="sos")
+    q_f = signal.sosfiltfilt(sos_motion, log.q, axis=0)
+    dq_f = np.gradient(q_f, t, axis=0) if velocity == "position" else signal.sosfiltfilt(sos_motion, log.dq, axis=0)
+    ddq_f = np.gradient(dq_f, t, axis=0)
+    edge = int(math.ceil(3.0 * rate / cutoff_hz))  # the filter's transients at both ends
+    step = int(decimation) if decimation is not None else max(1, int(rate / (2.0 * cutoff_hz)))
+    if step < 1:
+        raise ParameterError("decimation", f"must be >= 1, got {decimation!r}")
+    keep = np.arange(edge, t.shape[0] - edge, step)
+    if min_speed > 0:  # near a reversal the Coulomb column is only as good as the velocity's resolution
+        keep = keep[np.all(np.abs(dq_f[keep]) >= min_speed, axis=1)]
+    clipped = np.zeros(t.shape[0], bool)
+    for name in ("saturation", "rate_limit", "joint_limit"):
+        flags = log.stage_flags.get(name)
+        if flags is not None and flags.size:
+            clipped |= np.any(flags > 0, axis=1)
+    if keep.shape[0] * n < 3 * (model.n_parameters + 3 * n):
+        raise ParameterError("LOG", f"leaves {keep.shape[0]} samples after the filter's edges, decimation and min_speed: "
+                                    f"too few for {model.n_parameters + 3 * n} parameters (record longer and faster "
+                                    "motion, or lower min_speed)")
+    width = float(model.theta_dict().get("friction_width", 0.0)) if friction_width is None else float(friction_width)
+    terms = extra_terms(model)
+    base = structural_base(model, terms, width)
+    # parallel filtering: the regressor's columns (from the filtered motion) and the torque pass through
+    # the same filter, so tau_f = A_f x holds for the filtered signals even for the nonlinear columns
+    full = base.reduce(_stack(model, terms, q_f, dq_f, ddq_f, width).reshape(t.shape[0], n, -1))
+    a = signal.sosfiltfilt(sos, full, axis=0)[keep].reshape(keep.shape[0] * n, -1)
+    b_f = signal.sosfiltfilt(sos, _held(b_raw, hold), axis=0)
+    c_f = signal.sosfiltfilt(sos, _held(log.tau, hold), axis=0)
+    b = b_f[keep].reshape(-1)
+    joint = np.tile(np.arange(n), keep.shape[0])
+    scale = np.linalg.norm(a, axis=0)
+    if np.any(scale == 0):
+        raise ParameterError("LOG", "does not excite " + ", ".join(base.describe()[i] for i in np.flatnonzero(scale == 0))
+                                    + " at all")
+    sv = np.linalg.svd(a / scale, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    if not math.isfinite(cond) or cond > 1e8:
+        raise ParameterError("LOG", f"does not excite every base parameter (condition number {cond:.3g}): use a richer "
+                                    "trajectory (several frequencies, larger amplitudes)")
+    if cond > 1e3:
+        notes.append(f"condition number {cond:.3g}: the log excites some combination poorly; wide intervals follow")
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)  # ordinary pass: each joint's residual variance
+    res = b - a @ x
+    sigma = np.array([np.sqrt(np.mean(res[joint == j] ** 2)) for j in range(n)])
+    sigma[sigma == 0] = np.finfo(float).tiny
+    w = 1.0 / sigma[joint]
+    aw, bw = a * w[:, None], b * w
+    x, *_ = np.linalg.lstsq(aw, bw, rcond=None)
+    rw = bw - aw @ x
+    dof = max(1, aw.shape[0] - aw.shape[1])
+    cov = _newey_west(aw, rw, n, dof)
+    std = np.sqrt(np.diag(cov))
+    tq = float(stats.t.ppf(0.5 + 0.5 * confidence, dof))
+    res = b - a @ x
+    residual_rms = np.array([np.sqrt(np.mean(res[joint == j] ** 2)) for j in range(n)])
+    nominal_full = np.concatenate((model.parameters, [model.theta_dict()[name] for name, _, _ in terms]))
+    units_full = (*(model.parameter_units or ("",) * model.n_parameters), *(_EXTRA_UNITS[kind] for _, kind, _ in terms))
+    names = tuple(base.describe())
+    units = tuple(units_full[c] for c in base.columns)
+    lam = lam_ci = None
+    if source == "applied":
+        lam, lam_ci = _effectiveness(c_f[keep], b_f[keep], dq_f[keep], clipped[keep], confidence)
+        if lam is None:
+            notes.append("no commanded torque without a clipping stage in the kept rows: effectiveness not estimated")
+    fitted_kinds = sorted({kind for _, kind, _ in terms})
+    outside = [name for name in model.regressor_excludes
+               if name not in {nm for nm, _, _ in terms} and model.theta_dict().get(name, 0.0) != 0.0]
+    if outside:
+        notes.append("terms of the model outside this fit (held at their values, so absorbed by the residual or "
+                     "the other parameters): " + ", ".join(f"{k} = {model.theta_dict()[k]:g}" for k in outside))
+    settings = {"cutoff_hz": float(cutoff_hz), "order": order, "torque": source, "hold": hold, "velocity": velocity,
+                "derivative_factor": float(derivative_factor), "min_speed": float(min_speed), "decimation": step,
+                "edge_samples": edge, "rate_hz": rate, "friction_width": width, "extra_terms": fitted_kinds}
+    return IdentificationResult(
+        names=names, estimate=x, std=std, ci_low=x - tq * std, ci_high=x + tq * std, nominal=base.beta(nominal_full),
+        units=units, confidence=float(confidence), condition_number=cond, residual_rms=residual_rms,
+        relative_residual=float(np.linalg.norm(res) / max(np.linalg.norm(b), np.finfo(float).tiny)),
+        effectiveness=lam, effectiveness_ci=lam_ci, rows=int(a.shape[0]), model=model.name, settings=settings,
+        notes=tuple(notes), base=base,
+    )
+
+
+def newey_west_lags(samples: int) -> int:
+    """Bartlett-kernel lags of the Newey-West covariance for ``samples`` rows: ``ceil(4 (m / 100)^(2/9))``
+    (Newey and West, Review of Economic Studies 61(4), 1994)."""
+    return int(math.ceil(4.0 * (samples / 100.0) ** (2.0 / 9.0)))
+
+
+def _newey_west(a: FloatArray, r: FloatArray, n: int, dof: int) -> FloatArray:
+    """Covariance of the least-squares estimate robust to residuals correlated over neighbouring samples
+    and unequal across them (the sandwich ``B^-1 S B^-1``, ``S`` with Bartlett weights): the filter
+    correlates what decimation leaves of the noise, and sensor errors enter the regressor too."""
+    m = a.shape[0] // n
+    scores = (a * r[:, None]).reshape(m, n, -1).sum(axis=1)  # one score per sample (its joints together)
+    s = scores.T @ scores
+    lags = newey_west_lags(m)
+    for lag in range(1, lags + 1):
+        g = scores[lag:].T @ scores[:-lag]
+        s += (1.0 - lag / (lags + 1.0)) * (g + g.T)
+    bread = np.linalg.inv(a.T @ a)
+    return bread @ s @ bread * (a.shape[0] / dof)
+
+
+def _held(tau: FloatArray, hold: str) -> FloatArray:
+    """The torque at the sample instants: a held torque acts over ``[t_k, t_k+1)``, centred half a sample
+    after its stamp; the mean of samples k-1 and k is the held signal's value centred at ``t_k``."""
+    if hold == "none":
+        return tau
+    out = np.asarray(tau, float).copy()
+    out[1:] = 0.5 * (tau[1:] + tau[:-1])
+    return out
+
+
+def _effectiveness(commanded: FloatArray, applied: FloatArray, dq: FloatArray, clipped: FloatArray,
+                   confidence: float) -> tuple[FloatArray | None, FloatArray | None]:
+    """Per joint, the least-squares gain in ``applied = lambda commanded - k dq`` and its interval
+    (``k dq``: the motor's back-EMF damping, fitted beside it so that it does not bias lambda; the
+    interval from the same Newey-West covariance as the parameters')."""
+    from scipy import stats
+
+    rows = ~clipped
+    if rows.sum() < 4:
+        return None, None
+    u, y, v = commanded[rows], applied[rows], dq[rows]
+    n = u.shape[1]
+    lam, ci = np.full(n, np.nan), np.full((n, 2), np.nan)
+    for j in range(n):
+        a = np.column_stack((u[:, j], -v[:, j]))
+        if np.linalg.matrix_rank(a) < 2:
+            continue
+        coef, *_ = np.linalg.lstsq(a, y[:, j], rcond=None)
+        r = y[:, j] - a @ coef
+        dof = max(1, a.shape[0] - 2)
+        se = math.sqrt(_newey_west(a, r, 1, dof)[0, 0])
+        tq = float(stats.t.ppf(0.5 + 0.5 * confidence, dof))
+        lam[j], ci[j] = coef[0], (coef[0] - tq * se, coef[0] + tq * se)
+    return lam, ci

@@ -117,6 +117,15 @@ def _parser() -> argparse.ArgumentParser:
     ident.add_argument("--out", type=Path, help="write DIR/identify.json, .md and .csv")
     ident.add_argument("--json", action="store_true", help="print one JSON object")
 
+    val = sub.add_parser("validate", help="a log beside its closed- and open-loop replays in simulation (a report)")
+    val.add_argument("log", type=Path, help="a hw run log folder, a run --out folder, or a .csv / .mat file (with --map)")
+    val.add_argument("--map", type=Path, help="column map of an imported .csv / .mat file (TOML; see the README)")
+    val.add_argument("--against", help="scenario to replay on (default: the log's)")
+    val.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
+                     help="change a setting of the replays from the log's, e.g. fidelity=sensing (repeatable)")
+    val.add_argument("--out", type=Path, help="output folder (default out/validate-<log name>)")
+    val.add_argument("--json", action="store_true", help="print one JSON object")
+
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
 
@@ -468,6 +477,36 @@ def _identify(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _validate(args: argparse.Namespace, out: Console) -> int:
+    from .logs import read_log
+    from .reports.validation import validate_log, write_validation
+    from .scenarios import parse_assignments
+
+    log = read_log(args.log, args.map)
+    folder = args.out or Path("out") / f"validate-{args.log.stem}"
+    _check_writable("--out", folder)
+    v = validate_log(log, against=args.against, overrides=parse_assignments(args.assignments))
+    paths = write_validation(v, folder, args.log.name)
+    if args.json:
+        print(dumps_strict({**v.to_dict(), "report": str(paths["markdown"])}))
+        return EXIT_OK
+    table = Table(title=escape(f"validation: {args.log.name} against {v.basis.scenario.name} / {v.basis.controller.upper()}"))
+    metrics = v.metrics()
+    metrics["run"] = metrics["run"].str.replace(" replay", "").str.replace("-loop", "")  # log, closed, open
+    for col in metrics.columns:
+        table.add_column(escape(str(col)), justify="left" if col == "run" else "right")
+    for row in metrics.itertuples(index=False):
+        table.add_row(*(escape(str(c)) if isinstance(c, str) else f"{c:.4g}" for c in row))
+    out.print(table)
+    for mode, rows in v.differences().items():
+        fits = ", ".join(f"{r['signal']} {r['fit_percent']:.1f} %" for r in rows if r["signal"].startswith("angle"))
+        out.print(f"{mode}-loop fit: {fits}", markup=False)
+    for mode, reason in v.failures.items():
+        out.print(f"{mode}-loop replay diverged: {reason}", markup=False)
+    out.print(f"report: {paths['markdown']} and {paths['html']}", markup=False)
+    return EXIT_OK
+
+
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import all_scenarios
 
@@ -493,6 +532,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
         "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw, "identify": _identify,
+        "validate": _validate,
     }
     previous = signal.getsignal(signal.SIGTERM)
     # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one

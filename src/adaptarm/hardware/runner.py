@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
 from ..actuators.chain import PWMActuation
 from ..errors import ParameterError
 from ..laws.controllers import AdaptiveController
 from ..scenarios import get_scenario
+from ..trajectories.trajectories import soft_start_reference
 from .backends import Backend, BackendError, SimBackend
 from .config import HwConfig
 from .log import RunLog
@@ -93,18 +93,6 @@ def preflight(cfg: HwConfig, setup: Any, duration: float | None = None) -> list[
                                        "supervisor.check_gain_condition = false to run anyway")
         passed.append(f"gain condition (3.37) holds (margin {ctrl.gain_margin:.4g})")
     return passed
-
-
-def _soft_reference(traj: Any, t: float, q_start: FloatArray, ramp: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``q_start + s (qd - q_start)`` with ``s`` a quintic smoothstep over ``ramp`` seconds (C2 at both ends)."""
-    qd, dqd, ddqd = traj.evaluate(t)
-    if ramp <= 0 or t >= ramp:
-        return qd, dqd, ddqd
-    u = t / ramp
-    s, ds, dds = (10 * u**3 - 15 * u**4 + 6 * u**5, (30 * u**2 - 60 * u**3 + 30 * u**4) / ramp,
-                  (60 * u - 180 * u**2 + 120 * u**3) / ramp**2)
-    gap = qd - q_start
-    return q_start + s * gap, s * dqd + ds * gap, s * ddqd + 2 * ds * dqd + dds * gap
 
 
 @contextmanager
@@ -218,7 +206,7 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                     q_start = np.array(reading.q, dtype=float)
                 trip = sup.check_reading(t, reading, driving=bool(np.any(duty != 0.0)))
                 if trip is None:
-                    qd, dqd, ddqd = _soft_reference(traj, t, q_start, cfg.soft_start)
+                    qd, dqd, ddqd = soft_start_reference(traj, t, q_start, cfg.soft_start)
                     if step is not None:
                         tau, x_next, hits, duty, a_state, outputs, flags = step(
                             x, reading.q, reading.dq, qd, dqd, ddqd, h, t, a_state)

@@ -416,6 +416,45 @@ class PD(Controller):
         return out
 
 
+class Playback(Controller):
+    """Open loop: the torque of a table, one row per sample, whatever the measurement (a log's commanded
+    torque fed to a plant, which isolates the plant model's error from the controller's).  Its state
+    counts the samples (``k / N`` for a table of ``N`` rows); ``mu`` only labels the recorded filtered error.
+
+    Examples
+    --------
+    >>> from adaptarm.models import two_link_imi
+    >>> law = Playback(two_link_imi(), [[1.0, 2.0], [3.0, 4.0]])
+    >>> tau, _ = law.evaluate(law.init(), 0.0, *[np.zeros(2)] * 5)
+    >>> tau.tolist(), law.advance(law.init(), np.zeros(1), 0.01)[0].tolist()
+    ([1.0, 2.0], [0.5])
+    """
+
+    name = "playback"
+    law_kernel = staticmethod(K.playback_law)
+    advance_kernel = staticmethod(K.playback_advance)
+
+    def __init__(self, model: KernelModel, torque: ArrayLike, *, mu: ArrayLike = 1.0) -> None:
+        super().__init__(model, mu)
+        table = np.ascontiguousarray(np.asarray(torque, dtype=float))
+        if table.ndim != 2 or table.shape[1] != self.n_joints or table.shape[0] < 1:
+            raise ParameterError("torque", f"must be a (samples, {self.n_joints}) table, got shape {table.shape}")
+        if not np.all(np.isfinite(table)):
+            raise ParameterError("torque", "has non-finite entries")
+        self.torque = table
+
+    def state_layout(self) -> tuple[tuple[str, int], ...]:
+        return (("sample", 1),)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.torque,)
+
+    def settings(self) -> dict[str, Any]:
+        out = super().settings()
+        out.update(samples=int(self.torque.shape[0]))
+        return out
+
+
 class ComputedTorque(Controller):
     """Computed-torque baseline with a nominal model: ``tau = M_n v + C_n dq + G_n + F_n``,
     ``v = ddqd + kd de + kp e``.  ``nominal`` defaults to the model itself (perfect knowledge of the

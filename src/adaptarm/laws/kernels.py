@@ -180,6 +180,24 @@ def pd_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray)
 
 
 @kernel
+def playback_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:class:`~adaptarm.laws.controllers.Playback`: row ``k`` of the torque table ``params[0]`` (N rows;
+    the last beyond it), whatever the error, where the state ``x[0] = k / N`` counts the samples (a
+    fraction, so that it stays within any state bound however long the table)."""
+    table = params[0]
+    rows = table.shape[0]
+    k = int(min(max(x[0] * rows + 0.5, 0.0), rows - 1.0))
+    return table[k].copy(), np.zeros(1)
+
+
+@kernel
+def playback_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
+    """The playback's sample counter: ``x[0] + 1 / N`` per sample (its rounding error, about ``k`` ulps,
+    stays far below the half row :func:`playback_law` rounds to)."""
+    return x + 1.0 / params[0].shape[0], np.zeros(n_bounded)
+
+
+@kernel
 def euler_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
     """Forward Euler ``x + h dx`` (exact for BAC's log-odds with ``r tau`` held); never enforces a bound."""
     return x + h * dx, np.zeros(n_bounded)

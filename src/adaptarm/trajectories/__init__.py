@@ -1,5 +1,15 @@
 """Desired joint trajectories with exact first and second derivatives."""
 
-from .trajectories import CallableTrajectory, SmoothSine, Trajectory, smooth_sine_kernel, thesis_ch4_trajectory
+from .trajectories import (
+    CallableTrajectory,
+    SampledTrajectory,
+    SmoothSine,
+    SoftStart,
+    Trajectory,
+    smooth_sine_kernel,
+    soft_start_reference,
+    thesis_ch4_trajectory,
+)
 
-__all__ = ["CallableTrajectory", "SmoothSine", "Trajectory", "smooth_sine_kernel", "thesis_ch4_trajectory"]
+__all__ = ["CallableTrajectory", "SampledTrajectory", "SmoothSine", "SoftStart", "Trajectory", "smooth_sine_kernel",
+           "soft_start_reference", "thesis_ch4_trajectory"]

@@ -161,3 +161,89 @@ class CallableTrajectory(Trajectory):
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "callable", "position": getattr(self._p, "__name__", repr(self._p))}
+
+
+def soft_start_reference(traj: Trajectory, t: float, q_start: FloatArray, ramp: float) -> Reference:
+    """``q_start + s (qd - q_start)`` with ``s`` a quintic smoothstep over ``ramp`` seconds (C2 at both
+    ends): how a hardware run moves from the measured pose onto ``traj``."""
+    qd, dqd, ddqd = traj.evaluate(t)
+    if ramp <= 0 or t >= ramp:
+        return qd, dqd, ddqd
+    u = t / ramp
+    s, ds, dds = (10 * u**3 - 15 * u**4 + 6 * u**5, (30 * u**2 - 60 * u**3 + 30 * u**4) / ramp,
+                  (60 * u - 180 * u**2 + 120 * u**3) / ramp**2)
+    gap = qd - q_start
+    return q_start + s * gap, s * dqd + ds * gap, s * ddqd + 2 * ds * dqd + dds * gap
+
+
+class SoftStart(Trajectory):
+    """``traj`` entered from ``q_start`` over ``ramp`` seconds (:func:`soft_start_reference`), as a
+    hardware run does; a replay of its log uses it (Python engine: it wraps another trajectory)."""
+
+    def __init__(self, traj: Trajectory, q_start: ArrayLike, ramp: float) -> None:
+        self.traj = traj
+        self.n_joints = traj.n_joints
+        self.q_start = as_vector("q_start", q_start, traj.n_joints)
+        if isinstance(ramp, bool) or not np.isfinite(ramp) or ramp < 0:
+            raise ParameterError("ramp", f"must be a finite number of seconds >= 0, got {ramp!r}")
+        self.ramp = float(ramp)
+
+    def evaluate(self, t: float) -> Reference:
+        return soft_start_reference(self.traj, float(t), self.q_start, self.ramp)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "soft-start", "ramp": self.ramp, "q_start": self.q_start.tolist(), "then": self.traj.describe()}
+
+
+@kernel
+def sampled_reference(params, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:class:`SampledTrajectory`: linear interpolation in a table; ``params = (t0, h, qd, dqd, ddqd)``.
+    At a table's own instant (to 1e-9 of a step) it returns that row exactly; beyond the ends, the end rows."""
+    t0, h, qd, dqd, ddqd = params
+    last = qd.shape[0] - 1
+    u = (t - t0) / h
+    k = np.floor(u + 0.5)
+    if abs(u - k) < 1e-9:
+        i = int(min(max(k, 0.0), last))
+        return qd[i].copy(), dqd[i].copy(), ddqd[i].copy()
+    i = int(min(max(np.floor(u), 0.0), last - 1))
+    w = min(max(u - i, 0.0), 1.0)
+    return ((1.0 - w) * qd[i] + w * qd[i + 1], (1.0 - w) * dqd[i] + w * dqd[i + 1],
+            (1.0 - w) * ddqd[i] + w * ddqd[i + 1])
+
+
+class SampledTrajectory(Trajectory):
+    """A reference given as a table on an even time grid (a log's ``qd``, ``dqd``): linear
+    interpolation between rows, the rows themselves at their instants.  ``ddqd`` defaults to the
+    gradient of ``dqd`` (second order inside, first at the ends).  Compiled (:func:`sampled_reference`)."""
+
+    def __init__(self, t: ArrayLike, qd: ArrayLike, dqd: ArrayLike, ddqd: ArrayLike | None = None) -> None:
+        t_arr = np.asarray(t, dtype=float)
+        if t_arr.ndim != 1 or t_arr.shape[0] < 2 or not np.all(np.isfinite(t_arr)):
+            raise ParameterError("t", "must be a finite vector of at least 2 instants")
+        h = float(np.median(np.diff(t_arr)))
+        if not (h > 0 and np.all(np.abs(np.diff(t_arr) - h) <= 1e-6 * h)):
+            raise ParameterError("t", "must be evenly spaced (resample the table first)")
+        self.qd = np.ascontiguousarray(np.asarray(qd, dtype=float))
+        if self.qd.ndim != 2 or self.qd.shape[0] != t_arr.shape[0]:
+            raise ParameterError("qd", f"must be ({t_arr.shape[0]}, n), got {self.qd.shape}")
+        self.n_joints = int(self.qd.shape[1])
+        self.dqd = np.ascontiguousarray(np.asarray(dqd, dtype=float))
+        if self.dqd.shape != self.qd.shape:
+            raise ParameterError("dqd", f"must have the shape of qd {self.qd.shape}, got {self.dqd.shape}")
+        self.ddqd = (np.gradient(self.dqd, t_arr, axis=0) if ddqd is None else np.asarray(ddqd, dtype=float))
+        self.ddqd = np.ascontiguousarray(self.ddqd)
+        if self.ddqd.shape != self.qd.shape:
+            raise ParameterError("ddqd", f"must have the shape of qd {self.qd.shape}, got {self.ddqd.shape}")
+        for name in ("qd", "dqd", "ddqd"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ParameterError(name, "has non-finite entries")
+        self.t0, self.h = float(t_arr[0]), h
+
+    trajectory_kernel = staticmethod(sampled_reference)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        return (self.t0, self.h, self.qd, self.dqd, self.ddqd)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "sampled", "t0": self.t0, "h": self.h, "samples": int(self.qd.shape[0])}

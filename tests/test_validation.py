@@ -1,0 +1,163 @@
+"""Validation of logs against simulation (issue 9, item 3): replays and the report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import scipy.io
+
+from adaptarm.cli import main
+from adaptarm.errors import ParameterError
+from adaptarm.hardware.log import read_log_table
+from adaptarm.laws.controllers import Playback
+from adaptarm.logs import read_log
+from adaptarm.logs.replay import replay, replay_basis
+from adaptarm.models import two_link_imi
+from adaptarm.reports.validation import fit_percent, validate_log
+from adaptarm.scenarios import get_scenario
+from adaptarm.trajectories import SampledTrajectory, SmoothSine
+
+HW_CONFIG = """
+scenario = "qarm-deficiency60"
+controller = "bac"
+duration = 3.0
+soft_start = 0.5
+[settings]
+rate_hz = 500.0
+[supervisor]
+joint_lower_deg = [-85.0, -95.0]
+joint_upper_deg = [85.0, 75.0]
+pwm_cap = 0.4
+[sim]
+paced = false
+"""
+
+
+@pytest.fixture(scope="module")
+def hw_log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("hw")
+    (folder / "arm.toml").write_text(HW_CONFIG)
+    assert main(["hw", "run", str(folder / "arm.toml"), "--backend", "sim", "--out", str(folder / "log")]) == 0
+    return folder / "log"
+
+
+@pytest.fixture(scope="module")
+def sim_trace(tmp_path_factory):
+    sc = get_scenario("qarm-deficiency60")
+    res = sc.run(sc.settings({"t_final": 3.0, "fidelity": "sensing"}), "pac")
+    folder = tmp_path_factory.mktemp("sim") / "run"
+    res.save(folder)
+    return folder, res
+
+
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_a_replay_of_a_simulated_log_through_the_same_plant_reproduces_it_to_round_off(sim_trace, mode):
+    folder, original = sim_trace
+    log = read_log(folder)
+    again = replay(log, replay_basis(log), mode)
+    assert again.meta["engine"] == "compiled"
+    np.testing.assert_allclose(again.q, original.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(again.tau_applied, original.tau_applied, rtol=0, atol=1e-9)
+    if mode == "open":
+        assert np.array_equal(again.tau, original.tau)  # the logged torque, played back
+
+
+def test_a_replay_of_a_hardware_log_starts_as_the_run_did(hw_log):
+    """The sim backend's run, replayed on the scenario it ran: its soft-started reference and first state
+    give the same trajectory to round-off, closed- and open-loop."""
+    log = read_log(hw_log)
+    basis = replay_basis(log)
+    assert "soft-started" in basis.reference_kind
+    for mode in ("closed", "open"):
+        again = replay(log, basis, mode)
+        np.testing.assert_allclose(again.q, log.q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(again.qd, log.qd, rtol=0, atol=1e-12)
+
+
+def test_a_different_plant_shows_in_the_closed_loop_and_the_open_loop_replay(hw_log):
+    log = read_log(hw_log)
+    heavier = validate_log(log, overrides={"m_L": 0.3})  # an unmodelled end load in the replays' plant
+    for mode in ("closed", "open"):
+        angle = [r for r in heavier.differences()[mode] if r["signal"].startswith("angle")]
+        assert all(r["rms_difference"] > 1e-3 for r in angle), mode
+    same = validate_log(log)
+    assert all(r["fit_percent"] > 99.999 for r in same.differences()["closed"] if r["signal"].startswith("angle"))
+
+
+def test_the_validation_report_and_its_cli(hw_log, tmp_path, capsys):
+    assert main(["validate", str(hw_log), "--out", str(tmp_path / "v"), "--set", "fidelity=sensing", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["settings"]["fidelity"] == "sensing" and summary["controller"] == "bac"
+    assert [m["run"] for m in summary["metrics"]] == ["log", "closed-loop replay", "open-loop replay"]
+    md = (tmp_path / "v" / "validate.md").read_text()
+    assert "## Metrics" in md and "open-loop replay" in md and "validate.png" in md
+    assert (tmp_path / "v" / "validate.html").read_text().startswith("<!DOCTYPE html>")
+    assert (tmp_path / "v" / "validate.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "v" / "validate.json").read_text())["differences"].keys() == {"closed", "open"}
+
+
+def test_validate_an_imported_mat_file(hw_log, tmp_path, capsys):
+    info, table = read_log_table(hw_log)
+    df = table.to_pandas()
+    cols = info["columns"]
+    scipy.io.savemat(tmp_path / "run.mat", {"ans": np.vstack([df[c].to_numpy() for c in cols])})
+    keep = ("t", "q1", "q2", "dq1", "dq2", "qd1", "qd2", "dqd1", "dqd2", "tau1", "tau2", "current1", "current2")
+    lines = ['scenario = "qarm-deficiency60"', 'controller = "bac"', "[columns]",
+             *(f'{c} = "ans({cols.index(c) + 1},:)"' for c in keep)]
+    (tmp_path / "map.toml").write_text("\n".join(lines) + "\n")
+    assert main(["validate", str(tmp_path / "run.mat"), "--map", str(tmp_path / "map.toml"), "--out",
+                 str(tmp_path / "v"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["reference"].startswith("the logged qd, dqd as a table")
+    fits = [r["fit_percent"] for r in summary["differences"]["open"] if r["signal"].startswith("angle")]
+    assert min(fits) > 99.99  # the same torque into the same plant
+
+
+@pytest.mark.parametrize(("argv", "named"), [
+    (["--against", "no-such-arm"], "scenario"), (["--set", "t_final=9"], "t_final"),
+    (["--set", "fidelity=perfect"], "fidelity"), (["--map", "x.toml"], "--map"),
+])
+def test_bad_validate_options_exit_2_naming_them(hw_log, tmp_path, capsys, argv, named):
+    code = main(["validate", str(hw_log), "--out", str(tmp_path / "v"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err
+
+
+def test_fit_percent_is_matlabs_compare_fit():
+    y = np.sin(np.linspace(0, 6, 200))
+    assert fit_percent(y, y) == 100.0
+    assert fit_percent(y, np.full_like(y, y.mean())) == pytest.approx(0.0, abs=1e-12)
+    assert fit_percent(y, y + 0.1 * np.linalg.norm(y - y.mean()) / np.sqrt(200)) == pytest.approx(90.0, rel=1e-9)
+    assert np.isnan(fit_percent(np.ones(5), np.ones(5)))
+
+
+def test_a_sampled_trajectory_returns_its_rows_at_its_instants_and_interpolates_between():
+    t = np.arange(0.0, 1.0, 0.01)
+    ref = SmoothSine(amplitude=[0.3, 0.2], omega=2.0, c=1.0)
+    qd, dqd, ddqd = ref.evaluate_many(t)
+    table = SampledTrajectory(t, qd, dqd, ddqd)
+    for k in (0, 17, 99):
+        got = table.evaluate(k * 0.01)
+        assert all(np.array_equal(g, w[k]) for g, w in zip(got, (qd, dqd, ddqd), strict=True))
+    mid = table.evaluate(0.175)[0]
+    np.testing.assert_allclose(mid, 0.5 * (qd[17] + qd[18]), rtol=1e-12)
+    np.testing.assert_allclose(table.evaluate(5.0)[0], qd[-1])  # beyond the end: the last row
+    with pytest.raises(ParameterError, match="evenly"):
+        SampledTrajectory(np.array([0.0, 0.1, 0.3]), qd[:3], dqd[:3])
+
+
+def test_the_playback_counter_stays_exact_over_a_million_samples():
+    law = Playback(two_link_imi(), np.arange(2_000_000.0).reshape(-1, 2))
+    x = law.init()
+    for _ in range(3):
+        x, _ = law.advance(x, np.zeros(1), 0.001)
+    assert law.evaluate(x, 0.0, *[np.zeros(2)] * 5)[0].tolist() == [6.0, 7.0]
+    x = np.array([999_999 / 1_000_000])  # the last row, and beyond it stays there
+    assert law.evaluate(x, 0.0, *[np.zeros(2)] * 5)[0].tolist() == [1_999_998.0, 1_999_999.0]
+    step = 1.0 / 1_000_000
+    acc = 0.0
+    for _ in range(1_000_000 - 1):
+        acc += step
+    assert int(acc * 1_000_000 + 0.5) == 999_999  # rounding to the row survives the accumulated error

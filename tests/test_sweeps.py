@@ -156,6 +156,11 @@ BAD_SPECS = [
     ({"requirement": {"foo": 1.0}}, "requirement.foo"),
     ({"draws": 3}, "SPEC: draws > 1 needs a [[random]]"),
     ({"controllers": ["pac", "pac"]}, "listed twice"),
+    ({"points": [{"kn": 0.5}, {"rho": 1.0}]}, "points[1] sets"),
+    ({"points": [{"knn": 0.5}]}, "points.knn"),
+    ({"points": [{"t_final": 0.5}]}, "points.t_final"),
+    ({"points": [{"kn": -0.5}]}, "kn"),
+    ({"points": [{}]}, "points[0] is empty"),
 ]
 
 
@@ -167,6 +172,17 @@ def test_bad_specs_exit_2_naming_the_key(tmp_path, capsys, change, named):
     err = capsys.readouterr().err
     assert named in err and "Traceback" not in err
     assert not (tmp_path / "o" / "runs.parquet").exists()
+
+
+def test_points_change_settings_together_and_multiply_the_grids():
+    spec = parse_spec({**BASE, "points": [{"kn": 0.5, "rho": 0.2}, {"kn": 2.0, "rho": 0.0}]})
+    exp = Expansion(spec)
+    assert exp.n_runs == 2 * 6 * 2 and exp.varied_columns() == ["delta[0]", "delta[1]", "kn", "rho"]
+    runs = [exp.run(i) for i in range(exp.n_runs)]
+    first, last = runs[0], runs[-1]
+    assert (first.overrides["kn"], first.overrides["rho"]) == (0.5, 0.2)  # points outer
+    assert (last.overrides["kn"], last.overrides["rho"]) == (2.0, 0.0)
+    assert [r.varied["delta[0]"] for r in runs[:12:2]] == [r.varied["delta[0]"] for r in runs[12::2]]  # grids inner
 
 
 def test_shipped_examples_are_valid():

@@ -52,9 +52,13 @@ def replay_command(scenario: str, planned: PlannedRun) -> str:
 def columns(exp: Expansion) -> dict[str, str]:
     """The table's columns and their types, fixed by the spec (so every chunk has the same schema)."""
     cols: dict[str, str] = {"run": "int64", "point": "int64", "draw": "int64", "controller": "string"}
-    numeric_grid = [all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in g.points()) for g in exp.spec.grid]
-    for i, key in enumerate(exp.varied_columns()):
-        cols[key] = "float64" if i >= len(exp.spec.grid) or numeric_grid[i] else "string"
+    def numeric(values: list[Any]) -> bool:
+        return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+    kinds = {key: numeric(g.points()) for (key, _, _), g in zip(exp.keys, exp.spec.grid, strict=False)}
+    kinds.update({key: numeric([p[key] for p in exp.spec.points]) for key in exp.point_keys})
+    for key in exp.varied_columns():
+        cols[key] = "float64" if kinds.get(key, True) else "string"
     cols.update({"diverged": "bool", "diverged_time": "float64", "diverged_signal": "string", "error": "string"})
     n = exp.n_joints
     for name in METRICS_PER_JOINT:

@@ -6,6 +6,9 @@ A sweep is a base scenario with settings, the controllers to compare, and dimens
   several grids form their cartesian product;
 * ``[[random]]``: a random draw of one setting per run (``dist = "uniform"`` or ``"loguniform"`` with
   ``low``/``high``, ``"normal"`` with ``mean``/``std``), ``draws`` of them at each grid point;
+* ``[[points]]``: explicit points, each a table of settings that change together (a chapter 5 case:
+  its ``delta``, bounds and gains), every point with the same keys; their product with the grids
+  (points outer, grids inner);
 * ``[model_error]``: a relative error on every uncertain physical parameter of the plant
   (``relative = 0.1``: uniform in +-10 %, or ``dist = "normal"`` with that standard deviation), so
   that the plant differs from the model the controller knows.
@@ -145,6 +148,7 @@ class SweepSpec(BaseModel):
     controllers: list[str] = Field(min_length=1)
     settings: dict[str, Any] = {}
     grid: list[Grid] = []
+    points: list[dict[str, Any]] = []
     random: list[RandomDimension] = []
     draws: int = Field(1, ge=1)
     model_error: ModelError | None = None
@@ -161,6 +165,14 @@ class SweepSpec(BaseModel):
             raise ValueError("draws > 1 needs a [[random]] dimension or [model_error] (the draws would be identical)")
         if len(set(self.controllers)) != len(self.controllers):
             raise ValueError("controllers are listed twice")
+        if self.points:
+            keys = set(self.points[0])
+            if not keys:
+                raise ValueError("points[0] is empty: a point sets at least one setting")
+            odd = next((i for i, p in enumerate(self.points) if set(p) != keys), None)
+            if odd is not None:
+                raise ValueError(f"points[{odd}] sets {sorted(set(self.points[odd]))}, points[0] sets {sorted(keys)}: "
+                                 "every point sets the same keys")
         return self
 
 
@@ -226,6 +238,8 @@ class Expansion:
             name, index = _split_key("grid", dim.key) if _KEY.match(dim.key) else (dim.key, None)
             if index is None:
                 sample[name] = dim.points()[0] if isinstance(dim, Grid) else (dim.low if dim.low is not None else dim.mean)
+        if spec.points:
+            sample.update(spec.points[0])
         try:
             self.base = self.scenario.settings({**spec.settings, **sample})  # names the key
         except ParameterError as exc:
@@ -289,14 +303,26 @@ class Expansion:
                 raise ParameterError("settings.plant_error", f"{both[0]!r} is also drawn by [model_error]; set it in one "
                                                              "place only")
             self.uncertain = chosen
+        self.point_keys: list[str] = sorted(spec.points[0]) if spec.points else []
+        taken = {n for _, n, _ in self.keys}
+        for key in self.point_keys:
+            if key not in valid:
+                raise ParameterError(f"points.{key}", f"unknown setting for scenario {self.scenario.name!r}; valid keys: "
+                                                      f"{', '.join(valid)}")
+            if key in spec.settings or key in taken:
+                raise ParameterError(f"points.{key}", "is also set in [settings] or varied by a grid: set it in one place")
+            if key == "plant_error" and spec.model_error is not None:
+                raise ParameterError("points.plant_error", "is also drawn by [model_error]: set it in one place")
         self.grid_points = [g.points() for g in spec.grid]
-        self.n_points = math.prod(len(p) for p in self.grid_points)  # exact integers, no overflow
+        self.n_grid = math.prod(len(p) for p in self.grid_points)  # exact integers, no overflow
+        self.n_points = self.n_grid * max(1, len(spec.points))
         self.n_runs = self.n_points * spec.draws * len(spec.controllers)
         if self.n_runs > MAX_RUNS:
             raise ParameterError("grid", f"{self.n_runs} runs is more than the {MAX_RUNS} a sweep accepts")
 
     def varied_columns(self) -> list[str]:
-        cols = [key for key, _, _ in self.keys]
+        cols = [key for key, _, _ in self.keys[: len(self.spec.grid)]] + list(self.point_keys)
+        cols += [key for key, _, _ in self.keys[len(self.spec.grid):]]
         cols += [f"plant_error.{p}" for p in self.uncertain]
         return cols
 
@@ -307,8 +333,9 @@ class Expansion:
         point, rest = divmod(index, per_point)
         draw, c = divmod(rest, len(spec.controllers))
         varied: dict[str, Any] = {}
+        which, in_grid = divmod(point, self.n_grid)  # points outer, grids inner
         if self.grid_points:
-            coords = np.unravel_index(point, [len(p) for p in self.grid_points])
+            coords = np.unravel_index(in_grid, [len(p) for p in self.grid_points])
             for (key, _, _), values, at in zip(self.keys[: len(spec.grid)], self.grid_points, coords, strict=True):
                 varied[key] = values[int(at)]
         rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(point, draw)))
@@ -316,6 +343,10 @@ class Expansion:
             varied[key] = dim.draw(rng)
         plant_error = spec.model_error.draw(rng, self.uncertain) if spec.model_error is not None else None
         overrides = dict(spec.settings)
+        if spec.points:
+            for key in self.point_keys:
+                varied[key] = spec.points[which][key]
+                overrides[key] = spec.points[which][key]
         for key, name, idx in self.keys:
             if idx is None:
                 overrides[name] = self._typed(name, varied[key])

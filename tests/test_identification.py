@@ -257,3 +257,83 @@ def test_read_log_reads_a_simulation_trace(tmp_path):
     res.save(tmp_path / "run")
     back = read_log(tmp_path / "run")
     assert np.array_equal(back.q, res.q) and np.array_equal(back.tau_applied, res.tau_applied)
+
+
+def test_a_hardware_logs_current_is_read_a_sample_late_and_a_trip_row_is_left_out(hw_log):
+    log = read_log(hw_log)
+    fit = identify(log, _exciting_run()[1], min_speed=0.0)
+    assert fit.settings["hold"] == "end" and fit.settings["control_period"] == pytest.approx(0.002)
+    tripped = copy.copy(log)
+    tripped.tau = log.tau.copy()
+    tripped.tau[-1] = np.nan  # the row a supervisor trip logs: a reading, no command
+    again = identify(tripped, _exciting_run()[1], min_speed=0.0)
+    assert any("trip" in note for note in again.notes) and np.all(np.isfinite(again.estimate))
+
+
+def test_a_short_log_is_refused_cleanly(hw_log):
+    short = read_log(hw_log).truncate(0.05)
+    with pytest.raises(ParameterError, match="too few for the filter's edges"):
+        identify(short, _exciting_run()[1])
+
+
+def test_mat_vectors_single_structs_and_logicals_import(tmp_path):
+    t = np.arange(0.0, 1.0, 0.002)
+    scipy.io.savemat(tmp_path / "x.mat", {"time": t[:, None], "q1": np.sin(t)[:, None], "q2": np.cos(t)[None, :],
+                                          "sim": {"signals": {"values": np.column_stack([t, -t])}},
+                                          "sat": (t > 0.5)[:, None]})
+    cmap = {"scenario": "qarm-deficiency60", "controller": "pd",
+            "columns": {"t": "time(:,1)", "q1": "q1(:,1)", "q2": "q2(1,:)", "tau1": "sim.signals(1).values(:,1)",
+                        "tau2": "sim.signals.values(:,2)", "saturation1": "sat"}}
+    log = import_log(tmp_path / "x.mat", cmap)
+    np.testing.assert_allclose(log.q, np.column_stack([np.sin(t), np.cos(t)]))
+    np.testing.assert_allclose(log.tau, np.column_stack([t, -t]))
+    assert log.stage_flags["saturation"][:, 0].sum() == np.sum(t > 0.5)
+
+
+def test_a_current_for_an_arm_without_a_motor_is_refused(tmp_path):
+    t = np.arange(0.0, 1.0, 0.002)
+    pd.DataFrame({"time": t, "a": t, "b": t, "u": t, "i": t}).to_csv(tmp_path / "x.csv", index=False)
+    cmap = {"scenario": "qarm-deficiency60", "controller": "pd", "settings": {"fidelity": "friction"},
+            "columns": {"t": "time", "q": ["a", "b"], "tau": ["u", "u"], "current": ["i", "i"]}}
+    with pytest.raises(ParameterError, match="map.columns.current1.*tau_applied"):
+        import_log(tmp_path / "x.csv", cmap)
+
+
+EXCITING_HW = """
+scenario = "qarm-deficiency60"
+controller = "pd"
+duration = 30.0
+soft_start = 1.0
+[settings]
+rate_hz = 500.0
+amplitude_deg = [40.0, 50.0]
+omega = 1.3
+[supervisor]
+joint_lower_deg = [-85.0, -95.0]
+joint_upper_deg = [85.0, 75.0]
+pwm_cap = 0.4
+speed_limit = 10.0
+[sim]
+paced = false
+"""
+
+
+def test_identify_recovers_the_arm_from_a_pwm_hardware_log(tmp_path, capsys):
+    """A `hw run --backend sim` log of the PWM-driven arm: its current is read before each cycle's duty
+    goes out, and its back-EMF part follows the speed within the sample.  With both timings right
+    (the CLI's default) the base parameters come back to 0.1 %; taking the current as held from its
+    stamp instead misses the inertias by about 1 %."""
+    (tmp_path / "arm.toml").write_text(EXCITING_HW)
+    assert main(["hw", "run", str(tmp_path / "arm.toml"), "--backend", "sim", "--out", str(tmp_path / "log")]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(tmp_path / "log"), "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit["settings"]["hold"] == "end" and fit["settings"]["back_emf"] == pytest.approx([6.748, 3.374], rel=1e-3)
+    inertial = [p for p in fit["parameters"] if p["unit"].startswith("kg")]
+    for p in inertial:
+        assert p["estimate"] == pytest.approx(p["nominal"], rel=1e-3, abs=1e-5), p["name"]
+    sc = get_scenario("qarm-deficiency60")
+    plant = sc.build(sc.settings({"amplitude_deg": [40.0, 50.0], "omega": 1.3}), "pd").model
+    late = identify(read_log(tmp_path / "log"), plant, hold="start")
+    worst = np.max(np.abs(late.estimate[:4] / late.nominal[:4] - 1) * (np.abs(late.nominal[:4]) > 0.01))
+    assert worst > 0.005

@@ -185,7 +185,7 @@ def test_points_change_settings_together_and_multiply_the_grids():
     assert [r.varied["delta[0]"] for r in runs[:12:2]] == [r.varied["delta[0]"] for r in runs[12::2]]  # grids inner
 
 
-def test_shipped_examples_are_valid():
+def test_shipped_examples_are_valid(tmp_path):
     import tomllib
 
     from adaptarm.hardware import build_setup, load_config, preflight
@@ -194,16 +194,29 @@ def test_shipped_examples_are_valid():
     paths = sorted(Path(__file__).parents[1].glob("examples/*.toml"))
     kinds = set()
     for path in paths:
-        if "controllers" in tomllib.loads(path.read_text()):  # a sweep specification
+        data = tomllib.loads(path.read_text())
+        if "controllers" in data:  # a sweep specification
             exp = Expansion(load_spec(path))
             exp.check_all()
             assert exp.n_runs >= 100, path
             kinds.add("sweep")
+        elif "columns" in data:  # a column map of an imported log
+            import scipy.io
+
+            from adaptarm.logs import import_log
+
+            t = np.arange(0.0, 1.0, 0.002)
+            values = np.column_stack([np.sin(t), np.cos(t), t, -t, 0 * t, 0 * t])
+            mat = tmp_path / "lab.mat"
+            scipy.io.savemat(mat, {"logsout": {"time": t[:, None], "signals": {"values": values}}})
+            log = import_log(mat, path)
+            np.testing.assert_allclose(log.q[:, 0], np.radians(np.sin(t)))
+            kinds.add("import")
         else:  # a hardware configuration
             cfg = load_config(path)
             assert preflight(cfg, build_setup(cfg)), path
             kinds.add("hardware")
-    assert kinds == {"sweep", "hardware"} and len(paths) >= 5
+    assert kinds == {"sweep", "hardware", "import"} and len(paths) >= 5
 
 
 def _value(v):

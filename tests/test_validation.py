@@ -161,3 +161,22 @@ def test_the_playback_counter_stays_exact_over_a_million_samples():
     for _ in range(1_000_000 - 1):
         acc += step
     assert int(acc * 1_000_000 + 0.5) == 999_999  # rounding to the row survives the accumulated error
+
+
+def test_a_decimated_trace_replays_closed_loop_at_its_rate_and_refuses_open_loop(tmp_path):
+    sc = get_scenario("qarm-deficiency60")
+    res = sc.run(sc.settings({"t_final": 2.0, "record_every": 2}), "bac")
+    res.save(tmp_path / "run")
+    v = validate_log(read_log(tmp_path / "run"))
+    assert v.basis.settings.rate_hz == 500.0 and v.basis.settings.record_every == 2
+    np.testing.assert_allclose(v.closed.q, res.q, rtol=0, atol=1e-12)
+    assert v.open is None and "one sample in 2" in v.failures["open"]
+
+
+def test_a_continuous_trace_replays_closed_loop_only(tmp_path):
+    sc = get_scenario("thesis-ch4")
+    res = sc.run(sc.settings({"t_final": 1.0, "mode": "continuous", "engine": "auto", "record_dt": 0.01}), "pac")
+    res.save(tmp_path / "run")
+    v = validate_log(read_log(tmp_path / "run"))
+    assert v.open is None and "sampled mode" in v.failures["open"]
+    assert v.closed is not None and np.max(np.abs(v.closed.q - res.q)) < 1e-6

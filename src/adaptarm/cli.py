@@ -114,6 +114,8 @@ def _parser() -> argparse.ArgumentParser:
     ident.add_argument("--torque", default="auto", help="applied (delivered), commanded, or auto (default)")
     ident.add_argument("--min-speed", type=float, default=0.1, help="leave out rows slower than this [rad/s] (default 0.1)")
     ident.add_argument("--confidence", type=float, default=0.95, help="of the intervals (default 0.95)")
+    ident.add_argument("--hold", default="auto", help="when each logged torque acted: start, end, none or auto "
+                                                      "(default: end for a hardware log's current, else start)")
     ident.add_argument("--out", type=Path, help="write DIR/identify.json, .md and .csv")
     ident.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -125,6 +127,17 @@ def _parser() -> argparse.ArgumentParser:
                      help="change a setting of the replays from the log's, e.g. fidelity=sensing (repeatable)")
     val.add_argument("--out", type=Path, help="output folder (default out/validate-<log name>)")
     val.add_argument("--json", action="store_true", help="print one JSON object")
+
+    fit = sub.add_parser("fit-ch5", help="fit the unknown hardware effects to the thesis's Tables 5.1-5.5 (a global search)")
+    fit.add_argument("--out", type=Path, default=Path("out") / "fit-ch5", help="output folder (default out/fit-ch5)")
+    fit.add_argument("--seed", type=int, default=2023, help="of the search (default 2023)")
+    fit.add_argument("--popsize", type=int, default=5, help="population per parameter (default 5)")
+    fit.add_argument("--generations", type=int, default=8, help="generations after the first (default 8)")
+    fit.add_argument("--workers", type=int, help="processes (default: all cores)")
+    fit.add_argument("--held-out", default="deficiency40", help="the case left out of the fit and predicted")
+    fit.add_argument("--t-final", type=float, help="run length [s] (default 100, the thesis's; shorter only to try)")
+    fit.add_argument("--install", action="store_true",
+                     help="make the result the 'hardware' fidelity level (writes the package's qarm_hardware_fit.json)")
 
     sub.add_parser("scenarios", help="list the scenarios and their settings")
     return p
@@ -412,13 +425,26 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
     return EXIT_OK
 
 
-def _identification_model(name: str | None, log: Any) -> Any:
-    """The model ``adaptarm identify`` fits: ``--model`` (a model or scenario name) or the log's scenario's plant."""
+def _identification_model(name: str | None, log: Any) -> tuple[Any, Any]:
+    """The model ``adaptarm identify`` fits (``--model``: a model or scenario name; default the log's
+    scenario's plant) and the actuation of the log's scenario (for its back-EMF), or None."""
     from .models.qarm import qarm_shoulder_elbow
     from .scenarios import get_scenario
 
+    actuation = None
+    cfg = log.meta.get("config") or {}
+    logged = cfg.get("scenario") or log.meta.get("scenario")
+    if logged:
+        try:
+            sc = get_scenario(logged)
+            ctrl = cfg.get("controller") or log.meta.get("controller") or sc.controllers[0]
+            settings = cfg.get("settings") or log.meta.get("settings") or {}
+            own = {k: v for k, v in settings.items() if k in sc.settings_model.model_fields and k not in sc.fixed_settings()}
+            actuation = sc.build(sc.settings(own), ctrl if ctrl in sc.controllers else sc.controllers[0]).effectiveness
+        except ParameterError:
+            actuation = None
     if name == "qarm-shoulder-elbow":
-        return qarm_shoulder_elbow(rotor_inertia=True, friction_width=0.01)
+        return qarm_shoulder_elbow(rotor_inertia=True, friction_width=0.01), actuation
     cfg = log.meta.get("config") or {}
     scenario_name = name or cfg.get("scenario") or log.meta.get("scenario")
     if not scenario_name:
@@ -429,26 +455,30 @@ def _identification_model(name: str | None, log: Any) -> Any:
     except ParameterError as exc:
         raise ParameterError("--model", f"{exc.message} (or qarm-shoulder-elbow)") from None
     settings = (cfg.get("settings") or log.meta.get("settings") or {}) if name is None else {}
+    settings = {k: v for k, v in settings.items()
+                if k in scenario.settings_model.model_fields and k not in scenario.fixed_settings()}
     controller = cfg.get("controller") or log.meta.get("controller") or scenario.controllers[0]
     if controller not in scenario.controllers:
         controller = scenario.controllers[0]
-    return scenario.build(scenario.settings(settings), controller).model
+    return scenario.build(scenario.settings(settings), controller).model, actuation
 
 
 def _identify(args: argparse.Namespace, out: Console) -> int:
     from .identification import identify
     from .logs import read_log
 
+    from .identification import electrical_damping
+
     log = read_log(args.log, args.map)
-    model = _identification_model(args.model, log)
+    model, actuation = _identification_model(args.model, log)
     if args.out:
         _check_writable("--out", args.out)
     try:
         fit = identify(log, model, cutoff_hz=args.cutoff_hz, torque=args.torque, confidence=args.confidence,
-                       min_speed=args.min_speed)
+                       min_speed=args.min_speed, hold=args.hold, back_emf=electrical_damping(actuation))
     except ParameterError as exc:  # name the command-line option, not the keyword
-        option = {"cutoff_hz": "--cutoff-hz", "min_speed": "--min-speed", "torque": "--torque",
-                  "confidence": "--confidence"}.get(exc.parameter, exc.parameter)
+        option = {"cutoff_hz": "--cutoff-hz", "min_speed": "--min-speed", "torque": "--torque", "hold": "--hold",
+                  "confidence": "--confidence", "model": "--model"}.get(exc.parameter, exc.parameter)
         raise ParameterError(option, exc.message) from None
     if args.out:
         fit.save(args.out)
@@ -502,8 +532,39 @@ def _validate(args: argparse.Namespace, out: Console) -> int:
         fits = ", ".join(f"{r['signal']} {r['fit_percent']:.1f} %" for r in rows if r["signal"].startswith("angle"))
         out.print(f"{mode}-loop fit: {fits}", markup=False)
     for mode, reason in v.failures.items():
-        out.print(f"{mode}-loop replay diverged: {reason}", markup=False)
+        out.print(f"{mode}-loop replay did not run: {reason}", markup=False)
     out.print(f"report: {paths['markdown']} and {paths['html']}", markup=False)
+    return EXIT_OK
+
+
+def _fit_ch5(args: argparse.Namespace, out: Console) -> int:
+    import shutil
+
+    from .reports.ch5_fit import fit_hardware
+    from .scenarios.qarm_ch5 import HARDWARE_FIT_PATH
+
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError("--workers", f"must be >= 1, got {args.workers}")
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        raise ParameterError("--t-final", f"must be a finite number of seconds > 0, got {args.t_final}")
+    if args.install and args.t_final is not None:
+        raise ParameterError("--install", "installs only a fit on the thesis's 100 s runs (leave out --t-final)")
+    _check_writable("--out", args.out)
+    try:
+        report = fit_hardware(args.out, seed=args.seed, popsize=args.popsize, generations=args.generations,
+                              workers=args.workers, held_out=args.held_out, t_final=args.t_final, console=out)
+    except ParameterError as exc:
+        raise ParameterError({"held_out": "--held-out"}.get(exc.parameter, f"--{exc.parameter}"), exc.message) from None
+    best = ", ".join(f"{k} = {v:.4g}" for k, v in report["best"].items())
+    scores = report["scores"]
+    out.print(f"best: {best}", markup=False)
+    out.print(f"RMS log10 error: fitted {scores['fitted']['fit_cases']:.3f} on the fit cases, "
+              f"{scores['fitted']['held_out']:.3f} on {report['held_out']} (held out); motor fidelity "
+              f"{scores['motor (before)']['all']:.3f}", markup=False)
+    if args.install:
+        shutil.copyfile(args.out / "fit.json", HARDWARE_FIT_PATH)
+        out.print(f"installed as the 'hardware' fidelity: {HARDWARE_FIT_PATH}", markup=False)
+    out.print(f"wrote {args.out / 'fit.json'}", markup=False)
     return EXIT_OK
 
 
@@ -532,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
         "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw, "identify": _identify,
-        "validate": _validate,
+        "validate": _validate, "fit-ch5": _fit_ch5,
     }
     previous = signal.getsignal(signal.SIGTERM)
     # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one

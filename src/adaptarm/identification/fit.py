@@ -186,8 +186,9 @@ def structural_base(model: KernelModel, terms: list[tuple[str, str, int]], width
 
 def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10.0, order: int = 4,
              torque: str = "auto", confidence: float = 0.95, friction_width: float | None = None,
-             decimation: int | None = None, hold: str = "zoh", derivative_factor: float = 4.0,
-             min_speed: float = 0.1, velocity: str = "logged") -> IdentificationResult:
+             decimation: int | None = None, hold: str = "auto", derivative_factor: float = 4.0,
+             min_speed: float = 0.1, velocity: str = "logged",
+             back_emf: Any = None) -> IdentificationResult:
     """Fit ``model``'s base parameters, friction, rotor inertia and effectiveness to ``log`` (module docstring).
 
     Parameters
@@ -203,15 +204,24 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     confidence : of the reported intervals, in (0, 1).
     friction_width : the Coulomb term's ``tanh`` width [rad/s]; default the model's, and ``sign`` if 0.
     decimation : keep every k-th filtered sample; default ``floor(rate / (2 cutoff))``.
-    hold : ``"zoh"`` (default): the logged torque was held from its sample to the next (a sampled-data
-        controller's output, every adaptarm log), so it acts on average half a sample later than its
-        time stamp and is re-timed to the sample instants (the mean of neighbouring samples); without
-        this, inertias come out about 1 % high at 500 Hz.  ``"none"``: the torque is a sample of a
-        continuous signal (e.g. a continuous-time Simulink model's output).
+    hold : when each logged torque acted, so that it is re-timed to its sample instant (without this the
+        inertias come out about 1 % high at 500 Hz): ``"start"``, held from its stamp for one control
+        period (a controller's command; a simulation's delivered torque), so it is read half a period
+        earlier; ``"end"``, measured at the end of the period it acted in (a hardware log's ``Kt i``:
+        the current is read before the cycle's new duty goes out), read half a period later;
+        ``"none"``, a sample of a continuous signal (a continuous-time Simulink model's output);
+        ``"auto"`` (default): ``"end"`` for a hardware log's delivered torque, else ``"start"``.  The
+        control period is the run's (``rate_hz`` of its settings), which a trace recorded at one
+        sample in ``k`` (``record_every``) spaces ``k`` periods apart.
     derivative_factor : the motion's filter (before the regressor) has ``derivative_factor x cutoff_hz``.
     min_speed : rows where a joint moves slower than this [rad/s] are left out: near a reversal the
         Coulomb column is only as good as the velocity's resolution (a Dynamixel's 0.024 rad/s unit)
         and the friction's smoothing width.  0 keeps every row.
+    back_emf : per joint, the motor's electrical damping ``servos Kt Ke / R`` [N m s/rad] of a PWM-driven
+        arm (:func:`electrical_damping`), or None.  The delivered torque ``Kt i`` then has a held part
+        (the duty's) and a part ``-back_emf dq`` that follows the speed within a sample; only the held
+        part is re-timed.  Without it the inertias of a PWM log come out low by ``back_emf h / 2``
+        (1.2 % at the QArm's shoulder at 500 Hz).
     velocity : ``"logged"`` (default): the log's ``dq``, filtered, and ``ddq`` its gradient;
         ``"position"``: both from the filtered angle.  Sensor resolution enters the regressor (errors in
         the variables), which the intervals do not cover: a servo's 0.024 rad/s speed unit, or a
@@ -243,8 +253,8 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
                                                   f"got {derivative_factor!r}")
     if velocity not in ("position", "logged"):
         raise ParameterError("velocity", f"must be 'position' or 'logged', got {velocity!r}")
-    if hold not in ("zoh", "none"):
-        raise ParameterError("hold", f"must be 'zoh' or 'none', got {hold!r}")
+    if hold not in ("auto", "start", "end", "none"):
+        raise ParameterError("hold", f"must be 'auto', 'start', 'end' or 'none', got {hold!r}")
     if torque not in ("auto", "applied", "commanded"):
         raise ParameterError("torque", f"must be 'auto', 'applied' or 'commanded', got {torque!r}")
     n = model.n_joints
@@ -260,18 +270,33 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     rate = 1.0 / h
     if not (math.isfinite(cutoff_hz) and 0.0 < cutoff_hz < 0.5 * rate):
         raise ParameterError("cutoff_hz", f"must be in (0, {0.5 * rate:g}) Hz (half the log's rate), got {cutoff_hz!r}")
+    notes: list[str] = []
+    log, trimmed = _without_trailing_trip(log)
+    if trimmed:
+        notes.append(f"the last {trimmed} sample(s) (a supervisor trip: no command) are left out")
+        t = np.asarray(log.t, float)
     applied_ok = bool(np.all(np.isfinite(log.tau_applied)))
     source = ("applied" if applied_ok else "commanded") if torque == "auto" else torque
     if source == "applied" and not applied_ok:
-        raise ParameterError("torque", "'applied': the log has no finite delivered torque (no current, no tau_applied)")
-    notes: list[str] = []
+        raise ParameterError("torque", "'applied': the log's delivered torque (current, tau_applied) is not finite at "
+                                       "every sample")
     if torque == "auto" and source == "commanded":
-        notes.append("the log has no delivered torque: fitted to the commanded torque, so every parameter is the "
+        what = ("has no delivered torque" if not np.any(np.isfinite(log.tau_applied)) else
+                "has a delivered torque that is not finite at every sample")
+        notes.append(f"the log {what}: fitted to the commanded torque, so every parameter is the "
                      "true one divided by the joint's effectiveness, and no effectiveness is estimated")
     b_raw = log.tau_applied if source == "applied" else log.tau
-    for name, arr in (("q", log.q), ("dq", log.dq), ("tau", log.tau if source == "commanded" else b_raw)):
+    for name, arr in (("q", log.q), ("dq", log.dq), ("tau", log.tau)):
         if not np.all(np.isfinite(arr)):
             raise ParameterError("LOG", f"{name} has non-finite samples: identification needs every sample")
+    edge = int(math.ceil(3.0 * rate / cutoff_hz))  # the filter's transients at both ends
+    if t.shape[0] <= 2 * edge + 10:
+        raise ParameterError("LOG", f"has {t.shape[0]} samples: too few for the filter's edges ({edge} samples at each "
+                                    "end at this cutoff_hz; record longer, or raise cutoff_hz)")
+    period = _control_period(log, h)
+    hardware = log.meta.get("mode") == "hardware"
+    b_hold = hold if hold != "auto" else ("end" if source == "applied" and hardware else "start")
+    c_hold = hold if hold != "auto" else "start"
     sos = signal.butter(order, cutoff_hz, fs=rate, output="sos")
     # the motion's filter passes more than the parallel filter, so that the regressor is evaluated on
     # the motion the parallel filter then sees (not on an already attenuated one)
@@ -280,7 +305,6 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     q_f = signal.sosfiltfilt(sos_motion, log.q, axis=0)
     dq_f = np.gradient(q_f, t, axis=0) if velocity == "position" else signal.sosfiltfilt(sos_motion, log.dq, axis=0)
     ddq_f = np.gradient(dq_f, t, axis=0)
-    edge = int(math.ceil(3.0 * rate / cutoff_hz))  # the filter's transients at both ends
     step = int(decimation) if decimation is not None else max(1, int(rate / (2.0 * cutoff_hz)))
     if step < 1:
         raise ParameterError("decimation", f"must be >= 1, got {decimation!r}")
@@ -292,6 +316,15 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
         flags = log.stage_flags.get(name)
         if flags is not None and flags.size:
             clipped |= np.any(flags > 0, axis=1)
+    stops = log.stage_flags.get("joint_limit")
+    if stops is not None and stops.size and np.any(stops > 0):  # a stop's force is in no column
+        on_stop = np.convolve(np.any(stops > 0, axis=1).astype(float), np.ones(2 * edge + 1), mode="same") > 0
+        keep = keep[~on_stop[keep]]
+        notes.append("samples near a joint stop are left out (the stop's force is not in the model)")
+    filled = (log.meta.get("import") or {}).get("filled", {})
+    if source == "applied" and ("saturation" in filled or "rate_limit" in filled):
+        notes.append("the file has no clipping flags: samples where the actuator saturated cannot be left out of "
+                     "the effectiveness, which then comes out low if it did")
     if keep.shape[0] * n < 3 * (model.n_parameters + 3 * n):
         raise ParameterError("LOG", f"leaves {keep.shape[0]} samples after the filter's edges, decimation and min_speed: "
                                     f"too few for {model.n_parameters + 3 * n} parameters (record longer and faster "
@@ -303,8 +336,16 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     # the same filter, so tau_f = A_f x holds for the filtered signals even for the nonlinear columns
     full = base.reduce(_stack(model, terms, q_f, dq_f, ddq_f, width).reshape(t.shape[0], n, -1))
     a = signal.sosfiltfilt(sos, full, axis=0)[keep].reshape(keep.shape[0] * n, -1)
-    b_f = signal.sosfiltfilt(sos, _held(b_raw, hold), axis=0)
-    c_f = signal.sosfiltfilt(sos, _held(log.tau, hold), axis=0)
+    if back_emf is not None and source == "applied":
+        c = np.broadcast_to(np.asarray(back_emf, dtype=float), (n,))
+        if not np.all(np.isfinite(c)) or np.any(c < 0):
+            raise ParameterError("back_emf", f"must be finite and >= 0 per joint [N m s/rad], got {c.tolist()}")
+        held_part = b_raw + c * log.dq  # the duty's torque, held over the period
+        b_timed = _retimed(t, held_part, b_hold, period) - c * log.dq
+    else:
+        b_timed = _retimed(t, b_raw, b_hold, period)
+    b_f = signal.sosfiltfilt(sos, b_timed, axis=0)
+    c_f = signal.sosfiltfilt(sos, _retimed(t, log.tau, c_hold, period), axis=0)
     b = b_f[keep].reshape(-1)
     joint = np.tile(np.arange(n), keep.shape[0])
     scale = np.linalg.norm(a, axis=0)
@@ -321,7 +362,8 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     x, *_ = np.linalg.lstsq(a, b, rcond=None)  # ordinary pass: each joint's residual variance
     res = b - a @ x
     sigma = np.array([np.sqrt(np.mean(res[joint == j] ** 2)) for j in range(n)])
-    sigma[sigma == 0] = np.finfo(float).tiny
+    floor = 1e-12 * float(np.max(sigma)) if np.max(sigma) > 0 else 1.0
+    sigma = np.maximum(sigma, floor)  # an exact joint: a large but finite weight
     w = 1.0 / sigma[joint]
     aw, bw = a * w[:, None], b * w
     x, *_ = np.linalg.lstsq(aw, bw, rcond=None)
@@ -347,7 +389,9 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     if outside:
         notes.append("terms of the model outside this fit (held at their values, so absorbed by the residual or "
                      "the other parameters): " + ", ".join(f"{k} = {model.theta_dict()[k]:g}" for k in outside))
-    settings = {"cutoff_hz": float(cutoff_hz), "order": order, "torque": source, "hold": hold, "velocity": velocity,
+    settings = {"cutoff_hz": float(cutoff_hz), "order": order, "torque": source, "hold": b_hold,
+                "back_emf": None if back_emf is None else np.broadcast_to(np.asarray(back_emf, float), (n,)).tolist(),
+                "control_period": period, "velocity": velocity,
                 "derivative_factor": float(derivative_factor), "min_speed": float(min_speed), "decimation": step,
                 "edge_samples": edge, "rate_hz": rate, "friction_width": width, "extra_terms": fitted_kinds}
     return IdentificationResult(
@@ -380,14 +424,50 @@ def _newey_west(a: FloatArray, r: FloatArray, n: int, dof: int) -> FloatArray:
     return bread @ s @ bread * (a.shape[0] / dof)
 
 
-def _held(tau: FloatArray, hold: str) -> FloatArray:
-    """The torque at the sample instants: a held torque acts over ``[t_k, t_k+1)``, centred half a sample
-    after its stamp; the mean of samples k-1 and k is the held signal's value centred at ``t_k``."""
+def electrical_damping(actuation: Any) -> FloatArray | None:
+    """``servos Kt Ke / R`` per joint of a PWM actuator chain (its motor's back-EMF damping), else None."""
+    from ..actuators.chain import PWMActuation
+
+    if not isinstance(actuation, PWMActuation):
+        return None
+    m = actuation.motor
+    return np.asarray(m.servos, float) * m.hot_kt * m.effective_ke / m.hot_resistance
+
+
+def _control_period(log: SimulationResult, grid: float) -> float:
+    """The run's control period: ``1 / rate_hz`` of its settings where they say, else the log's grid."""
+    for settings in ((log.meta.get("config") or {}).get("settings"), log.meta.get("settings")):
+        if isinstance(settings, dict) and isinstance(settings.get("rate_hz"), int | float) and settings["rate_hz"] > 0:
+            return 1.0 / float(settings["rate_hz"])
+    return grid
+
+
+def _retimed(t: FloatArray, tau: FloatArray, hold: str, period: float) -> FloatArray:
+    """The held torque's value at the sample instants: a torque held over ``[t_k, t_k + period)``
+    (``"start"``) is centred half a period after its stamp, so the signal at ``t`` is the log's at
+    ``t - period / 2``; one that acted over ``[t_k - period, t_k)`` (``"end"``) is read at ``t + period / 2``
+    (linear interpolation between samples, the end values beyond them)."""
     if hold == "none":
         return tau
-    out = np.asarray(tau, float).copy()
-    out[1:] = 0.5 * (tau[1:] + tau[:-1])
-    return out
+    shift = -0.5 * period if hold == "start" else 0.5 * period
+    return np.column_stack([np.interp(t + shift, t, tau[:, j]) for j in range(tau.shape[1])])
+
+
+def _without_trailing_trip(log: SimulationResult) -> tuple[SimulationResult, int]:
+    """The log without its last samples where the command is not finite (a hardware run's trip row)."""
+    import copy
+
+    ok = np.all(np.isfinite(log.tau), axis=1)
+    if ok.all() or not ok.any():
+        return log, 0
+    last = int(np.flatnonzero(ok)[-1])
+    if ok[: last + 1].all() and last < ok.shape[0] - 1:
+        cut = copy.copy(log)
+        for name in ("t", "q", "dq", "qd", "dqd", "e", "r", "tau", "tau_applied", "delta"):
+            setattr(cut, name, getattr(log, name)[: last + 1])
+        cut.stage_flags = {k: v[: last + 1] for k, v in log.stage_flags.items()}
+        return cut, ok.shape[0] - 1 - last
+    return log, 0
 
 
 def _effectiveness(commanded: FloatArray, applied: FloatArray, dq: FloatArray, clipped: FloatArray,

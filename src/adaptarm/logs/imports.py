@@ -142,18 +142,38 @@ def _mat_signal(data: dict[str, Any], expr: str) -> np.ndarray:
         node = node[name]
         if args is None:
             continue
-        parts = [a for a in args.split(",")]
-        if isinstance(node, list):  # a struct array: signals(2)
-            node = node[_matlab_index(parts[0], len(node))]
+        parts = args.split(",")
+        if isinstance(node, dict):  # scipy reads a 1-element struct array as the struct itself
+            if all(p.strip() in ("1", ":", "end") for p in parts):
+                continue
+            raise KeyError(f"{token!r}: {name} is a single struct, not an array of them")
+        if isinstance(node, list):  # a struct array: signals(2), signals(1,2)
+            singles = [p for p in parts if p.strip() not in ("1",)]
+            if len(parts) > 2 or len(singles) > 1:
+                raise KeyError(f"{token!r}: a struct array takes one index (or (1,k), (k,1))")
+            node = node[_matlab_index((singles or parts)[0], len(node))]
             continue
         arr = np.asarray(node)
         if arr.ndim == 1 and len(parts) == 1:
             node = arr[_matlab_index(parts[0], arr.shape[0])]
+        elif arr.ndim == 1 and len(parts) == 2:
+            # scipy squeezes an N x 1 or 1 x N matrix to a vector: read it the way that selects a signal
+            picks = []
+            for shaped, rows, cols in ((arr[:, None], arr.shape[0], 1), (arr[None, :], 1, arr.shape[0])):
+                try:
+                    picks.append(np.atleast_1d(shaped[_matlab_index(parts[0], rows), _matlab_index(parts[1], cols)]))
+                except IndexError:
+                    continue
+            if not picks:
+                raise IndexError(f"{token!r}: index outside a vector of {arr.shape[0]}")
+            node = max(picks, key=len)
         elif arr.ndim == 2 and len(parts) == 2:
             node = arr[_matlab_index(parts[0], arr.shape[0]), _matlab_index(parts[1], arr.shape[1])]
         else:
             raise KeyError(f"{token!r}: {len(parts)} indices for an array of shape {arr.shape}")
     arr = np.asarray(node)
+    if arr.dtype == bool:  # a MATLAB logical (a flag)
+        arr = arr.astype(float)
     if arr.dtype == object or not np.issubdtype(arr.dtype, np.number):
         raise KeyError(f"{expr!r} is not numeric (a struct or a MATLAB object: index into it, e.g. .signals.values)")
     arr = np.squeeze(arr.astype(float))
@@ -204,6 +224,12 @@ def import_log(path: str | Path, column_map: str | Path | dict[str, Any]) -> Sim
     setup = scenario.build(settings, cmap["controller"])
     n, n_state, n_bounded = setup.model.n_joints, setup.controller.n_state, int(setup.controller.n_delta)
     wanted, scale = _expand(cmap, n, n_state, n_bounded)
+    from ..actuators.chain import PWMActuation
+
+    currents = [c for c in wanted if c.startswith("current")]
+    if currents and not isinstance(setup.effectiveness, PWMActuation):
+        raise ParameterError(f"map.columns.{currents[0]}", f"{cmap['scenario']!r} (at its fidelity) has no motor whose Kt "
+                                                          "turns a current into torque: map tau_applied instead")
     for name in ("t", *(f"q{j + 1}" for j in range(n)), *(f"tau{j + 1}" for j in range(n))):
         if name not in wanted:
             raise ParameterError(f"map.columns.{name}", "is required (t, q1..qn and tau1..taun)")

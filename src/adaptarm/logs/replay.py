@@ -70,20 +70,27 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
     fixed = scenario.fixed_settings()
     own = ({k: v for k, v in settings.items() if k in scenario.settings_model.model_fields and k not in fixed}
            if name == logged else {})
-    for key in ("rate_hz", "t_final"):
+    for key in ("rate_hz", "t_final", "record_every", "record_dt", "mode"):
         if key in (overrides or {}):  # checked before the log's own enter ``stated``
-            raise ParameterError(key, "is the log's own in a replay (its sample rate and duration)")
+            raise ParameterError(key, "is the log's own in a replay (its sample rate, duration, recording and mode)")
     # the log's rate and duration; the settings' own numbers where they agree to round-off (1 / h of a
-    # time grid is not the rate it was made from, and a sensor's rounding would amplify the difference)
-    rate, duration = 1.0 / h, float(t[-1])
+    # time grid is not the rate it was made from, and a sensor's rounding would amplify the difference);
+    # a trace that kept one sample in k ran at k times its grid's rate
     stated = {**own, **(overrides or {})}
+    every = stated.get("record_every", 1)
+    every = int(every) if isinstance(every, int) and every >= 1 else 1
+    rate, duration = every / h, float(t[-1])
     if isinstance(stated.get("rate_hz"), int | float) and abs(stated["rate_hz"] - rate) <= 1e-6 * rate:
         rate = float(stated["rate_hz"])
+    elif every > 1:
+        raise ParameterError("LOG", f"keeps one sample in {every} but its grid does not match its rate_hz")
     if isinstance(stated.get("t_final"), int | float) and abs(stated["t_final"] - duration) <= 1e-9 * max(duration, 1.0):
         duration = float(stated["t_final"])
     merged = {**stated, "rate_hz": rate, "t_final": duration}
     s = scenario.settings(merged)
     setup = scenario.build(s, ctrl)
+    if setup.model.n_joints != log.n_joints:
+        raise ParameterError("--against", f"{scenario.name!r} has {setup.model.n_joints} joints, the log {log.n_joints}")
     filled = (log.meta.get("import") or {}).get("filled", {})
     cfg = log.meta.get("config") or {}
     if log.meta.get("mode") == "hardware" and "qd" not in filled and "import" not in log.meta:
@@ -92,8 +99,12 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
         reference: Trajectory = SampledTrajectory(t, *soft.evaluate_many(t))
         kind = f"the scenario's trajectory, soft-started from the logged first pose over {cfg.get('soft_start', 0.0):g} s"
     elif "import" in log.meta and "qd" not in filled:
-        reference = SampledTrajectory(t, log.qd, log.dqd)
-        kind = "the logged qd, dqd as a table (ddqd by differences)"
+        if "dqd" in filled:  # the file's qd with the scenario's dqd would not be one reference
+            reference = SampledTrajectory(t, log.qd, np.gradient(log.qd, t, axis=0))
+            kind = "the logged qd as a table (dqd and ddqd by differences)"
+        else:
+            reference = SampledTrajectory(t, log.qd, log.dqd)
+            kind = "the logged qd, dqd as a table (ddqd by differences)"
     else:
         reference = setup.trajectory
         kind = "the scenario's trajectory"
@@ -113,6 +124,12 @@ def replay(log: SimulationResult, basis: ReplayBasis, mode: str) -> SimulationRe
     if mode == "closed":
         ctrl, traj = setup.controller, basis.reference
     else:
+        if setup.options.mode != "sampled":
+            raise ParameterError("mode", "an open-loop replay plays the log's torque sample by sample: it needs "
+                                         "sampled mode (the log ran in continuous mode)")
+        if setup.options.record_every != 1:
+            raise ParameterError("LOG", f"keeps one sample in {setup.options.record_every}: the torque between them, "
+                                        "which an open-loop replay plays back, is not in it")
         tau = np.asarray(log.tau, float)
         if not np.all(np.isfinite(tau)):
             raise ParameterError("LOG", "its commanded torque has non-finite samples: it cannot be played back")

@@ -366,6 +366,24 @@ def _sens_row(label: str, o: RunOutcome) -> dict[str, Any]:
     return row
 
 
+def hardware_section(out: Path, resume: bool, overrides: dict[str, Any] | None = None,
+                     outcomes: dict[str, RunOutcome] | None = None) -> str:
+    """"Simulation against the hardware" (:mod:`.ch5_fit`): the 15 runs at the fitted ``hardware``
+    fidelity (``outcomes`` where the campaign itself ran them) beside the thesis's tables, or a line
+    saying how to make the fit it needs."""
+    import json
+
+    from ..scenarios.qarm_ch5 import HARDWARE_FIT_PATH
+    from .ch5_fit import hardware_markdown, run_hardware_cases
+
+    try:
+        fit = json.loads(HARDWARE_FIT_PATH.read_text())
+    except OSError:
+        return ("## Simulation against the hardware\n\nNot available: the fitted hardware effects "
+                f"({HARDWARE_FIT_PATH.name}) are missing; `adaptarm fit-ch5 --install` makes them.\n")
+    return hardware_markdown(fit, outcomes if outcomes is not None else run_hardware_cases(out, resume, overrides))
+
+
 def campaign_report(
     out: Path, *, fidelity: str = "motor", resume: bool = True, sensitivity: bool = True,
     overrides: dict[str, Any] | None = None, console: Console | None = None,
@@ -374,6 +392,8 @@ def campaign_report(
     started = time.perf_counter()
     outcomes = run_campaign(out, fidelity=fidelity, overrides=overrides, resume=resume, sensitivity=sensitivity, console=console)
     md = campaign_markdown(outcomes, out, fidelity, time.perf_counter() - started)
+    same = {f"hw-{k}": o for k, o in outcomes.items() if not k.startswith("sens-")} if fidelity == "hardware" else None
+    md += "\n" + hardware_section(out, resume, overrides, same)
     paths = {"markdown": Path(out) / "campaign-ch5.md", "html": Path(out) / "campaign-ch5.html"}
     write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapter 5 in simulation")
     return outcomes, paths, md

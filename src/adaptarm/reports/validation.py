@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .._io import atomic_write_text, dumps_strict
-from ..errors import SimulationDiverged
+from ..errors import ParameterError, SimulationDiverged
 from ..logs.replay import ReplayBasis, replay, replay_basis
 from ..simulation.result import SimulationResult
 from .render import save_figure, table_md, write_report
@@ -108,9 +108,16 @@ def validate_log(log: SimulationResult, *, against: str | None = None, overrides
     failures: dict[str, str] = {}
     for mode in ("closed", "open"):
         try:
-            out[mode] = replay(log, basis, mode)
-        except SimulationDiverged as exc:
+            sim = replay(log, basis, mode)
+        except (SimulationDiverged, ParameterError) as exc:  # the other replay may still run
             out[mode], failures[mode] = None, str(exc)
+            continue
+        if sim.t.shape != log.t.shape or not np.allclose(sim.t, log.t, rtol=0, atol=1e-9 * max(1.0, float(log.t[-1]))):
+            out[mode], failures[mode] = None, "its time grid differs from the log's (not compared)"
+            continue
+        out[mode] = sim
+    if not any(out.values()):
+        raise ParameterError("LOG", "neither replay ran: " + "; ".join(f"{m}: {r}" for m, r in failures.items()))
     return Validation(log, basis, out["closed"], out["open"], failures)
 
 
@@ -151,7 +158,7 @@ def validation_markdown(v: Validation, name: str, figure: str | None) -> str:
              "chain into the simulated plant: the plant model's error alone, without the controller's correction "
              "(it accumulates: open-loop drift is expected to grow with time).", ""]
     for mode, reason in v.failures.items():
-        lines += [f"The {mode}-loop replay diverged: {reason}.", ""]
+        lines += [f"The {mode}-loop replay did not run: {reason}.", ""]
     lines += ["## Metrics", "", table_md(v.metrics()), "", "## Differences from the log", ""]
     for mode, rows in v.differences().items():
         lines += [f"{mode.capitalize()}-loop replay:", "", table_md(pd.DataFrame(rows)), ""]

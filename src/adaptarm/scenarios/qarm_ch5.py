@@ -15,6 +15,7 @@ torque; fidelity ``motor`` (friction, PWM chain, back-EMF, rotor inertia).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
@@ -34,13 +35,16 @@ from ..trajectories.trajectories import SmoothSine
 from .base import Scenario, Setup, perturbed_plant
 from .blocks import ControllerBlock, EffectivenessBlock, SimulationBlock
 
-FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits")
+FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits", "hardware")
+HARDWARE_FIT_PATH = Path(__file__).with_name("qarm_hardware_fit.json")  # written by adaptarm fit-ch5 --install
 FIDELITY_DOC = {
     "ideal": "the thesis's simulation assumptions: rigid body only, Lambda tau delivered exactly",
     "friction": "+ identified viscous and Coulomb friction (smooth tanh, width 0.01 rad/s)",
     "motor": "+ torque-to-PWM, PWM saturation and rate limiter, motor electrics with back-EMF, rotor inertia",
     "sensing": "+ 4096-count encoder quantisation, speed channel for the velocity",
     "limits": "+ mechanical joint limits (shoulder +-85 deg, elbow -95..+75 deg)",
+    "hardware": "+ the hardware effects fitted to Tables 5.1-5.5 (end load, Coulomb scale, differenced velocity and "
+                "its filter, torque-to-PWM gains: adaptarm fit-ch5); a setting given explicitly wins",
 }
 CASES: dict[str, dict[str, Any]] = {
     "overdrive40": {"delta": 0.4, "delta_min": 0.2, "delta_max": 0.6, "delta_hat0": 0.5,
@@ -60,7 +64,7 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
     n_parameters = 6
 
     case: str
-    fidelity: Literal["ideal", "friction", "motor", "sensing", "limits"] = "motor"
+    fidelity: Literal["ideal", "friction", "motor", "sensing", "limits", "hardware"] = "motor"
     # plant
     m_L: float = Field(0.0, ge=0)
     q0_deg: list[float] = Field([0.0, 0.0], min_length=2, max_length=2)
@@ -125,6 +129,27 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
         return self
 
 
+def with_hardware_effects(s: QArmSettings) -> QArmSettings:
+    """The ``hardware`` fidelity: the ``limits`` level with the settings of the committed fit
+    (:data:`HARDWARE_FIT_PATH`, from ``adaptarm fit-ch5``), where the user did not set them."""
+    import json
+
+    try:
+        fit = json.loads(HARDWARE_FIT_PATH.read_text())
+    except OSError:
+        raise ParameterError("fidelity", f"'hardware' needs the fitted hardware effects in {HARDWARE_FIT_PATH.name}, "
+                                         "which is missing: run 'adaptarm fit-ch5 --install'") from None
+    fitted = {k: v for k, v in fit["settings"].items() if k != "fidelity" and k not in s.model_fields_set}
+    if "plant_error" in s.model_fields_set and fit["settings"].get("plant_error"):  # a sweep's draws beside the fit's
+        fitted["plant_error"] = {**fit["settings"]["plant_error"], **(s.plant_error or {})}
+    if "velocity" in s.model_fields_set and s.velocity == "speed":
+        fitted.pop("velocity_cutoff_hz", None)  # the user's speed channel: no differenced filter
+    if "velocity_cutoff_hz" in s.model_fields_set:
+        fitted.pop("velocity", None)
+    merged = {**s.model_dump(), **fitted, "fidelity": "limits"}
+    return QArmSettings(**merged)
+
+
 # The campaign's values of the shared blocks' settings (section 5.1; our choices where it is silent).
 CAMPAIGN_DEFAULTS: dict[str, Any] = {
     "t_final": 100.0, "rate_hz": 500.0, "substeps": 2, "state_bound": 1e3, "delta": -0.6,
@@ -161,6 +186,8 @@ class QArmScenario(Scenario):
     def build(self, settings: BaseModel, controller: str) -> Setup:
         s = settings if isinstance(settings, QArmSettings) else QArmSettings(**settings.model_dump())
         self.check_controller(controller)
+        if s.fidelity == "hardware":
+            s = with_hardware_effects(s)
         level = FIDELITY_LEVELS.index(s.fidelity)
         stribeck: dict[str, float] = {}
         if s.breakaway_torque is not None:  # the peak above the Coulomb level

@@ -209,3 +209,96 @@ def test_bad_plant_and_servo_settings_exit_2_naming_them(capsys, setting, named)
     code = main(argv)
     err = capsys.readouterr().err
     assert code == 2 and named in err and "Traceback" not in err
+
+
+# -- gear backlash: the rotor behind a dead zone ---------------------------------------------------
+
+from adaptarm.actuators.chain import (  # noqa: E402
+    XM540_BACKLASH_DEG,
+    BacklashPWMActuation,
+    LinearTorqueToPWM,
+)
+from adaptarm.actuators.effectiveness import ConstantEffectiveness  # noqa: E402
+
+
+def _gear(backlash_deg: float = XM540_BACKLASH_DEG) -> BacklashPWMActuation:
+    return BacklashPWMActuation(effectiveness=ConstantEffectiveness([0.0, 0.0]),
+                                conversion=LinearTorqueToPWM(servos=[2.0, 1.0]), motor=Motor(servos=(2.0, 1.0)),
+                                backlash=np.radians([backlash_deg, backlash_deg]), rotor_inertia=[0.56, 0.14])
+
+
+def test_inside_the_gap_the_link_gets_no_torque_and_outside_it_the_gear_pushes():
+    act = _gear()
+    half = 0.5 * np.radians(XM540_BACKLASH_DEG)
+    q, dq = np.zeros(2), np.zeros(2)
+    for gap in (-0.99 * half, 0.0, 0.99 * half):
+        torque, dw = act.drive(0.0, np.array([0.3, -0.3]), q, dq, np.array([gap, gap, 0.0, 0.0]))
+        assert np.array_equal(torque, np.zeros(2))  # the dead zone: whatever the duty
+        assert np.all(dw[2:] != 0)  # the rotor alone feels the motor
+    eps = 1e-4
+    torque, _ = act.drive(0.0, np.zeros(2), q, dq, np.array([half + eps, -half - eps, 0.0, 0.0]))
+    np.testing.assert_allclose(torque, [5000.0 * eps, -5000.0 * eps], rtol=1e-9)
+    pulling, _ = act.drive(0.0, np.zeros(2), q, dq, np.array([half + eps, half + eps, -1.0, -1.0]))
+    assert np.array_equal(pulling, np.zeros(2))  # a contact pushes, never pulls
+
+
+def test_a_reversing_rotor_crosses_the_whole_backlash_before_the_link_feels_it():
+    """From contact on one side, a reversed duty drives the rotor across the gap: the link's torque stays
+    zero until the rotor has turned by the backlash (0.25 deg) relative to the blocked link."""
+    act = _gear()
+    half = 0.5 * np.radians(XM540_BACKLASH_DEG)
+    w = np.array([half, half, 0.0, 0.0])  # at the positive contact, at rest
+    q, dq, held, h = np.zeros(2), np.zeros(2), np.array([-0.05, -0.05]), 1e-5
+    travel = np.full(2, np.nan)
+    for _ in range(200_000):
+        torque, dw = act.drive(0.0, held, q, dq, w)
+        first = (torque < 0) & np.isnan(travel)
+        travel[first] = w[:2][first] - half  # where each joint's gear first pushes back
+        if not np.any(np.isnan(travel)):
+            break
+        w = w + h * dw
+    np.testing.assert_allclose(-travel, np.radians(XM540_BACKLASH_DEG), rtol=1e-3)
+
+
+def test_with_no_gap_and_a_stiff_gear_the_two_mass_arm_is_the_rigid_one():
+    sc = get_scenario("qarm-deficiency60")
+    rigid = sc.run(sc.settings({"t_final": 3.0}), "bac")
+    geared = sc.run(sc.settings({"t_final": 3.0, "backlash_deg": [0.0, 0.0], "gear_stiffness": 20000.0,
+                                 "gear_damping": 20.0, "substeps": 4}), "bac")
+    np.testing.assert_allclose(geared.metrics.ise, rigid.metrics.ise, rtol=0.02)
+    np.testing.assert_allclose(geared.q, rigid.q, rtol=0, atol=np.radians(0.02))
+
+
+def test_backlash_acts_on_both_engines_alike_and_unset_changes_nothing():
+    sc = get_scenario("qarm-deficiency60")
+    over = {"t_final": 0.5, "backlash_deg": [0.25, 0.25]}
+    res = {e: sc.run(sc.settings({**over, "engine": e}), "pac") for e in ("python", "compiled")}
+    assert res["compiled"].meta["engine"] == "compiled" and res["compiled"].meta["actuation"]["kind"] == "pwm-backlash"
+    np.testing.assert_allclose(res["compiled"].q, res["python"].q, rtol=0, atol=1e-12)
+    base = sc.run(sc.settings({"t_final": 0.5}), "pac")
+    assert not np.array_equal(res["compiled"].q, base.q)
+    unused = sc.run(sc.settings({"t_final": 0.5, "gear_stiffness": 100.0, "gear_damping": 0.0}), "pac")
+    assert np.array_equal(unused.q, base.q) and np.array_equal(unused.tau_applied, base.tau_applied)
+
+
+def test_a_backlash_arm_runs_on_the_sim_backend(tmp_path):
+    cfg = tmp_path / "arm.toml"
+    cfg.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 1.0\nsoft_start = 0.2\n'
+                   '[settings]\nbacklash_deg = [0.25, 0.25]\n[supervisor]\njoint_lower_deg = [-85.0, -95.0]\n'
+                   'joint_upper_deg = [85.0, 75.0]\npwm_cap = 0.4\n[sim]\npaced = false\n')
+    assert main(["hw", "run", str(cfg), "--backend", "sim", "--out", str(tmp_path / "log")]) == 0
+
+
+@pytest.mark.parametrize(("setting", "named"), [
+    (["backlash_deg=[0.25,0.25]", "gear_stiffness=1e7"], "gear_stiffness"),
+    (["backlash_deg=[0.25,-1]"], "backlash_deg"), (["backlash_deg=[20,0]"], "backlash_deg"),
+    (["fidelity=friction", "backlash_deg=[0.25,0.25]"], "backlash_deg"),
+    (["gear_damping=-1"], "gear_damping"),
+])
+def test_bad_backlash_settings_exit_2_naming_them(capsys, setting, named):
+    argv = ["run", "qarm-deficiency60", "--set", "t_final=0.1"]
+    for item in setting:
+        argv += ["--set", item]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err

@@ -1,13 +1,13 @@
 """Actuator stages: control effectiveness Lambda = I + delta and the QArm PWM chain."""
 
 from .chain import (
-    Actuation, IdealActuation, LinearTorqueToPWM, Motor, PolynomialTorqueToPWM, PWMActuation, RateLimiter,
+    Actuation, BacklashPWMActuation, IdealActuation, LinearTorqueToPWM, Motor, PolynomialTorqueToPWM, PWMActuation, RateLimiter,
     Saturation, TableTorqueToPWM, TorqueToPWM,
 )
 from .effectiveness import ConstantEffectiveness, Effectiveness, StepFault, TimeVaryingEffectiveness
 
 __all__ = [
-    "Actuation", "ConstantEffectiveness", "Effectiveness", "IdealActuation", "LinearTorqueToPWM", "Motor",
+    "Actuation", "BacklashPWMActuation", "ConstantEffectiveness", "Effectiveness", "IdealActuation", "LinearTorqueToPWM", "Motor",
     "PWMActuation", "PolynomialTorqueToPWM", "RateLimiter", "Saturation", "StepFault", "TableTorqueToPWM",
     "TimeVaryingEffectiveness", "TorqueToPWM",
 ]

@@ -117,6 +117,34 @@ def pwm_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArr
     return motor_torque(held, dq, servos, motor[0], motor[1], motor[2], motor[3], motor[4])
 
 
+@kernel
+def backlash_drive(params, t: float, lam: FloatArray, held: FloatArray, q: FloatArray, dq: FloatArray,
+                   w: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:class:`BacklashPWMActuation`: the motor's rotor behind a gear with backlash, as drivetrain states.
+
+    ``w = (theta_m, omega_m)``, the rotor's angle and speed in joint units; ``params`` are
+    :class:`PWMActuation`'s, then ``gear = (half gap, stiffness, damping)`` per joint and the rotor's
+    reflected inertia.  The rotor feels the motor's torque (back-EMF from its own speed) and the gear's;
+    the link feels the gear's, which is zero inside the gap ``|theta_m - q| <= half gap`` and a stiff,
+    damped, one-sided contact outside it (a dead zone: Nordin and Gutman, *Automatica* 38(10), 2002)."""
+    servos, motor, gear, rotor = params[5], params[6], params[7], params[8]
+    n = held.shape[0]
+    theta_m, omega_m = w[:n], w[n:]
+    tau_m = motor_torque(held, omega_m, servos, motor[0], motor[1], motor[2], motor[3], motor[4])
+    tau_c = np.zeros(n)
+    for i in range(n):
+        gap = theta_m[i] - q[i]
+        slip = omega_m[i] - dq[i]
+        if gap > gear[0, i]:
+            tau_c[i] = max(0.0, gear[1, i] * (gap - gear[0, i]) + gear[2, i] * slip)  # pushes, never pulls
+        elif gap < -gear[0, i]:
+            tau_c[i] = min(0.0, gear[1, i] * (gap + gear[0, i]) + gear[2, i] * slip)
+    dw = np.empty(2 * n)
+    dw[:n] = omega_m
+    dw[n:] = (tau_m - tau_c) / rotor
+    return tau_c, dw
+
+
 # -- torque to PWM ------------------------------------------------------------------------------
 
 
@@ -501,3 +529,65 @@ class PWMActuation(Actuation):
             "pwm_rate": self.rate_limiter.rate if self.rate_limiter.enabled else None,
             "motor": self.motor.describe(),
         }
+
+
+XM540_BACKLASH_DEG = 0.25  # the XM540-W270's gear backlash (ROBOTIS e-manual, specifications)
+
+
+@dataclass
+class BacklashPWMActuation(PWMActuation):
+    """The QArm chain with each servo's rotor behind a gear with backlash (:func:`backlash_drive`).
+
+    The rotor's reflected inertia moves from the plant's mass matrix into the drivetrain (give the plant
+    without it).  ``backlash`` is the whole gap per joint [rad] (the XM540's 0.25 deg:
+    :data:`XM540_BACKLASH_DEG`); ``stiffness`` [N m/rad] and ``damping`` [N m s/rad] are the gear's in
+    contact (not published: defaults that make the contact stiff against the control loop's bandwidth
+    and still integrable at the default sub-step).  The drivetrain states start at the joints' angle
+    and speed, in the middle of the gap.
+    """
+
+    backlash: Any = None
+    rotor_inertia: Any = None
+    stiffness: float = 5000.0
+    damping: float = 5.0
+    drive_kernel = staticmethod(backlash_drive)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        n = self.n_joints
+        self.backlash = as_vector("backlash", self.backlash, n)
+        if np.any(self.backlash < 0) or np.any(self.backlash > np.radians(10.0)):
+            raise ParameterError("backlash", f"must be in [0, 10 deg] per joint [rad], got {self.backlash.tolist()}")
+        self.rotor_inertia = as_vector("rotor_inertia", self.rotor_inertia, n)
+        if np.any(self.rotor_inertia <= 0):
+            raise ParameterError("rotor_inertia", f"must be > 0 per joint [kg m^2] (the rotor is a state), got "
+                                                  f"{self.rotor_inertia.tolist()}")
+        self.stiffness = as_positive_scalar("stiffness", self.stiffness)
+        self.damping = as_positive_scalar("damping", self.damping, allow_zero=True)
+
+    def kernel_parameters(self) -> tuple[Any, ...]:
+        n = self.n_joints
+        gear = np.vstack((0.5 * self.backlash, np.full(n, self.stiffness), np.full(n, self.damping)))
+        return (*super().kernel_parameters(), gear, np.asarray(self.rotor_inertia, float))
+
+    def drive_init(self, q0: FloatArray, dq0: FloatArray) -> FloatArray:
+        return np.concatenate((np.asarray(q0, float), np.asarray(dq0, float)))
+
+    def drive(self, t: float, held: FloatArray, q: FloatArray, dq: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(torque on the links, d(theta_m, omega_m)/dt)."""
+        return backlash_drive(self.kernel_parameters(), float(t), self.effectiveness.diagonal(t), held, q, dq, w)
+
+    def motor_speed(self, z: FloatArray) -> FloatArray:
+        """The rotor's speed in a plant state ``(q, dq, theta_m, omega_m)``."""
+        n = self.n_joints
+        return np.asarray(z)[3 * n : 4 * n]
+
+    def contact_frequency(self, min_link_inertia: float) -> float:
+        """The gear contact's highest natural frequency [rad/s] with the given smallest link inertia."""
+        return float(np.sqrt(self.stiffness * np.max(1.0 / self.rotor_inertia + 1.0 / min_link_inertia)))
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out.update(kind="pwm-backlash", backlash=self.backlash.tolist(), rotor_inertia=self.rotor_inertia.tolist(),
+                   stiffness=self.stiffness, damping=self.damping)
+        return out

@@ -114,6 +114,7 @@ class SimBackend(Backend):
         self.h = setup.options.period
         self.substeps = int(substeps or setup.options.substeps)
         parts = LoopComponents(setup.model, setup.controller, setup.trajectory, act, setup.sensor, setup.limits)
+        self._parts = parts
         # the loop's own plant step, sensor and joint limits: compiled when every component allows it
         self.engine = "python"
         self._params = {"plant": setup.model.theta, "effectiveness": (0.0,), "actuation": (0.0,), "measure": (0.0,),
@@ -134,7 +135,8 @@ class SimBackend(Backend):
 
     def open(self) -> None:
         n = self.n_joints
-        self.z = np.concatenate((np.asarray(self.setup.q0, float), np.asarray(self.setup.dq0, float)))
+        q0, dq0 = np.asarray(self.setup.q0, float), np.asarray(self.setup.dq0, float)
+        self.z = np.concatenate((q0, dq0, self._parts.drive_states(q0, dq0)))  # (q, dq, drivetrain states)
         self.sensor_state = self.setup.sensor.init(self.z[:n]) if self.setup.sensor is not None else np.zeros(0)
         self.held = np.zeros(n)
         self.k = 0
@@ -143,18 +145,20 @@ class SimBackend(Backend):
         # one throw-away call of each loop function, so loading compiled code never stalls a cycle
         p, hs = self._params, self.h / self.substeps
         z = self._ns["plant_step"](0.0, self.z.copy(), hs, self.held, p["plant"], p["effectiveness"], p["actuation"])
-        self._ns["limit"](p["limit"], z)
-        self._ns["measure"](p["measure"], self.sensor_state.copy(), self.z[:n].copy(), self.z[n:].copy(), self.h)
+        self._ns["limit"](p["limit"], z[:2 * n].copy())
+        self._ns["measure"](p["measure"], self.sensor_state.copy(), self.z[:n].copy(), self.z[n:2 * n].copy(), self.h)
 
     def _advance(self) -> None:
         """One period of the plant with the held duty (RK4 sub-steps, then the joint stops)."""
         h, p = self.h, self._params
         hs = h / self.substeps
         t0 = (self.k - 1) * h
+        n = self.n_joints
         for j in range(self.substeps):
             self.z = self._ns["plant_step"](t0 + j * hs, self.z, hs, self.held, p["plant"], p["effectiveness"],
                                             p["actuation"])
-            self.z, _on = self._ns["limit"](p["limit"], self.z)
+            joints, _on = self._ns["limit"](p["limit"], self.z[:2 * n].copy())
+            self.z[:2 * n] = joints
         self.k += 1
 
     def skipped(self, cycles: int) -> None:
@@ -163,7 +167,7 @@ class SimBackend(Backend):
         n, h, p = self.n_joints, self.h, self._params
         for _ in range(cycles if self.k > 0 else 0):
             self._advance()
-            _q, _dq, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
+            _q, _dq, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:2 * n], h)
 
     def read(self) -> Reading:
         if not self.is_open:
@@ -173,10 +177,11 @@ class SimBackend(Backend):
             self._advance()
         else:
             self.k = 1
-        q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:], h)
+        q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:2 * n], h)
         motor = self.act.motor
         servos = np.asarray(motor.servos, float)
-        current = servos * motor.current(self.held, self.z[n:])  # the joint's servos together
+        speed = self.act.motor_speed(self.z) if hasattr(self.act, "motor_speed") else self.z[n:2 * n]
+        current = servos * motor.current(self.held, speed)  # the joint's servos together
         temperature = 30.0 if motor.temperature is None else motor.temperature
         return Reading(q=np.asarray(q_m, float), dq=np.asarray(dq_m, float), current=current, pwm=self.held.copy(),
                        temperature=np.full(n, temperature), error_bits=np.zeros(n))

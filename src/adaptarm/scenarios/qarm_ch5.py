@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
 from ..actuators.chain import (
+    BacklashPWMActuation,
     LinearTorqueToPWM,
     Motor,
     PWMActuation,
@@ -83,6 +84,11 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
     pwm_scale: list[Annotated[float, Field(gt=0)]] = Field([1.0, 1.0], min_length=2, max_length=2)
     servos: list[Annotated[float, Field(gt=0)]] = Field([2.0, 1.0], min_length=2, max_length=2)
     back_emf: bool = True
+    backlash_deg: list[Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]] | None = Field(
+        None, min_length=2, max_length=2,
+        description="gear backlash per joint [deg] (the XM540's: 0.25): the rotor becomes a state behind a dead zone")
+    gear_stiffness: float = Field(5000.0, gt=0, allow_inf_nan=False, description="the gear's contact stiffness [N m/rad]")
+    gear_damping: float = Field(5.0, ge=0, allow_inf_nan=False, description="the gear's contact damping [N m s/rad]")
     current_limit_a: float | None = Field(
         None, gt=0, allow_inf_nan=False, description="servo current limit [A] (the XM540's register default: 5.5; off: none)")
     winding_temperature_c: float | None = Field(
@@ -123,10 +129,25 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
                 if value < coulomb:
                     raise ParameterError("breakaway_torque", f"must be >= the {joint}'s Coulomb friction {coulomb} N m "
                                                              f"(static friction is not below sliding), got {value}")
-        for name in ("current_limit_a", "winding_temperature_c"):
+        for name in ("current_limit_a", "winding_temperature_c", "backlash_deg"):
             if getattr(self, name) is not None and level < 2:
                 raise ParameterError(name, f"is a servo property: it needs fidelity motor or above (fidelity is {self.fidelity!r})")
         return self
+
+
+def _check_gear_step(act: BacklashPWMActuation, plant: Any, q0: np.ndarray, s: QArmSettings) -> None:
+    """The stiff gear contact must be resolved by the RK4 sub-step: ``omega h_sub <= 1.5`` (RK4 is stable to
+    2.8 on an undamped oscillator; this keeps it accurate), with the links' smallest inertia over the
+    arm's range."""
+    grid = np.radians(np.linspace(-90.0, 90.0, 7))
+    smallest = min(float(np.linalg.eigvalsh(plant.inertia(np.array([a, b])))[0]) for a in grid for b in grid)
+    omega = act.contact_frequency(smallest)
+    h_sub = 1.0 / (s.rate_hz * s.substeps)
+    if omega * h_sub > 1.5:
+        need = int(np.ceil(omega / (1.5 * s.rate_hz)))
+        raise ParameterError("gear_stiffness", f"{s.gear_stiffness:g} N m/rad makes the gear contact ring at "
+                                               f"{omega / (2 * np.pi):.0f} Hz, too fast for {s.substeps} sub-steps at "
+                                               f"{s.rate_hz:g} Hz: lower it or set substeps >= {need}")
 
 
 def with_hardware_effects(s: QArmSettings) -> QArmSettings:
@@ -197,19 +218,26 @@ class QArmScenario(Scenario):
             friction=level >= 1, rotor_inertia=level >= 2, m_L=s.m_L, friction_width=s.friction_width, **stribeck
         )
         plant = perturbed_plant(plant, s.plant_error, self.uncertain_parameters())
+        rotor = None
+        if s.backlash_deg is not None:  # the rotor leaves the mass matrix for the drivetrain
+            values = plant.theta_dict()
+            rotor = np.array([values["jr2"], values["jr3"]])
+            plant = plant.with_theta(jr2=0.0, jr3=0.0)
         nominal = qarm_shoulder_elbow(friction=False, regressor=s.regressor)  # what the controller knows
         ctrl = self.controller(controller, nominal, s)
         effect = s.effectiveness()
         actuation: Any = effect
         if level >= 2:
-            actuation = PWMActuation(
-                effectiveness=effect,
-                conversion=LinearTorqueToPWM(servos=s.servos, scale=s.pwm_scale),
-                saturation=Saturation(limit=s.pwm_limit),
-                rate_limiter=RateLimiter(rate=s.pwm_rate),
-                motor=Motor(servos=tuple(s.servos), back_emf=s.back_emf, current_limit=s.current_limit_a,
-                            temperature=s.winding_temperature_c),
-            )
+            chain = {"effectiveness": effect, "conversion": LinearTorqueToPWM(servos=s.servos, scale=s.pwm_scale),
+                     "saturation": Saturation(limit=s.pwm_limit), "rate_limiter": RateLimiter(rate=s.pwm_rate),
+                     "motor": Motor(servos=tuple(s.servos), back_emf=s.back_emf, current_limit=s.current_limit_a,
+                                    temperature=s.winding_temperature_c)}
+            if s.backlash_deg is None:
+                actuation = PWMActuation(**chain)
+            else:
+                actuation = BacklashPWMActuation(**chain, backlash=np.radians(s.backlash_deg), rotor_inertia=rotor,
+                                                 stiffness=s.gear_stiffness, damping=s.gear_damping)
+                _check_gear_step(actuation, plant, np.radians(s.q0_deg), s)
         sensor = None
         sensing_options = s.velocity != "speed" or s.speed_unit_rpm is not None
         if level >= 3 or sensing_options:  # a sensing option acts at whatever level it is set

@@ -29,8 +29,8 @@ from . import plant as PL
 SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes (entries numbered from 1)
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
 PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = "
-               "actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound "
-               "by the engine")
+               "actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: "
+               "bound by the engine")
 
 # Per role: the kernel attributes a kind provides, the methods that wrap one of them (a class may
 # override such a method only where it also sets the kernel it wraps: there the two are the author's
@@ -75,6 +75,11 @@ class LoopComponents:
         return {"controller": self.controller, "trajectory": self.trajectory, "effectiveness": self.effectiveness,
                 "actuation": self.actuation, "sensor": self.sensor, "joint limits": self.limits}
 
+    def drive_states(self, q0: FloatArray, dq0: FloatArray) -> FloatArray:
+        """The actuation's drivetrain states at ``t = 0`` (none for most)."""
+        init = getattr(self.actuation, "drive_init", None)
+        return np.zeros(0) if init is None else np.asarray(init(q0, dq0), dtype=float)
+
     def initial_states(self, q0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Controller, sensor and actuation states at ``t = 0``."""
         sense = self.sensor.init(q0) if self.sensor is not None else np.zeros(0)
@@ -92,6 +97,7 @@ class LoopComponents:
             "controller_advance": self.controller.advance_kernel,
             "effectiveness_delta": self.effectiveness.delta_kernel,
             "actuate": self.actuation.sample_kernel, "deliver": self.actuation.torque_kernel,
+            "drive": getattr(self.actuation, "drive_kernel", None),  # None: the template's (deliver, no states)
             "limit": self.limits.limits_kernel if self.limits is not None else PL.free_joints,
         }
 
@@ -117,6 +123,8 @@ class LoopComponents:
                "effectiveness_delta": lambda params, t: lam.delta(t),
                "actuate": _actuation_step(act),
                "deliver": lambda params, t, lam_t, held, dq: act.torque(t, held, dq),
+               "drive": (None if getattr(act, "drive_kernel", None) is None else
+                         (lambda params, t, lam_t, held, q, dq, w: act.drive(t, held, q, dq, w))),
                "measure": PL.exact_measure if sensor is None else (lambda params, state, q, dq, h: sensor.measure(state, q, dq, h)),
                "limit": PL.free_joints if limits is None else (lambda params, z: limits.apply(z))}
         return out
@@ -165,9 +173,10 @@ def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
     fixed = (p["plant"], p["reference"], p["measure"], p["control"], int(ctrl.n_delta), p["effectiveness"],
              p["actuation"], p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps),
              float(opts.state_bound), isinstance(ctrl, AdaptiveController), int(opts.record_every))
-    state = (np.concatenate((q0, dq0)).astype(float), np.asarray(x0, dtype=float).copy(),
+    state = (np.concatenate((q0, dq0, components.drive_states(q0, dq0))).astype(float), np.asarray(x0, dtype=float).copy(),
              np.asarray(s0, dtype=float).copy(), np.asarray(a0, dtype=float).copy())
-    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names), state_names(ctrl))
+    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names), state_names(ctrl),
+                         int(np.shape(q0)[0]))
 
 
 @dataclass(frozen=True)
@@ -179,6 +188,7 @@ class LoopArguments:
     n_outputs: int
     n_flags: int
     state_names: tuple[str, ...] = ()
+    n_joints: int = 0  # state[0] = (q, dq, drivetrain states): its length is 2 n only without the latter
 
 
 def state_names(controller: Controller) -> tuple[str, ...]:
@@ -214,7 +224,7 @@ def run_loop(loop: Any, args: LoopArguments, opts: Any) -> tuple[Any, ...]:
     between them, so an interrupt stops even a compiled run within a chunk); raise
     :class:`SimulationDiverged` if it stopped early.  Returns ``t``, the records and the tallies."""
     z0, x0, _, _ = args.state
-    n, n_samples, every = z0.shape[0] // 2, int(opts.n_samples), int(opts.record_every)
+    n, n_samples, every = args.n_joints or z0.shape[0] // 2, int(opts.n_samples), int(opts.record_every)
     n_bounded, record_inertia = args.fixed[4], args.fixed[12]
     ks = recorded_samples(n_samples, every)
     rows = ks.shape[0]
@@ -310,6 +320,9 @@ def component_reason(role: str, obj: Any) -> str | None:
     for a in attrs:
         if import_line(getattr(obj, a), a) is None:
             return f"{role} {name}.{a} is not a module-level function (numba cannot cache it)"
+    optional = getattr(obj, "drive_kernel", None) if role == "actuation" else None  # drivetrain states
+    if optional is not None and import_line(optional, "drive_kernel") is None:
+        return f"{role} {name}.drive_kernel is not a module-level function (numba cannot cache it)"
     try:
         obj.kernel_parameters()
     except NotImplementedError as exc:

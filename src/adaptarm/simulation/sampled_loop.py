@@ -14,6 +14,8 @@ loop name                     call                                              
 ``actuate``                   ``(params, state, t, lam, tau, h) -> (held, state,         actuation
                               outputs, flags)``
 ``deliver``                   ``(params, t, lam, held, dq) -> torque``                   actuation
+``drive``                     ``(params, t, lam, held, q, dq, w) -> (torque, dw)``        actuation with
+                                                                                         drivetrain states
 ``inertia`` ... ``bias``      the model's kernels ``(theta, ...)``; ``bias`` = C dq + G   plant
                               + F (default: from ``coriolis``, ``gravity``, ``friction``)
 ``limit``                     ``(params, z) -> (z, on_stop)``                            joint limits
@@ -24,7 +26,10 @@ reference and the control law, evaluates ``Lambda(t_k) = I + delta(t_k)`` and pa
 through the actuation, whose held input stays constant until ``t_{k+1}`` (zero-order hold); the
 controller state then advances by one sample and the plant is integrated over the period by RK4
 sub-steps (the actuation's ``deliver`` gives the joint torque at each stage), with the joint limits
-enforced after each sub-step.  Nothing stateful is called from inside an integrator stage.
+enforced after each sub-step.  An actuation may own continuous states of its own, ``w`` (a drivetrain:
+the motor's angle and speed behind a gear's backlash): its ``drive`` kernel gives the joint torque and
+``dw``, and the loop integrates ``(q, dq, w)`` together; ``state[0]`` then holds ``w`` after ``(q, dq)``
+(without one, ``drive`` is ``deliver`` and ``w`` is empty, which changes no arithmetic).  Nothing stateful is called from inside an integrator stage.
 
 How the engines run this file:
 
@@ -57,7 +62,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = actuate = deliver = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
 
 
 @_jit
@@ -88,14 +93,26 @@ if bias is None:
 
 
 @_jit
+def drive_from_deliver(act_params, t, lam, held, q, dq, w):
+    """An actuation without drivetrain states: ``deliver``'s torque, no ``dw``."""
+    return deliver(act_params, t, lam, held, dq), np.zeros(0)
+
+
+if drive is None:
+    drive = drive_from_deliver
+
+
+@_jit
 def plant_rhs(t, z, held, plant_params, eff_params, act_params):
-    """``z' = (dq, M(q)^-1 (torque - C dq - G - F))`` with the actuation's torque for the held input."""
-    n = z.shape[0] // 2
-    q, dq = z[:n], z[n:]
-    torque = deliver(act_params, t, 1.0 + effectiveness_delta(eff_params, t), held, dq)
-    out = np.empty(2 * n)
+    """``z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
+    input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none)."""
+    n = held.shape[0]
+    q, dq, w = z[:n], z[n:2 * n], z[2 * n:]
+    torque, dw = drive(act_params, t, 1.0 + effectiveness_delta(eff_params, t), held, q, dq, w)
+    out = np.empty(z.shape[0])
     out[:n] = dq
-    out[n:] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))
+    out[n:2 * n] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))
+    out[2 * n:] = dw
     return out
 
 
@@ -153,18 +170,18 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
      count_rec, hit_count_rec) = records
     sums, counts, hit_count = tallies
     z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
-    n = z.shape[0] // 2
+    n = z_rec.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
     n_flags = counts.shape[0] - 1
     hs = h / substeps
     for k in range(k_first, k_last + 1):
         tk = k * h
         row = record_row(k, n_samples, every)
         if row >= 0:
-            z_rec[row] = z
+            z_rec[row] = z[:2 * n]
             x_rec[row] = x
             if record_inertia:
                 m_rec[row] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
-        q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:], h)
+        q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:2 * n], h)
         qd, dqd, ddqd = reference(ref_params, tk)
         tau, dx = control(ctrl_params, x, tk, q_m, dq_m, qd, dqd, ddqd)
         for i in range(n):
@@ -172,7 +189,7 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
                 return k, 0, i, tau[i]
         d = effectiveness_delta(eff_params, tk)
         held, a, outputs, flags = actuate(act_params, a, tk, 1.0 + d, tau, h)
-        applied = deliver(act_params, tk, 1.0 + d, held, z[n:])  # what the plant receives at t_k
+        applied, _dw = drive(act_params, tk, 1.0 + d, held, z[:n], z[n:2 * n], z[2 * n:])  # the plant's torque at t_k
         e = qd - z[:n]
         e2 = e * e
         norm = np.sqrt(np.sum(e2))
@@ -205,14 +222,15 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
         on_stop = np.zeros(n)
         for j in range(substeps):
             z = plant_step(tk + j * hs, z, hs, held, plant_params, eff_params, act_params)
-            z, on = limit(lim_params, z)
+            joints, on = limit(lim_params, z[:2 * n])
+            z[:2 * n] = joints
             on_stop = np.maximum(on_stop, on)
         counts[n_flags] += on_stop
         following = record_row(k + 1, n_samples, every)
         if following >= 0:
             hit_rec[following] = hits
             stop_rec[following] = on_stop
-        for code, part in ((1, z[:n]), (2, z[n:]), (3, x)):
+        for code, part in ((1, z[:n]), (2, z[n:2 * n]), (3, x)):
             for i in range(part.shape[0]):
                 if not abs(part[i]) <= bound:  # NaN fails too
                     return k + 1, code, i, part[i]

@@ -302,3 +302,13 @@ def test_bad_backlash_settings_exit_2_naming_them(capsys, setting, named):
     code = main(argv)
     err = capsys.readouterr().err
     assert code == 2 and named in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("setting", [["breakaway_torque=[500,500]"], ["breakaway_torque=[3,3]", "breakaway_velocity=1e-4"],
+                                     ["breakaway_torque=[1,1]", "breakaway_velocity=50"]])
+def test_a_stribeck_peak_too_steep_to_integrate_is_refused(capsys, setting):
+    argv = ["run", "qarm-deficiency60", "--set", "t_final=0.1"]
+    for item in setting:
+        argv += ["--set", item]
+    assert main(argv) == 2
+    assert "breakaway" in capsys.readouterr().err

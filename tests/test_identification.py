@@ -337,3 +337,25 @@ def test_identify_recovers_the_arm_from_a_pwm_hardware_log(tmp_path, capsys):
     late = identify(read_log(tmp_path / "log"), plant, hold="start")
     worst = np.max(np.abs(late.estimate[:4] / late.nominal[:4] - 1) * (np.abs(late.nominal[:4]) > 0.01))
     assert worst > 0.005
+
+
+def test_a_column_mapped_twice_and_a_damaged_mat_are_refused(tmp_path):
+    t = np.arange(0.0, 1.0, 0.002)
+    pd.DataFrame({"time": t, "a": t, "b": t, "u": t}).to_csv(tmp_path / "x.csv", index=False)
+    cmap = {"scenario": "qarm-deficiency60", "controller": "pd",
+            "columns": {"t": "time", "q": ["a", "b"], "tau": ["u", "u"], "tau2": "a"}}
+    with pytest.raises(ParameterError, match="map.columns.tau2: is mapped twice"):
+        import_log(tmp_path / "x.csv", cmap)
+    (tmp_path / "bad.mat").write_bytes(b"MATLAB 5.0 MAT-file" + b"\0" * 50)
+    cmap["columns"] = {"t": "t", "q1": "a", "q2": "b", "tau1": "u", "tau2": "u"}
+    with pytest.raises(ParameterError, match="LOG: .*not a readable .mat file"):
+        import_log(tmp_path / "bad.mat", cmap)
+
+
+def test_a_fit_that_the_model_cannot_explain_says_so(hw_log):
+    log = read_log(hw_log)
+    wrong = copy.copy(log)
+    wrong.q = np.degrees(log.q)  # degrees where radians belong
+    wrong.dq = np.degrees(log.dq)
+    fit = identify(wrong, _exciting_run()[1], min_speed=0.0)
+    assert any("explains the torque poorly" in note for note in fit.notes)

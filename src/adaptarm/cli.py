@@ -515,7 +515,12 @@ def _validate(args: argparse.Namespace, out: Console) -> int:
     log = read_log(args.log, args.map)
     folder = args.out or Path("out") / f"validate-{args.log.stem}"
     _check_writable("--out", folder)
-    v = validate_log(log, against=args.against, overrides=parse_assignments(args.assignments))
+    try:
+        v = validate_log(log, against=args.against, overrides=parse_assignments(args.assignments))
+    except ParameterError as exc:
+        if args.against and exc.parameter == "scenario":
+            raise ParameterError("--against", exc.message) from None
+        raise
     paths = write_validation(v, folder, args.log.name)
     if args.json:
         print(dumps_strict({**v.to_dict(), "report": str(paths["markdown"])}))
@@ -549,6 +554,15 @@ def _fit_ch5(args: argparse.Namespace, out: Console) -> int:
         raise ParameterError("--t-final", f"must be a finite number of seconds > 0, got {args.t_final}")
     if args.install and args.t_final is not None:
         raise ParameterError("--install", "installs only a fit on the thesis's 100 s runs (leave out --t-final)")
+    if not 0 <= args.seed < 2**32:
+        raise ParameterError("--seed", f"must be in [0, 2^32), got {args.seed}")
+    for name, value in (("--popsize", args.popsize), ("--generations", args.generations)):
+        if value < (2 if name == "--popsize" else 1):
+            raise ParameterError(name, f"must be >= {2 if name == '--popsize' else 1}, got {value}")
+    from .scenarios import CASES
+
+    if args.held_out not in CASES:
+        raise ParameterError("--held-out", f"must be one of {', '.join(CASES)}, got {args.held_out[:60]!r}")
     _check_writable("--out", args.out)
     try:
         report = fit_hardware(args.out, seed=args.seed, popsize=args.popsize, generations=args.generations,

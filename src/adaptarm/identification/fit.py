@@ -269,7 +269,8 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
         raise ParameterError("LOG", "its samples are not evenly spaced (within 5 %): resample it first")
     rate = 1.0 / h
     if not (math.isfinite(cutoff_hz) and 0.0 < cutoff_hz < 0.5 * rate):
-        raise ParameterError("cutoff_hz", f"must be in (0, {0.5 * rate:g}) Hz (half the log's rate), got {cutoff_hz!r}")
+        hint = " (the log's rate is below 10 Hz: is its t in seconds?)" if rate < 10 else ""
+        raise ParameterError("cutoff_hz", f"must be in (0, {0.5 * rate:g}) Hz (half the log's rate), got {cutoff_hz!r}{hint}")
     notes: list[str] = []
     log, trimmed = _without_trailing_trip(log)
     if trimmed:
@@ -326,12 +327,13 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
         notes.append("the file has no clipping flags: samples where the actuator saturated cannot be left out of "
                      "the effectiveness, which then comes out low if it did")
     if keep.shape[0] * n < 3 * (model.n_parameters + 3 * n):
-        raise ParameterError("LOG", f"leaves {keep.shape[0]} samples after the filter's edges, decimation and min_speed: "
-                                    f"too few for {model.n_parameters + 3 * n} parameters (record longer and faster "
-                                    "motion, or lower min_speed)")
+        raise ParameterError("LOG", f"leaves {keep.shape[0]} samples after the filter's edges, decimation and the minimum "
+                                    f"speed: too few for {model.n_parameters + 3 * n} parameters (record longer and "
+                                    "faster motion, or lower min_speed, --min-speed)")
     width = float(model.theta_dict().get("friction_width", 0.0)) if friction_width is None else float(friction_width)
     terms = extra_terms(model)
     base = structural_base(model, terms, width)
+    names_full = (*model.parameter_names, *(name for name, _, _ in terms))
     # parallel filtering: the regressor's columns (from the filtered motion) and the torque pass through
     # the same filter, so tau_f = A_f x holds for the filtered signals even for the nonlinear columns
     full = base.reduce(_stack(model, terms, q_f, dq_f, ddq_f, width).reshape(t.shape[0], n, -1))
@@ -383,6 +385,20 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
         lam, lam_ci = _effectiveness(c_f[keep], b_f[keep], dq_f[keep], clipped[keep], confidence)
         if lam is None:
             notes.append("no commanded torque without a clipping stage in the kept rows: effectiveness not estimated")
+    relative = float(np.linalg.norm(res) / max(np.linalg.norm(b), np.finfo(float).tiny))
+    if relative > 0.2:
+        notes.append(f"the model explains the torque poorly (relative residual {relative:.2g}): check the units (angles "
+                     "in rad, time in s, torque in N m), the model (--model) and the column map")
+    for i, col in enumerate(base.columns):
+        name = names_full[col]
+        if name in {nm for nm, _, _ in terms} and x[i] + 3 * std[i] < 0:
+            notes.append(f"{name} = {x[i]:.3g} is negative beyond 3 standard deviations: a friction or rotor term "
+                         "cannot be; the log or the model is off")
+    if lam is not None and np.any(~np.isfinite(lam)):
+        notes.append("no effectiveness for joint(s) " + ", ".join(str(j + 1) for j in np.flatnonzero(~np.isfinite(lam)))
+                     + ": their commanded torque (and speed) never varies in the kept rows")
+    if log.meta.get("truncated"):
+        notes.append("the log was cut short (its last chunk is incomplete): the samples after it are missing")
     fitted_kinds = sorted({kind for _, kind, _ in terms})
     outside = [name for name in model.regressor_excludes
                if name not in {nm for nm, _, _ in terms} and model.theta_dict().get(name, 0.0) != 0.0]

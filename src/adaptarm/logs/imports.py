@@ -59,6 +59,8 @@ def load_column_map(source: str | Path | dict[str, Any]) -> dict[str, Any]:
             cmap = tomllib.loads(path.read_text())
         except OSError as exc:
             raise ParameterError("--map", f"cannot read {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise ParameterError("--map", f"{path} is not a text (UTF-8) TOML file") from None
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError("--map", f"{path} is not valid TOML: {exc}") from None
     unknown = set(cmap) - {"scenario", "controller", "settings", "columns", "scale"}
@@ -96,11 +98,13 @@ def _expand(cmap: dict[str, Any], n: int, n_state: int, n_bounded: int) -> tuple
                                                             "(see adaptarm.hardware.log.columns)")
             if not isinstance(src, str) or not src:
                 raise ParameterError(f"map.columns.{name}", f"must name a source signal (a string), got {src!r}")
+            if name in out:
+                raise ParameterError(f"map.columns.{name}", "is mapped twice (by a group and on its own, or twice)")
             out[name] = src
     scale: dict[str, float] = {}
     for key, factor in cmap["scale"].items():
-        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not np.isfinite(factor):
-            raise ParameterError(f"map.scale.{key}", f"must be a finite number, got {factor!r}")
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not np.isfinite(factor) or factor == 0:
+            raise ParameterError(f"map.scale.{key}", f"must be a finite, non-zero number, got {factor!r}")
         hits = [c for c in out if c == key or (re.fullmatch(rf"{re.escape(key)}\d+", c) and key in groups)]
         if not hits:
             raise ParameterError(f"map.scale.{key}", "scales a column the map does not name")
@@ -190,8 +194,8 @@ def _read_mat(path: Path) -> dict[str, Any]:
     except NotImplementedError:
         raise ParameterError("LOG", f"{path} is a MATLAB v7.3 (HDF5) file, which scipy cannot read: "
                                     "save it with save(..., '-v7')") from None
-    except (ValueError, OSError, TypeError) as exc:
-        raise ParameterError("LOG", f"{path} is not a readable .mat file: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - scipy raises many kinds (MatReadError, IndexError...) on a bad file
+        raise ParameterError("LOG", f"{path} is not a readable .mat file ({type(exc).__name__}: {exc})") from None
 
 
 def import_log(path: str | Path, column_map: str | Path | dict[str, Any]) -> SimulationResult:
@@ -220,8 +224,11 @@ def import_log(path: str | Path, column_map: str | Path | dict[str, Any]) -> Sim
         scenario.check_controller(cmap["controller"])
     except ParameterError as exc:
         raise ParameterError(f"map.{exc.parameter if exc.parameter == 'controller' else 'scenario'}", exc.message) from None
-    settings = scenario.settings(cmap["settings"])
-    setup = scenario.build(settings, cmap["controller"])
+    try:
+        settings = scenario.settings(cmap["settings"])
+        setup = scenario.build(settings, cmap["controller"])
+    except ParameterError as exc:
+        raise ParameterError(f"map.settings.{exc.parameter}", exc.message) from None
     n, n_state, n_bounded = setup.model.n_joints, setup.controller.n_state, int(setup.controller.n_delta)
     wanted, scale = _expand(cmap, n, n_state, n_bounded)
     from ..actuators.chain import PWMActuation

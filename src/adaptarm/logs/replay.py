@@ -61,6 +61,9 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
     t = np.asarray(log.t, float)
     if t.shape[0] < 2:
         raise ParameterError("LOG", "has fewer than 2 samples: nothing to replay")
+    for label, values in (("q", log.q), ("dq", log.dq), ("t", t)):
+        if not np.all(np.isfinite(values)):
+            raise ParameterError("LOG", f"its {label} has non-finite samples: the comparison with a replay needs every one")
     h = float(np.median(np.diff(t)))
     if not (h > 0 and np.all(np.abs(np.diff(t) - h) <= 1e-6 * max(h, 1e-12) + 1e-9)):
         raise ParameterError("LOG", "its samples are not on an even grid: a replay runs at one sample rate")

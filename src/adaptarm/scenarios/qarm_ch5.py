@@ -77,7 +77,8 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
         description="static friction at breakaway [N m] per joint, >= the identified Coulomb level (0.6701, 0.6156): "
                     "adds the Stribeck peak (off: Coulomb + viscous only)")
     breakaway_velocity: float | None = Field(
-        None, gt=0, allow_inf_nan=False, description="where the Stribeck peak lies [rad/s] (with breakaway_torque; 0.1)")
+        None, gt=0, le=10, allow_inf_nan=False,
+        description="where the Stribeck peak lies [rad/s], at most 10 (with breakaway_torque; 0.1)")
     # actuator chain
     pwm_limit: float = Field(0.4, gt=0, le=1)
     pwm_rate: float = Field(0.5, gt=0)
@@ -133,6 +134,26 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
             if getattr(self, name) is not None and level < 2:
                 raise ParameterError(name, f"is a servo property: it needs fidelity motor or above (fidelity is {self.fidelity!r})")
         return self
+
+
+def _check_friction_step(plant: Any, s: QArmSettings) -> None:
+    """Friction's steepest slope (near zero speed) acts as a damper that the RK4 sub-step must resolve:
+    ``slope h_sub / J <= 2`` (RK4's stability on the real axis ends at -2.8), with the joint's smallest
+    inertia.  A Stribeck peak too high or too narrow would otherwise make the arm move more, not stick."""
+    values = plant.theta_dict()
+    width, w_st = values["friction_width"], np.sqrt(2.0) * values["breakaway_velocity"]
+    h_sub = 1.0 / (s.rate_hz * s.substeps)
+    grid = np.radians(np.linspace(-90.0, 90.0, 7))
+    diag = np.min([np.diag(plant.inertia(np.array([a, b]))) for a in grid for b in grid], axis=0)
+    for j, joint in enumerate(("2", "3")):
+        slope = values[f"bv{joint}"] + np.sqrt(2.0 * np.e) * values[f"bs{joint}"] / w_st
+        slope += values[f"bc{joint}"] / width if width > 0 else 0.0
+        if slope * h_sub / diag[j] > 2.0:
+            raise ParameterError("breakaway_torque", f"with breakaway_velocity {values['breakaway_velocity']:g} rad/s its "
+                                                     f"Stribeck peak is so steep ({slope:.3g} N m s/rad at rest) that the "
+                                                     f"{1e3 * h_sub:g} ms sub-step cannot follow it on the "
+                                                     f"{'shoulder' if j == 0 else 'elbow'}: lower breakaway_torque, raise "
+                                                     "breakaway_velocity or set more substeps")
 
 
 def _check_gear_step(act: BacklashPWMActuation, plant: Any, q0: np.ndarray, s: QArmSettings) -> None:
@@ -245,6 +266,8 @@ class QArmScenario(Scenario):
                             cutoff_hz=50.0 if s.velocity_cutoff_hz is None else s.velocity_cutoff_hz,
                             speed_unit=None if s.speed_unit_rpm is None else s.speed_unit_rpm * 2.0 * np.pi / 60.0)
         limits = JointLimits(np.radians([-85.0, -95.0]), np.radians([85.0, 75.0])) if level >= 4 else None
+        if stribeck:
+            _check_friction_step(plant, s)
         options = s.simulation_options()
         return Setup(
             model=plant, controller=ctrl,

@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: all venv demo test bench lint clean
+.PHONY: all venv demo test test-slow bench lint clean
 
 all: demo
 
@@ -21,7 +21,10 @@ demo: $(STAMP)
 	$(BIN)/adaptarm reproduce --out $(OUT)
 
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q
+	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q -m "not slow"
+
+test-slow: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest tests -q -m slow
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench.py --out bench-out

@@ -94,6 +94,7 @@ def test_the_hardware_level_without_its_fit_is_refused_naming_it(tmp_path, monke
     assert "fidelity" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_short_fit_runs_end_to_end_and_its_report_section(tmp_path, monkeypatch):
     """Two generations of 10 candidates on 1 s runs: the search, the held-out case, the ablation and the
     claims table (the numbers mean nothing at 1 s)."""

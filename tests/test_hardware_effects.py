@@ -260,6 +260,7 @@ def test_a_reversing_rotor_crosses_the_whole_backlash_before_the_link_feels_it()
     np.testing.assert_allclose(-travel, np.radians(XM540_BACKLASH_DEG), rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_with_no_gap_and_a_stiff_gear_the_two_mass_arm_is_the_rigid_one():
     sc = get_scenario("qarm-deficiency60")
     rigid = sc.run(sc.settings({"t_final": 3.0}), "bac")

@@ -87,9 +87,9 @@ def test_a_different_plant_shows_in_the_closed_loop_and_the_open_loop_replay(hw_
 
 
 def test_the_validation_report_and_its_cli(hw_log, tmp_path, capsys):
-    assert main(["validate", str(hw_log), "--out", str(tmp_path / "v"), "--set", "fidelity=sensing", "--json"]) == 0
+    assert main(["validate", str(hw_log), "--out", str(tmp_path / "v"), "--set", "m_L=0.1", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["settings"]["fidelity"] == "sensing" and summary["controller"] == "bac"
+    assert summary["settings"]["m_L"] == 0.1 and summary["controller"] == "bac"
     assert [m["run"] for m in summary["metrics"]] == ["log", "closed-loop replay", "open-loop replay"]
     md = (tmp_path / "v" / "validate.md").read_text()
     assert "## Metrics" in md and "open-loop replay" in md and "validate.png" in md

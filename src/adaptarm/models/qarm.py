@@ -76,7 +76,10 @@ def stribeck_friction(bv: FloatArray, bc: FloatArray, width: float, bs: FloatArr
         out = bv * dq + bc * np.tanh(dq / width)
     else:
         out = bv * dq + bc * np.sign(dq)
-    if np.any(bs != 0.0):
+    peaked = False
+    for i in range(bs.shape[0]):  # a loop, not np.any: no temporary array on the plant's hot path
+        peaked = peaked or bs[i] != 0.0
+    if peaked:
         w = dq / (np.sqrt(2.0) * breakaway_velocity)
         out = out + np.sqrt(2.0 * np.e) * bs * np.exp(-w * w) * w
     return out

@@ -94,8 +94,9 @@ if bias is None:
 
 @_jit
 def drive_from_deliver(act_params, t, lam, held, q, dq, w):
-    """An actuation without drivetrain states: ``deliver``'s torque, no ``dw``."""
-    return deliver(act_params, t, lam, held, dq), np.zeros(0)
+    """An actuation without drivetrain states: ``deliver``'s torque; ``w`` is empty, and so its derivative
+    (``w`` itself: no allocation in the integrator's stages)."""
+    return deliver(act_params, t, lam, held, dq), w
 
 
 if drive is None:

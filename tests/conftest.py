@@ -15,3 +15,4 @@ def rng() -> np.random.Generator:
 @pytest.fixture
 def arm():
     return two_link_imi()
+

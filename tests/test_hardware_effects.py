@@ -12,6 +12,16 @@ from adaptarm.scenarios import get_scenario
 from adaptarm.simulation.plant import DYNAMIXEL_SPEED_UNIT, Sensor
 
 
+
+def _refused(capsys, setting: list[str], named: str, *, short: bool = False) -> None:
+    """``adaptarm run qarm-deficiency60 --set ...`` exits 2 naming ``named``, without a traceback."""
+    argv = ["run", "qarm-deficiency60", *(["--set", "t_final=0.1"] if short else [])]
+    for item in setting:
+        argv += ["--set", item]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err
+
 def test_the_dynamixel_speed_unit_is_0_229_rpm_in_rad_per_s():
     assert DYNAMIXEL_SPEED_UNIT == pytest.approx(0.0239808, rel=1e-6)
 
@@ -72,12 +82,7 @@ def test_the_differenced_velocity_acts_at_the_motor_level_with_its_cutoff():
     (["velocity_cutoff_hz=20"], "velocity_cutoff_hz"), (["velocity=difference", "velocity_cutoff_hz=0"], "velocity_cutoff_hz"),
 ])
 def test_bad_sensing_settings_exit_2_naming_them(capsys, setting, named):
-    argv = ["run", "qarm-deficiency60"]
-    for item in setting:
-        argv += ["--set", item]
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2 and named in err and "Traceback" not in err
+    _refused(capsys, setting, named)
 
 
 # -- stick-slip (Stribeck) friction ---------------------------------------------------------------
@@ -203,12 +208,7 @@ def test_the_qarm_servo_effects_act_on_both_engines_alike():
     (["fidelity=ideal", "winding_temperature_c=60"], "winding_temperature_c"),
 ])
 def test_bad_plant_and_servo_settings_exit_2_naming_them(capsys, setting, named):
-    argv = ["run", "qarm-deficiency60"]
-    for item in setting:
-        argv += ["--set", item]
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2 and named in err and "Traceback" not in err
+    _refused(capsys, setting, named)
 
 
 # -- gear backlash: the rotor behind a dead zone ---------------------------------------------------
@@ -297,19 +297,10 @@ def test_a_backlash_arm_runs_on_the_sim_backend(tmp_path):
     (["gear_damping=-1"], "gear_damping"),
 ])
 def test_bad_backlash_settings_exit_2_naming_them(capsys, setting, named):
-    argv = ["run", "qarm-deficiency60", "--set", "t_final=0.1"]
-    for item in setting:
-        argv += ["--set", item]
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2 and named in err and "Traceback" not in err
+    _refused(capsys, setting, named, short=True)
 
 
 @pytest.mark.parametrize("setting", [["breakaway_torque=[500,500]"], ["breakaway_torque=[3,3]", "breakaway_velocity=1e-4"],
                                      ["breakaway_torque=[1,1]", "breakaway_velocity=50"]])
 def test_a_stribeck_peak_too_steep_to_integrate_is_refused(capsys, setting):
-    argv = ["run", "qarm-deficiency60", "--set", "t_final=0.1"]
-    for item in setting:
-        argv += ["--set", item]
-    assert main(argv) == 2
-    assert "breakaway" in capsys.readouterr().err
+    _refused(capsys, setting, "breakaway", short=True)

@@ -18,6 +18,8 @@ from adaptarm.identification import identify
 from adaptarm.logs import import_log, read_log
 from adaptarm.scenarios import get_scenario
 
+from .support_logs import sim_hw_log
+
 # an exciting motion: large amplitudes, both joints, computed torque on the ideal actuator
 EXCITING = {"t_final": 60.0, "amplitude_deg": [40.0, 50.0], "omega": 1.3, "fidelity": "friction",
             "delta": [-0.6, -0.3], "delta_max": -0.2}
@@ -107,28 +109,9 @@ def test_a_log_that_cannot_identify_is_refused_naming_why():
 
 # -- logs from elsewhere --------------------------------------------------------------------------
 
-HW_CONFIG = """
-scenario = "qarm-deficiency60"
-controller = "pac"
-duration = 3.0
-soft_start = 0.5
-[settings]
-rate_hz = 500.0
-[supervisor]
-joint_lower_deg = [-85.0, -95.0]
-joint_upper_deg = [85.0, 75.0]
-pwm_cap = 0.4
-[sim]
-paced = false
-"""
-
-
 @pytest.fixture(scope="module")
 def hw_log(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("hw")
-    (folder / "arm.toml").write_text(HW_CONFIG)
-    assert main(["hw", "run", str(folder / "arm.toml"), "--backend", "sim", "--out", str(folder / "log")]) == 0
-    return folder / "log"
+    return sim_hw_log(tmp_path_factory.mktemp("hw"), "pac")
 
 
 def _full_map(info, columns):
@@ -299,23 +282,6 @@ def test_a_current_for_an_arm_without_a_motor_is_refused(tmp_path):
         import_log(tmp_path / "x.csv", cmap)
 
 
-EXCITING_HW = """
-scenario = "qarm-deficiency60"
-controller = "pd"
-duration = 30.0
-soft_start = 1.0
-[settings]
-rate_hz = 500.0
-amplitude_deg = [40.0, 50.0]
-omega = 1.3
-[supervisor]
-joint_lower_deg = [-85.0, -95.0]
-joint_upper_deg = [85.0, 75.0]
-pwm_cap = 0.4
-speed_limit = 10.0
-[sim]
-paced = false
-"""
 
 
 def test_identify_recovers_the_arm_from_a_pwm_hardware_log(tmp_path, capsys):
@@ -323,8 +289,8 @@ def test_identify_recovers_the_arm_from_a_pwm_hardware_log(tmp_path, capsys):
     goes out, and its back-EMF part follows the speed within the sample.  With both timings right
     (the CLI's default) the base parameters come back to 0.1 %; taking the current as held from its
     stamp instead misses the inertias by about 1 %."""
-    (tmp_path / "arm.toml").write_text(EXCITING_HW)
-    assert main(["hw", "run", str(tmp_path / "arm.toml"), "--backend", "sim", "--out", str(tmp_path / "log")]) == 0
+    sim_hw_log(tmp_path, "pd", duration=30.0, soft_start=1.0, settings="amplitude_deg = [40.0, 50.0]\nomega = 1.3",
+               supervisor="speed_limit = 10.0")
     capsys.readouterr()
     assert main(["identify", str(tmp_path / "log"), "--json"]) == 0
     fit = json.loads(capsys.readouterr().out)

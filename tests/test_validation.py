@@ -19,28 +19,11 @@ from adaptarm.reports.validation import fit_percent, validate_log
 from adaptarm.scenarios import get_scenario
 from adaptarm.trajectories import SampledTrajectory, SmoothSine
 
-HW_CONFIG = """
-scenario = "qarm-deficiency60"
-controller = "bac"
-duration = 3.0
-soft_start = 0.5
-[settings]
-rate_hz = 500.0
-[supervisor]
-joint_lower_deg = [-85.0, -95.0]
-joint_upper_deg = [85.0, 75.0]
-pwm_cap = 0.4
-[sim]
-paced = false
-"""
-
+from .support_logs import sim_hw_log
 
 @pytest.fixture(scope="module")
 def hw_log(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("hw")
-    (folder / "arm.toml").write_text(HW_CONFIG)
-    assert main(["hw", "run", str(folder / "arm.toml"), "--backend", "sim", "--out", str(folder / "log")]) == 0
-    return folder / "log"
+    return sim_hw_log(tmp_path_factory.mktemp("hw"), "bac")
 
 
 @pytest.fixture(scope="module")

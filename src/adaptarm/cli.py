@@ -428,39 +428,39 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
 def _identification_model(name: str | None, log: Any) -> tuple[Any, Any]:
     """The model ``adaptarm identify`` fits (``--model``: a model or scenario name; default the log's
     scenario's plant) and the actuation of the log's scenario (for its back-EMF), or None."""
+    from .logs.replay import logged_run
     from .models.qarm import qarm_shoulder_elbow
     from .scenarios import get_scenario
 
-    actuation = None
-    cfg = log.meta.get("config") or {}
-    logged = cfg.get("scenario") or log.meta.get("scenario")
-    if logged:
+    logged, logged_controller, logged_settings = logged_run(log)
+
+    def build(scenario: Any, settings: dict[str, Any]) -> Any:
+        controller = logged_controller if logged_controller in scenario.controllers else scenario.controllers[0]
+        kept = {k: v for k, v in settings.items()
+                if k in scenario.settings_model.model_fields and k not in scenario.fixed_settings()}
+        return scenario.build(scenario.settings(kept), controller)
+
+    setup, failure = None, None
+    if logged:  # one build of the run the log records: its plant and its actuator chain
         try:
-            sc = get_scenario(logged)
-            ctrl = cfg.get("controller") or log.meta.get("controller") or sc.controllers[0]
-            settings = cfg.get("settings") or log.meta.get("settings") or {}
-            own = {k: v for k, v in settings.items() if k in sc.settings_model.model_fields and k not in sc.fixed_settings()}
-            actuation = sc.build(sc.settings(own), ctrl if ctrl in sc.controllers else sc.controllers[0]).effectiveness
-        except ParameterError:
-            actuation = None
+            setup = build(get_scenario(logged), logged_settings)
+        except ParameterError as exc:
+            failure = exc
+    actuation = setup.effectiveness if setup is not None else None
     if name == "qarm-shoulder-elbow":
         return qarm_shoulder_elbow(rotor_inertia=True, friction_width=0.01), actuation
-    cfg = log.meta.get("config") or {}
-    scenario_name = name or cfg.get("scenario") or log.meta.get("scenario")
-    if not scenario_name:
-        raise ParameterError("--model", "the log does not say which arm it is: give --model (qarm-shoulder-elbow or a "
-                                        "scenario name)")
+    if name is None:
+        if failure is not None:
+            raise failure
+        if setup is None:
+            raise ParameterError("--model", "the log does not say which arm it is: give --model (qarm-shoulder-elbow or "
+                                            "a scenario name)")
+        return setup.model, actuation
     try:
-        scenario = get_scenario(scenario_name)
+        scenario = get_scenario(name)
     except ParameterError as exc:
         raise ParameterError("--model", f"{exc.message} (or qarm-shoulder-elbow)") from None
-    settings = (cfg.get("settings") or log.meta.get("settings") or {}) if name is None else {}
-    settings = {k: v for k, v in settings.items()
-                if k in scenario.settings_model.model_fields and k not in scenario.fixed_settings()}
-    controller = cfg.get("controller") or log.meta.get("controller") or scenario.controllers[0]
-    if controller not in scenario.controllers:
-        controller = scenario.controllers[0]
-    return scenario.build(scenario.settings(settings), controller).model, actuation
+    return build(scenario, {}).model, actuation
 
 
 def _identify(args: argparse.Namespace, out: Console) -> int:

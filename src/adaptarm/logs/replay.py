@@ -35,7 +35,8 @@ class ReplayBasis:
     reference_kind: str
 
 
-def _log_run(log: SimulationResult) -> tuple[str | None, str | None, dict[str, Any]]:
+def logged_run(log: SimulationResult) -> tuple[str | None, str | None, dict[str, Any]]:
+    """``(scenario, controller, settings)`` of the run ``log`` records (None where it does not say)."""
     cfg = log.meta.get("config")
     if isinstance(cfg, dict):  # a hardware log or an import
         return cfg.get("scenario"), cfg.get("controller"), dict(cfg.get("settings") or {})
@@ -49,7 +50,7 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
 
     ``against``: the scenario to replay on (default: the log's); ``overrides``: settings changed from the
     log's (e.g. ``{"fidelity": "sensing"}``); ``controller``: default the log's."""
-    logged, logged_controller, settings = _log_run(log)
+    logged, logged_controller, settings = logged_run(log)
     name = against or logged
     if not name:
         raise ParameterError("--against", "the log does not say which scenario it ran: name one")

@@ -27,7 +27,6 @@ package's scenarios) defines the ``hardware`` fidelity level.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -38,7 +37,7 @@ import numpy as np
 
 from .._io import atomic_write_text, dumps_strict
 from ..errors import ParameterError
-from ..scenarios.qarm_ch5 import CAMPAIGN_DEFAULTS, CASES, HARDWARE_FIT_PATH
+from ..scenarios.qarm_ch5 import CAMPAIGN_DEFAULTS, CASES
 
 CONTROLLERS = ("sac", "bac", "pac")
 ROW_NAMES = ("int e1^2", "int e2^2", "int tau1^2", "int tau2^2")
@@ -233,15 +232,6 @@ def _motor_entries(cases: tuple[str, ...], t_final: float | None) -> np.ndarray:
             except SimulationDiverged:
                 out += [np.nan] * 4
     return np.array(out)
-
-
-def load_hardware_fit(path: str | Path | None = None) -> dict[str, Any]:
-    """The committed fit (``qarm_hardware_fit.json``), or a ParameterError saying how to make it."""
-    p = Path(path) if path is not None else HARDWARE_FIT_PATH
-    try:
-        return json.loads(p.read_text())
-    except OSError:
-        raise ParameterError("fidelity", f"the hardware fit {p} is missing: run 'adaptarm fit-ch5 --install'") from None
 
 
 # -- the report section --------------------------------------------------------------------------

@@ -29,7 +29,43 @@ class FakeHIL:
         self.pwm = np.zeros(5)
         self.fail_read_at = None
         self.reads = 0
+        self.watchdog = None  # the armed timeout [s]
+        self.watchdog_refused = FakeHIL.refuse_watchdog
+        self.expire_at_reload = None  # the reload that finds the watchdog expired (the host was silent)
+        self.reloads = 0
+        self.expired = False
         FakeHIL.instances.append(self)
+
+    refuse_watchdog = False
+
+    def watchdog_set_other_expiration_state(self, channels, n, states):
+        self.calls.append(("watchdog_expiration", tuple(channels), n, tuple(states)))
+        if self.watchdog_refused:
+            raise FakeHILError("the board does not support a watchdog")
+
+    def watchdog_start(self, timeout):
+        self.calls.append(("watchdog_start", timeout))
+        self.watchdog = timeout
+
+    def watchdog_reload(self):
+        self.calls.append(("watchdog_reload",))
+        self.reloads += 1
+        if self.expire_at_reload is not None and self.reloads >= self.expire_at_reload:
+            self.expired = True
+            self.pwm[:] = 0.0  # the expiration state
+        return not self.expired
+
+    def watchdog_is_expired(self):
+        self.calls.append(("watchdog_is_expired",))
+        return self.expired
+
+    def watchdog_clear(self):
+        self.calls.append(("watchdog_clear",))
+        self.expired = False
+
+    def watchdog_stop(self):
+        self.calls.append(("watchdog_stop",))
+        self.watchdog = None
 
     def open(self, board, identifier):
         self.calls.append(("open", board, identifier))
@@ -51,6 +87,8 @@ class FakeHIL:
         obuf[0:5], obuf[5:10], obuf[10:15], obuf[15:20] = self.q, 0.5 * self.pwm, 35.0, self.pwm
 
     def write(self, ach, nach, pch, npch, dch, ndch, och, noch, abuf, pbuf, dbuf, obuf):
+        if self.expired:
+            raise FakeHILError("the watchdog has expired: outputs are held at their expiration states")
         self.calls.append(("write", tuple(och), noch, tuple(np.round(obuf, 12))))
         for ch, v in zip(och, obuf, strict=True):
             if 11000 <= ch <= 11004:
@@ -69,6 +107,7 @@ def fake_sdk(monkeypatch):
     monkeypatch.setitem(sys.modules, "quanser", package)
     monkeypatch.setitem(sys.modules, "quanser.hardware", hardware)
     FakeHIL.instances.clear()
+    FakeHIL.refuse_watchdog = False
     return FakeHIL
 
 
@@ -86,6 +125,11 @@ def test_call_sequence_channels_and_board_options_follow_qarm_md(fake_sdk, tmp_p
     calls = fake_sdk.instances[0].calls
     assert calls[0] == ("open", "qarm_usb", "0") and calls[1] == ("is_valid",)
     assert calls[2][0] == "options" and calls[2][2] == 2048
+    # the board watchdog: the PWM channels expire to zero duty, armed for 5 periods (10 ms at 500 Hz)
+    assert calls[3] == ("watchdog_expiration", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0))
+    assert calls[4] == ("watchdog_start", pytest.approx(0.010))
+    calls = calls[:3] + [c for c in calls[5:] if c != ("watchdog_reload",)]
+    assert fake_sdk.instances[0].reloads == 101  # one reload before each write
     options = dict(item.split("=") for item in calls[2][1].strip(";").split(";"))
     assert options["j1_mode"] == "1" and options["j2_mode"] == "1"  # shoulder, elbow in PWM mode
     assert options["j0_mode"] == "0" and options["j3_mode"] == "0"  # base and wrist hold position
@@ -97,16 +141,33 @@ def test_call_sequence_channels_and_board_options_follow_qarm_md(fake_sdk, tmp_p
     assert writes[0][1:3] == ((1000, 1003, 11001, 11002), 4)
     assert writes[0][3][:2] == (0.0, 0.0)  # the fake arm's base and wrist angles at open
     # at open one read (the base and wrist hold where they are), then one read and one write per cycle
-    kinds = [c[0] for c in calls[3:-2]]
+    kinds = [c[0] for c in calls[3:-3]]
     assert kinds[:7] == ["read"] + ["read", "write"] * 3 and len(reads) == 102
     assert any(abs(w[3][2]) > 0 for w in writes[:-1])  # the arm was driven
-    # the end: zero PWM on every PWM channel, then close
-    assert calls[-2] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0)) and calls[-1] == ("close",)
+    # the end: the watchdog looked at, zero PWM on every PWM channel, the watchdog stopped, close
+    assert calls[-4] == ("watchdog_is_expired",)
+    assert calls[-3] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0))
+    assert calls[-2] == ("watchdog_stop",) and calls[-1] == ("close",)
     assert load_log(tmp_path).t.shape[0] == 101
 
 
+def _with_card_fault(cfg, setup, **fault):
+    """A qarm backend whose fake card gets ``fault`` (attributes of FakeHIL) once it is open."""
+    backend = make_backend("qarm", cfg, setup)
+    real_open = backend.open
+
+    def open_then_fault():
+        real_open()
+        for name, value in fault.items():
+            setattr(backend.card, name, value)
+
+    backend.open = open_then_fault
+    return backend
+
+
 def _ends_with_zero_pwm_and_close(calls):
-    return calls[-2] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0)) and calls[-1] == ("close",)
+    return (calls[-3] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0))
+            and calls[-2] == ("watchdog_stop",) and calls[-1] == ("close",))
 
 
 def test_zero_pwm_on_every_exit_path(fake_sdk, tmp_path, monkeypatch):
@@ -116,15 +177,7 @@ def test_zero_pwm_on_every_exit_path(fake_sdk, tmp_path, monkeypatch):
     # a communication error from the SDK
     cfg = parse_config(CFG)
     setup = build_setup(cfg)
-    backend = make_backend("qarm", cfg, setup)
-    real_open = backend.open
-
-    def open_then_fail_later():
-        real_open()
-        backend.card.fail_read_at = 20
-
-    backend.open = open_then_fail_later
-    out = run(cfg, backend, tmp_path / "usb", setup=setup, paced=False)
+    out = run(cfg, _with_card_fault(cfg, setup, fail_read_at=20), tmp_path / "usb", setup=setup, paced=False)
     assert out.status == "tripped" and out.trip.rule == "communication" and "USB cable pulled" in out.trip.detail
     assert _ends_with_zero_pwm_and_close(fake_sdk.instances[-1].calls)
     # an exception in the controller, and Ctrl-C
@@ -160,3 +213,40 @@ def test_without_the_sdk_the_command_says_what_is_missing(tmp_path, capsys, monk
     assert "Quanser SDK" in err and "Traceback" not in err
     with pytest.raises(ParameterError, match="Quanser SDK"):
         make_backend("qarm", parse_config(CFG), build_setup(parse_config(CFG)))
+
+
+def test_an_expired_board_watchdog_trips_the_run_and_the_stop_clears_it(fake_sdk, tmp_path):
+    cfg = parse_config(CFG)
+    setup = build_setup(cfg)
+    # the host was silent past the timeout before cycle 40
+    out = run(cfg, _with_card_fault(cfg, setup, expire_at_reload=40), tmp_path, setup=setup, paced=False)
+    assert out.status == "tripped" and out.trip.rule == "communication" and "watchdog expired" in out.trip.detail
+    assert out.stop_errors == []
+    calls = fake_sdk.instances[-1].calls
+    assert calls[-5:-3] == [("watchdog_is_expired",), ("watchdog_clear",)]
+    assert _ends_with_zero_pwm_and_close(calls)
+
+
+def test_a_board_without_a_watchdog_is_refused_unless_switched_off(fake_sdk, tmp_path):
+    FakeHIL.refuse_watchdog = True
+    out = backend_run(parse_config(CFG), tmp_path / "refused")
+    assert out.status == "tripped" and out.trip.rule == "communication"
+    assert "watchdog" in out.trip.detail and 'watchdog_ms = "off"' in out.trip.detail
+    assert not any(c[0] == "read" for c in fake_sdk.instances[-1].calls)  # nothing moved
+    out = backend_run(parse_config({**CFG, "qarm": {"watchdog_ms": "off"}}), tmp_path / "off")
+    assert out.status == "completed"
+    calls = fake_sdk.instances[-1].calls
+    assert not any(c[0].startswith("watchdog") for c in calls)
+    assert calls[-2] == ("write", (11000, 11001, 11002, 11003), 4, (0.0, 0.0, 0.0, 0.0)) and calls[-1] == ("close",)
+    assert load_log(tmp_path / "off").meta["backend"]["watchdog_ms"] == "off"
+
+
+def test_the_board_watchdog_setting(fake_sdk):
+    cfg = parse_config({**CFG, "qarm": {"watchdog_ms": 50}})
+    assert make_backend("qarm", cfg, build_setup(cfg)).watchdog_s == pytest.approx(0.05)
+    slow = parse_config({**CFG, "settings": {"rate_hz": 100.0}, "qarm": {"watchdog_ms": 15.0}})
+    with pytest.raises(ParameterError, match="qarm.watchdog_ms"):  # under two 10 ms periods
+        make_backend("qarm", slow, build_setup(slow))
+    for bad in (0.0, -5.0, 1e6):
+        with pytest.raises(ParameterError, match="qarm.watchdog_ms"):
+            parse_config({**CFG, "qarm": {"watchdog_ms": bad}})

@@ -412,16 +412,15 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
         print(emu.port, flush=True)
         out.print(f"emulating servos {ids} on {emu.port}; Ctrl-C stops", markup=False)
         start = time.perf_counter()
-        try:
-            while args.duration is None or time.perf_counter() - start < args.duration:
-                now = time.perf_counter() - start
-                for fault in [f for f in faults if f[0] <= now]:
-                    emu.inject(fault[1], fault[2])
-                    faults.remove(fault)
-                    out.print(f"t = {now:.2f} s: {fault[1]} on servo {fault[2]}", markup=False)
-                time.sleep(0.01)
-        except KeyboardInterrupt:
-            pass
+        # Ctrl-C and SIGTERM (raised as KeyboardInterrupt by main) leave through the context: the bus
+        # and plant threads stop and the pseudo-terminal closes; main exits 130
+        while args.duration is None or time.perf_counter() - start < args.duration:
+            now = time.perf_counter() - start
+            for fault in [f for f in faults if f[0] <= now]:
+                emu.inject(fault[1], fault[2])
+                faults.remove(fault)
+                out.print(f"t = {now:.2f} s: {fault[1]} on servo {fault[2]}", markup=False)
+            time.sleep(0.01)
     return EXIT_OK
 
 
@@ -611,7 +610,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     previous = signal.getsignal(signal.SIGTERM)
     # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one
-    handle_term = args.command != "hw" and threading.current_thread() is threading.main_thread()
+    handle_term = ((args.command != "hw" or args.hw_command == "emulate")
+                   and threading.current_thread() is threading.main_thread())
     if handle_term:
         signal.signal(signal.SIGTERM, _terminate)
     with warnings.catch_warnings():
@@ -633,8 +633,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(dumps_strict({"invalid": True, "message": str(exc)}))
             return EXIT_DIVERGED
         except KeyboardInterrupt:
-            err_console.print(f"interrupted: {args.command} stopped; finished runs are kept, nothing is half-written",
-                              markup=False)
+            if args.command == "hw" and args.hw_command == "emulate":
+                err_console.print("interrupted: the bus emulator stopped and closed its port", markup=False)
+            else:
+                err_console.print(f"interrupted: {args.command} stopped; finished runs are kept, nothing is "
+                                  "half-written", markup=False)
             if args.command == "sweep" and threading.current_thread() is threading.main_thread() and _from_entry:
                 # the workers are stopped and every chunk on disk is whole; leave without the process
                 # pool's exit hooks, which can wait for a feeder thread that writes to dead workers

@@ -68,6 +68,10 @@ class DynamixelConfig(BaseModel):
     directions: list[float] = [1.0, 1.0]  # +1 or -1 per joint
     offsets: list[float] = [0.0, 0.0]  # [rad] servo angle at joint angle zero, per joint
     gear: list[float] = [1.0, 1.0]  # servo turns per joint turn (a belt or gear after the servo's horn)
+    # the servos' Bus Watchdog (address 98): a servo that hears no instruction for this long stops
+    # driving by itself (a dead or frozen controller).  "auto": 5 control periods, rounded up to whole
+    # 20 ms units (20 ms at 500 Hz); a number of ms (a multiple of 20, 20..2540); "off": not armed
+    bus_watchdog_ms: int | Literal["auto", "off"] = "auto"
 
     @model_validator(mode="after")
     def _shape(self) -> DynamixelConfig:
@@ -85,6 +89,10 @@ class DynamixelConfig(BaseModel):
             raise ParameterError("dynamixel.ids", "each joint needs servo IDs in 0..252, none used twice")
         if any(d not in (1.0, -1.0) for d in self.directions):
             raise ParameterError("dynamixel.directions", "must be +1 or -1")
+        wd = self.bus_watchdog_ms
+        if not isinstance(wd, str) and not (20 <= wd <= 2540 and wd % 20 == 0):
+            raise ParameterError("dynamixel.bus_watchdog_ms", "must be \"auto\", \"off\" or a multiple of 20 ms in "
+                                                              f"20..2540 (the register counts 20 ms units), got {wd}")
         return self
 
 
@@ -95,6 +103,17 @@ class QArmConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     board: str = "qarm_usb"
     identifier: str = "0"
+    # the board's watchdog (HIL watchdog_start): when the host stops writing for this long, the board
+    # sets the PWM channels to zero.  "auto": 5 control periods (at least 10 ms); a number of ms; "off":
+    # not armed.  A board that has no watchdog is refused unless this is "off".
+    watchdog_ms: float | Literal["auto", "off"] = "auto"
+
+    @model_validator(mode="after")
+    def _watchdog(self) -> QArmConfig:
+        wd = self.watchdog_ms
+        if not isinstance(wd, str) and not (1.0 <= wd <= 10_000.0):
+            raise ParameterError("qarm.watchdog_ms", f"must be \"auto\", \"off\" or a number of ms in 1..10000, got {wd}")
+        return self
 
 
 class HwConfig(BaseModel):

@@ -26,6 +26,7 @@ OPERATING_MODE = (11, 1)  # 16: PWM control mode
 PWM_LIMIT = (36, 2)  # 0..885
 TORQUE_ENABLE = (64, 1)
 HARDWARE_ERROR_STATUS = (70, 1)  # bit 0 input voltage, 2 overheating, 3 encoder, 4 electrical shock, 5 overload
+BUS_WATCHDOG = (98, 1)  # 0 off (and clears an expiry), 1..127 armed in units of 20 ms, -1 (0xFF) expired
 GOAL_PWM = (100, 2)  # signed, 885 = 100 % duty
 PRESENT_PWM = (124, 2)
 PRESENT_CURRENT = (126, 2)  # signed, 2.69 mA per unit
@@ -38,6 +39,9 @@ CURRENT_UNIT = 2.69e-3  # A
 VELOCITY_UNIT = DYNAMIXEL_SPEED_UNIT  # rad/s per unit (0.229 rpm), shared with the simulated sensor
 POSITION_UNIT = 2.0 * 3.141592653589793 / 4096.0  # rad
 HW_OVERHEATING, HW_OVERLOAD = 0x04, 0x20
+WATCHDOG_UNIT = 0.020  # s per Bus Watchdog unit
+WATCHDOG_MAX = 127
+WATCHDOG_EXPIRED = 0xFF  # the register's -1: the servo stopped, its goal values are read-only until 0 is written
 
 
 def crc16(data: bytes) -> int:
@@ -90,8 +94,9 @@ class Instruction:
 
 
 class PacketReader:
-    """Accumulates bytes and yields complete instruction packets (a bad CRC yields ``None`` for that
-    packet: the servo answers it with a CRC error)."""
+    """Accumulates bytes and yields complete instruction packets; a damaged one yields ``(id, why)``:
+    ``"crc"`` (the servo answers it with a CRC error) or ``"malformed"`` (too short to hold an
+    instruction: ignored, as a servo does)."""
 
     def __init__(self) -> None:
         self.buf = bytearray()
@@ -109,6 +114,10 @@ class PacketReader:
                 return out
             length = self.buf[5] | (self.buf[6] << 8)
             total = 7 + length
+            if length < 3:  # no room for an instruction byte and the CRC: not a packet (a servo ignores it)
+                out.append((self.buf[4], "malformed"))
+                del self.buf[:min(total, len(self.buf))]
+                continue
             if len(self.buf) < total:
                 return out
             raw = bytes(self.buf[:total])

@@ -1,16 +1,22 @@
 """The ``dynamixel`` backend: ROBOTIS servos in PWM control mode through ``dynamixel-sdk`` (Protocol 2.0).
 
-Open: ping every servo (model number), torque off, Operating Mode 16 (PWM), PWM Limit from the
-supervisor's cap, torque on.  Each cycle: one sync read of Present PWM .. Present Temperature
-(addresses 124-146) from every servo, with its status error byte (the alert bit makes the backend
-read Hardware Error Status, address 70), and one sync write of Goal PWM (address 100, 885 = full
-duty).  Stop: Goal PWM 0 on every servo, then Torque Enable 0.  Angles, speeds and currents are
+Open: ping every servo (model number), torque off, Bus Watchdog 0 (clears an expiry left by an
+earlier run), Operating Mode 16 (PWM), PWM Limit from the supervisor's cap, Goal PWM 0, torque on;
+then the Bus Watchdog (address 98) of every servo is armed, so that a controller that dies or freezes
+leaves no servo driving for longer than the watchdog time.  Each cycle: one sync read of Present
+PWM .. Present Temperature (addresses 124-146) from every servo, with its status error byte (the
+alert bit makes the backend read Hardware Error Status, address 70; a servo that applies no PWM
+while it was commanded some has its Bus Watchdog read: an expiry is an error), and one sync write of
+Goal PWM (address 100, 885 = full duty).  Stop: Goal PWM 0 on every servo (one sync write), then on
+each servo Torque Enable 0, Bus Watchdog 0 and Goal PWM 0 (torque off first: a servo whose watchdog
+expired refuses goal values until it is cleared).  Angles, speeds and currents are
 converted with each joint's direction, offset and gear ratio (servo turns per joint turn); a joint driven by several servos (the QArm
 shoulder) sends them the same duty and reads its angle from the first.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -33,10 +39,28 @@ def _sdk() -> Any:
     return dynamixel_sdk
 
 
+def bus_watchdog_units(setting: int | str, period: float) -> int:
+    """The Bus Watchdog register value (20 ms units, 0: off) for ``setting`` (``dynamixel.bus_watchdog_ms``)
+    at the control ``period`` [s].  It must span at least two periods, or a servo would stop between
+    two ordinary cycles: refused, naming the setting."""
+    if setting == "off":
+        return 0
+    if setting == "auto":
+        units = max(1, math.ceil(5.0 * period / P.WATCHDOG_UNIT - 1e-9))
+    else:
+        units = int(setting) // 20
+    if units > P.WATCHDOG_MAX or units * P.WATCHDOG_UNIT < 2.0 * period:
+        raise ParameterError("dynamixel.bus_watchdog_ms", f"the Bus Watchdog (at most {P.WATCHDOG_MAX * 20} ms) must "
+                                                          f"span at least two control periods ({2e3 * period:g} ms); "
+                                                          f"raise settings.rate_hz or set it to \"off\"")
+    return units
+
+
 class DynamixelBackend(Backend):
     name = "dynamixel"
 
-    def __init__(self, config: DynamixelConfig, pwm_cap: float, port: str | None = None) -> None:
+    def __init__(self, config: DynamixelConfig, pwm_cap: float, port: str | None = None,
+                 period: float = 0.002) -> None:
         self.sdk = _sdk()
         self.cfg = config
         self.port_name = port or config.port
@@ -47,6 +71,8 @@ class DynamixelBackend(Backend):
         self.offsets = np.asarray(config.offsets, float)
         self.gear = np.asarray(config.gear, float)
         self.pwm_limit = int(round(pwm_cap * P.PWM_FULL))
+        self.watchdog_units = bus_watchdog_units(config.bus_watchdog_ms, period)
+        self.commanded = np.zeros(len(self.joints), dtype=int)  # the raw Goal PWM last sent, per joint
         self.port: Any = None
         self.is_open = False
         self.stop_failures: list[str] = []
@@ -76,10 +102,16 @@ class DynamixelBackend(Backend):
             if model != P.XM540_W270:
                 pass  # other X-series models share these addresses; the model is recorded in describe()
             self._write(i, P.TORQUE_ENABLE, 0)
+            self._write(i, P.BUS_WATCHDOG, 0)  # clear an expiry (goal values are read-only until then)
             self._write(i, P.OPERATING_MODE, P.MODE_PWM)
             self._write(i, P.PWM_LIMIT, self.pwm_limit)
             self._write(i, P.GOAL_PWM, 0)
             self._write(i, P.TORQUE_ENABLE, 1)
+        # armed last, all together, so that no servo waits on the others' set-up (the runner's first
+        # cycle follows at once); a RAM field, writable with the torque on
+        for i in self.ids:
+            self._write(i, P.BUS_WATCHDOG, self.watchdog_units)
+        self.commanded[:] = 0
         self.reader = sdk.GroupSyncRead(self.port, self.ph, *SPAN)
         for i in self.ids:
             self.reader.addParam(i)
@@ -130,7 +162,25 @@ class DynamixelBackend(Backend):
             value, result, error = self.ph.read1ByteTxRx(self.port, i, P.HARDWARE_ERROR_STATUS[0])
             j = next(k for k, ids in enumerate(self.joints) if i in ids)
             bits[j] = float(value) if result == self.sdk.COMM_SUCCESS else 255.0
+        if self.watchdog_units:
+            self._check_watchdog(raw)
         return Reading(q=q, dq=dq, current=cur, pwm=pwm, temperature=temp, error_bits=bits)
+
+    def _check_watchdog(self, raw: dict[int, bytes]) -> None:
+        """A servo that applies no PWM although it was sent some: read its Bus Watchdog; an expiry means
+        it stopped driving on its own (the controller was silent for longer than the watchdog time)."""
+        start = P.PRESENT_PWM[0] - SPAN[0]
+        for j, ids in enumerate(self.joints):
+            if self.commanded[j] == 0:
+                continue
+            for i in ids:
+                if int.from_bytes(raw[i][start:start + 2], "little") != 0:
+                    continue
+                value, result, error = self.ph.read1ByteTxRx(self.port, i, P.BUS_WATCHDOG[0])
+                self._check(result, error, i, "read Bus Watchdog")
+                if value == P.WATCHDOG_EXPIRED:
+                    raise BackendError(f"servo {i}: its Bus Watchdog expired (no instruction for more than "
+                                       f"{20 * self.watchdog_units} ms): it stopped driving")
 
     def write(self, duty: FloatArray) -> None:
         try:
@@ -143,6 +193,7 @@ class DynamixelBackend(Backend):
         for j, ids in enumerate(self.joints):
             raw = int(round(np.clip(self.dirs[j] * float(duty[j]), -1.0, 1.0) * P.PWM_FULL))
             raw = max(-self.pwm_limit, min(self.pwm_limit, raw))
+            self.commanded[j] = raw
             for i in ids:
                 self.writer.addParam(i, list(P.to_bytes(raw, 2)))
         result = self.writer.txPacket()
@@ -150,8 +201,9 @@ class DynamixelBackend(Backend):
             raise BackendError(f"sync write: {self.ph.getTxRxResult(result)}")
 
     def stop(self) -> None:
-        """Goal PWM 0 on every servo (one sync write, then each servo on its own), torque off; errors
-        are collected, never raised half-way, so every servo is tried."""
+        """Goal PWM 0 on every servo (one sync write), then on each servo torque off, Bus Watchdog 0
+        (clears an expiry) and Goal PWM 0; errors are collected, never raised half-way, so every
+        servo is tried."""
         if not self.is_open:
             return
         failures = []
@@ -166,7 +218,7 @@ class DynamixelBackend(Backend):
         except BackendError as exc:
             failures.append(str(exc))
         for i in self.ids:
-            for field, value in ((P.GOAL_PWM, 0), (P.TORQUE_ENABLE, 0)):
+            for field, value in ((P.TORQUE_ENABLE, 0), (P.BUS_WATCHDOG, 0), (P.GOAL_PWM, 0)):
                 try:
                     self._write(i, field, value)
                 except (BackendError, OSError) as exc:
@@ -179,4 +231,5 @@ class DynamixelBackend(Backend):
         self.is_open = False
 
     def describe(self) -> dict[str, Any]:
-        return {"backend": self.name, "port": self.port_name, "ids": self.joints, "baudrate": self.cfg.baudrate}
+        return {"backend": self.name, "port": self.port_name, "ids": self.joints, "baudrate": self.cfg.baudrate,
+                "bus_watchdog_ms": 20 * self.watchdog_units if self.watchdog_units else "off"}

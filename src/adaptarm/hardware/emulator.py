@@ -1,11 +1,23 @@
 """A Dynamixel bus emulator on a pseudo-terminal: XM540 servos answering Protocol 2.0, moved by
-adaptarm's plant model in real time (from the moment a servo first drives: an arm at rest until then).
+adaptarm's plant model in real time.
 
-It opens a pseudo-terminal, answers ping, read, write, sync read and sync write (with CRC) for the
-configured servos from their control tables, and advances the scenario's plant (the simulated arm of
+It opens a pseudo-terminal and runs two threads.  The bus thread answers ping, read, write, sync read
+and sync write (with CRC) for the configured servos from their control tables, at once: it never
+waits on the physics.  The plant thread advances the scenario's plant (the simulated arm of
 :class:`~adaptarm.hardware.backends.SimBackend`: QArm links, friction, rotor inertia, motor with
-back-EMF) with the wall clock, driven by each servo's Goal PWM while its torque is on and it is in PWM
-mode.  Faults can be injected (:meth:`BusEmulator.inject`): no reply, corrupted CRC, frozen position,
+back-EMF) with the wall clock in whole steps, whether or not requests arrive, driven by each servo's
+Goal PWM while its torque is on, it is in PWM mode and its Bus Watchdog has not expired; the arm rests
+where it is while every servo's torque is off (held by its gears: before the controller takes it,
+and after it lets go).
+
+The Bus Watchdog (address 98) behaves as the e-manual describes: armed (1..127, 20 ms units) and with
+its torque on, a servo that receives no instruction packet for longer than that stops, the register
+reads -1 and the goal values become read-only (a write is answered with a Data Range Error) until 0 is
+written.  The plant applies zero PWM from the first step that starts at or after the expiry, whenever
+the plant thread happens to notice it, so a dead controller's servos stop within the watchdog time
+plus one step however loaded the machine is.
+
+Faults can be injected (:meth:`BusEmulator.inject`): no reply, corrupted CRC, frozen position,
 a hardware-error bit (overload, overheating: the servo also drops its torque, as a real one does),
 slow replies.  ``adaptarm hw emulate CONFIG`` runs it in the foreground and prints the port.
 """
@@ -25,6 +37,8 @@ from . import dxl_protocol as P
 from .config import HwConfig
 
 FAULTS = ("no_reply", "bad_crc", "frozen", "overload", "overheating", "slow", "clear")
+GOAL_END = 120  # Goal PWM (100) .. Goal Position (116, 4 bytes): the goal values a watchdog expiry locks
+MAX_CATCH_UP = 20  # plant steps per pass of the plant thread before it publishes and looks again
 
 
 class Servo:
@@ -42,6 +56,8 @@ class Servo:
         self.silent = False
         self.bad_crc = False
         self.delay = 0.0
+        self.heard = 0.0  # when the servo last received an instruction packet [s, the emulator's clock]
+        self.expired_at: float | None = None  # when its Bus Watchdog expired (None: it has not)
 
     def get(self, field: tuple[int, int], signed: bool = False) -> int:
         addr, size = field
@@ -53,8 +69,23 @@ class Servo:
         self.table[addr:addr + size] = P.to_bytes(value, size)
 
     @property
-    def driving(self) -> bool:
+    def powered(self) -> bool:
+        """Torque on in PWM mode: the motor is driven (at zero PWM after a watchdog expiry)."""
         return self.get(P.TORQUE_ENABLE) == 1 and self.get(P.OPERATING_MODE) == P.MODE_PWM
+
+    @property
+    def driving(self) -> bool:
+        """Applying its Goal PWM: powered, and its Bus Watchdog has not expired."""
+        return self.powered and self.expired_at is None
+
+    def watch(self, now: float) -> None:
+        """Expire the Bus Watchdog if the servo, torque on, has heard nothing for longer than it."""
+        units = self.get(P.BUS_WATCHDOG)
+        if self.expired_at is None and 1 <= units <= P.WATCHDOG_MAX and self.get(P.TORQUE_ENABLE) == 1:
+            limit = self.heard + units * P.WATCHDOG_UNIT
+            if now > limit:
+                self.expired_at = limit
+                self.set(P.BUS_WATCHDOG, P.WATCHDOG_EXPIRED)
 
     def write(self, addr: int, data: bytes) -> int:
         """Apply a write; returns the status error (0: accepted)."""
@@ -63,6 +94,12 @@ class Servo:
         eeprom = addr < P.TORQUE_ENABLE[0]
         if eeprom and self.get(P.TORQUE_ENABLE) == 1:
             return P.ERR_ACCESS  # EEPROM (operating mode, limits) only with the torque off
+        if addr <= P.BUS_WATCHDOG[0] < addr + len(data):
+            value = data[P.BUS_WATCHDOG[0] - addr]
+            if value > P.WATCHDOG_MAX or (self.expired_at is not None and value != 0):
+                return P.ERR_DATA_RANGE  # 0 clears an expiry; nothing else is accepted meanwhile
+        if self.expired_at is not None and addr < GOAL_END and addr + len(data) > P.GOAL_PWM[0]:
+            return P.ERR_DATA_RANGE  # goal values are read-only after a watchdog expiry
         if addr <= P.GOAL_PWM[0] < addr + len(data):
             start = P.GOAL_PWM[0] - addr
             goal = P.signed(int.from_bytes(data[start:start + 2], "little"), 2)
@@ -71,13 +108,18 @@ class Servo:
         if addr == P.TORQUE_ENABLE[0] and data[0] == 1 and self.get(P.HARDWARE_ERROR_STATUS):
             return P.ERR_ACCESS  # a servo in a hardware-error state refuses torque until rebooted
         self.table[addr:addr + len(data)] = data
+        if addr <= P.BUS_WATCHDOG[0] < addr + len(data) and self.get(P.BUS_WATCHDOG) == 0:
+            self.expired_at = None
         return 0
 
 
 class BusEmulator:
-    """The servos of ``config`` on a pseudo-terminal (``port``), moved by the plant in real time."""
+    """The servos of ``config`` on a pseudo-terminal (``port``), moved by the plant in real time.
 
-    def __init__(self, config: HwConfig, *, step: float = 0.001) -> None:
+    ``clock`` (seconds, monotonic) is the emulator's time: the wall clock by default.
+    """
+
+    def __init__(self, config: HwConfig, *, step: float = 0.001, clock: Any = time.perf_counter) -> None:
         from .backends import SimBackend
         from .runner import build_setup
 
@@ -91,9 +133,14 @@ class BusEmulator:
         self.gear = np.asarray(dxl.gear, float)
         self.servos = {i: Servo(i) for ids in self.joints for i in ids}
         self.step = step
+        self.clock = clock
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self.frozen: set[int] = set()
+        n = len(self.joints)
+        # per joint: the end of the last plant step that applied a non-zero duty [s, the clock's time]
+        self.driven_until = np.full(n, -np.inf)
+        self.plant_thread: threading.Thread | None = None
         master, slave = os.openpty()
         tty.setraw(master)
         tty.setraw(slave)
@@ -103,25 +150,48 @@ class BusEmulator:
         self.requests = 0
 
     # -- physics ---------------------------------------------------------------------------------
-    def _duty(self) -> np.ndarray:
-        duty = np.zeros(len(self.joints))
+    def _duty(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each joint's commanded duty (its lead servo's Goal PWM while powered) and the time from which
+        it is zero because the lead's Bus Watchdog expired (inf: not expired)."""
+        n = len(self.joints)
+        duty, cut = np.zeros(n), np.full(n, np.inf)
         for j, ids in enumerate(self.joints):
             lead = self.servos[ids[0]]
-            if lead.driving:
+            if lead.powered:
                 duty[j] = self.directions[j] * lead.get(P.GOAL_PWM, signed=True) / P.PWM_FULL
-        return duty
+                if lead.expired_at is not None:
+                    cut[j] = lead.expired_at
+        return duty, cut
 
-    def _advance(self) -> None:
-        """Step the plant to the wall clock (whole steps), then refresh the present values.  While no
-        servo drives (all torque off or not in PWM mode) the arm rests where it is and the plant's
-        clock waits: the emulated arm starts moving when the controller takes it."""
-        now = time.perf_counter()
-        if not any(s.driving for s in self.servos.values()):
-            self.t0 = now - (self.plant.k - 1) * self.step
-        due = int((now - self.t0) / self.step)
-        while self.plant.k <= due:
-            self.plant.write(self._duty())
-            self.reading = self.plant.read()
+    def _watch(self, now: float) -> None:
+        for s in self.servos.values():
+            s.watch(now)
+
+    def _plant_pass(self) -> None:
+        """Advance the plant to the clock (at most MAX_CATCH_UP steps), then publish the present values.
+        While no servo is powered the arm rests where it is and the plant's clock waits."""
+        with self.lock:
+            now = self.clock()
+            self._watch(now)
+            if not any(s.powered for s in self.servos.values()):
+                self.t0 = now - (self.plant.k - 1) * self.step
+            due = min(int((now - self.t0) / self.step), self.plant.k - 1 + MAX_CATCH_UP)
+            duty, cut = self._duty()
+            t0 = self.t0
+        reading = None
+        while self.plant.k <= due:  # outside the lock: the bus answers meanwhile
+            start = t0 + (self.plant.k - 1) * self.step  # the step's start on the clock
+            applied = np.where(start >= cut, 0.0, duty)
+            self.plant.write(applied)
+            reading = self.plant.read()
+            self.driven_until[applied != 0.0] = start + self.step
+        if reading is not None:
+            with self.lock:
+                self.reading = reading
+                self._publish()
+
+    def _publish(self) -> None:
+        """The present values of every servo from the plant's last reading (the lock held)."""
         r = self.reading
         for j, ids in enumerate(self.joints):
             d = self.directions[j]
@@ -134,7 +204,18 @@ class BusEmulator:
                 s.set(P.PRESENT_VELOCITY, int(round(d * g * r.dq[j] / P.VELOCITY_UNIT)))
                 share = r.current[j] / len(ids)
                 s.set(P.PRESENT_CURRENT, int(round(d * share / P.CURRENT_UNIT)))
+        self._present_pwm()
+
+    def _present_pwm(self) -> None:
+        for i, s in self.servos.items():
+            if i not in self.frozen:
                 s.set(P.PRESENT_PWM, s.get(P.GOAL_PWM, signed=True) if s.driving else 0)
+
+    def _run_plant(self) -> None:
+        while not self._stop.is_set():
+            self._plant_pass()
+            left = self.t0 + self.plant.k * self.step - self.clock()  # when the next step is due
+            time.sleep(min(max(left, 0.0002), 0.01))
 
     # -- faults ----------------------------------------------------------------------------------
     def inject(self, kind: str, dxl_id: int, *, delay: float = 0.01) -> None:
@@ -172,6 +253,21 @@ class BusEmulator:
         if s.delay:
             time.sleep(s.delay)
         return pkt
+
+    def _hear(self, ins: P.Instruction, now: float) -> None:
+        """The servos an instruction packet addresses (by ID, broadcast, or in a sync list) heard it."""
+        if ins.instruction in (P.INST_SYNC_WRITE, P.INST_SYNC_READ):
+            if ins.instruction == P.INST_SYNC_READ:
+                ids = ins.params[4:]
+            else:
+                size = int.from_bytes(ins.params[2:4], "little")
+                ids = ins.params[4::size + 1]
+        else:
+            ids = bytes(self.servos) if ins.dxl_id == P.BROADCAST_ID else bytes([ins.dxl_id])
+        for i in ids:
+            s = self.servos.get(i)
+            if s is not None:
+                s.heard = now
 
     def _answer(self, ins: P.Instruction) -> bytes:
         out = bytearray()
@@ -220,12 +316,15 @@ class BusEmulator:
             for item in reader.feed(data):
                 with self.lock:
                     self.requests += 1
-                    self._advance()
-                    if isinstance(item, tuple):  # a corrupted instruction packet
+                    now = self.clock()
+                    self._watch(now)  # an expiry before this packet stands
+                    if isinstance(item, tuple):  # a damaged packet: not an instruction
                         s = self.servos.get(item[0])
-                        reply = self._status(s, error=P.ERR_CRC) if s is not None else b""
+                        reply = self._status(s, error=P.ERR_CRC) if s is not None and item[1] == "crc" else b""
                     else:
+                        self._hear(item, now)
                         reply = self._answer(item)
+                        self._present_pwm()
                 if reply:
                     os.write(self.master, reply)
 
@@ -233,15 +332,19 @@ class BusEmulator:
         """Load the plant (and its compiled code) first, so that the bus answers from the first packet."""
         self.plant.open()
         self.reading = self.plant.read()
-        self.t0 = time.perf_counter()
+        self._publish()
+        self.t0 = self.clock()
+        self.plant_thread = threading.Thread(target=self._run_plant, name="dxl-emulator-plant", daemon=True)
+        self.plant_thread.start()
         self.thread = threading.Thread(target=self.serve, name="dxl-emulator", daemon=True)
         self.thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
-        if self.thread is not None:
-            self.thread.join(timeout=2)
+        for thread in (self.thread, self.plant_thread):
+            if thread is not None:
+                thread.join(timeout=2)
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)
@@ -249,11 +352,21 @@ class BusEmulator:
                 pass
 
     def state(self) -> dict[str, Any]:
-        """What the servos hold now (tests: zero PWM and torque off after a trip)."""
+        """What the servos hold now (tests: zero PWM and torque off after a trip; the watchdog)."""
         with self.lock:
+            self._watch(self.clock())
             return {i: {"torque": s.get(P.TORQUE_ENABLE), "goal_pwm": s.get(P.GOAL_PWM, signed=True),
-                        "mode": s.get(P.OPERATING_MODE), "error": s.get(P.HARDWARE_ERROR_STATUS)}
+                        "mode": s.get(P.OPERATING_MODE), "error": s.get(P.HARDWARE_ERROR_STATUS),
+                        "watchdog": s.get(P.BUS_WATCHDOG, signed=True), "driving": s.driving,
+                        "heard": s.heard, "expired_at": s.expired_at}
                     for i, s in self.servos.items()}
+
+    def joints_state(self) -> dict[str, np.ndarray]:
+        """The emulated arm now: angles and speeds [rad, rad/s] and, per joint, the end of the last plant
+        step that applied a non-zero duty [s, the emulator's clock]."""
+        with self.lock:
+            r = self.reading
+            return {"q": np.array(r.q), "dq": np.array(r.dq), "driven_until": self.driven_until.copy()}
 
     def __enter__(self) -> BusEmulator:
         return self.start()

@@ -322,11 +322,12 @@ def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) 
 
         if len(cfg.dynamixel.ids) != setup.model.n_joints:
             raise ParameterError("dynamixel.ids", f"needs one entry per joint ({setup.model.n_joints})")
-        return DynamixelBackend(cfg.dynamixel, cfg.supervisor.pwm_cap, port)
+        return DynamixelBackend(cfg.dynamixel, cfg.supervisor.pwm_cap, port, period=setup.options.period)
     if name == "qarm":
         from .quanser import QArmBackend
 
         if setup.model.n_joints != 2:
             raise ParameterError("scenario", "the qarm backend drives the shoulder and elbow: a 2-joint QArm scenario")
-        return QArmBackend(identifier=port or cfg.qarm.identifier, board=cfg.qarm.board)
+        return QArmBackend(identifier=port or cfg.qarm.identifier, board=cfg.qarm.board,
+                           watchdog_ms=cfg.qarm.watchdog_ms, period=setup.options.period)
     raise ParameterError("--backend", f"must be sim, qarm or dynamixel, got {name!r}")

@@ -134,3 +134,50 @@ def test_the_run_table_keeps_its_units(capsys):
     assert code == 0
     for unit in ("integral e^2 [rad^2 s]", "integral tau^2 [N^2 m^2 s]", "RMS error [deg]", "max error [deg]"):
         assert unit in out
+
+
+def _cells(text):
+    """The words of a printed table: what is between its borders and spaces."""
+    import re
+
+    return set(re.split(r"[\s│┃|]+", text))
+
+
+@pytest.mark.parametrize("columns", ["80", "40", "24"])
+def test_a_seven_joint_run_table_keeps_every_number_whole_at_any_width(capsys, monkeypatch, columns):
+    """Piped or CI output (no terminal: COLUMNS, else 80): every number of the --json output is in the
+    table whole, as the table prints it (.4g); the table splits into parts, or below about 30 columns
+    into one line per cell, instead of cutting its cells."""
+    monkeypatch.setenv("COLUMNS", columns)
+    argv = ["run", "arm7", "--set", "t_final=0.5"]
+    code, text, _ = run_cli(capsys, *argv)
+    assert code == 0 and "…" not in text
+    code, out, _ = run_cli(capsys, *argv, "--json")
+    summary = json.loads(out)
+    m = summary["metrics"]
+    numbers = [*m["ise"], *m["ist"], *m["rms_error_deg"], *m["max_error_deg"], *summary["final"]["delta_hat"],
+               *summary["bound_enforcements"]]
+    assert len(numbers) == 6 * 7
+    cells = _cells(text)
+    missing = [f"{v:.4g}" for v in numbers if f"{v:.4g}" not in cells]
+    assert not missing, missing
+    if columns == "80":
+        assert "(part 1 of 2)" in text and max(len(line) for line in text.splitlines()) <= 80
+
+
+def test_the_validate_and_verify_tables_keep_every_number_whole_at_80_columns(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["run", "arm7", "--set", "t_final=0.5", "--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    code, text, _ = run_cli(capsys, "validate", str(tmp_path / "run"), "--out", str(tmp_path / "v"))
+    assert code == 0 and "…" not in text
+    metrics = json.loads((tmp_path / "v" / "validate.json").read_text())["metrics"]  # what --json prints
+    numbers = [v for row in metrics for k, v in row.items() if k != "run"]
+    assert len(numbers) == 3 * (2 * 7 + 2)
+    cells = _cells(text)
+    assert not [f"{v:.4g}" for v in numbers if f"{v:.4g}" not in cells]
+    code, text, _ = run_cli(capsys, "verify", "thesis-ch4", "--horizon", "1")
+    _, out, _ = run_cli(capsys, "verify", "thesis-ch4", "--horizon", "1", "--json")
+    cells = _cells(text)
+    for check in json.loads(out)["checks"]:
+        assert {check["name"], f"{check['value']:.3g}", f"{check['tolerance']:.3g}"} <= cells, check["name"]

@@ -18,7 +18,9 @@ from adaptarm.scenarios import get_scenario  # noqa: E402
 
 CFG = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100,
        "settings": {"servos": [2.0, 1.0]},
-       "dynamixel": {"ids": [[1, 2], [3]], "directions": [1.0, -1.0], "offsets": [3.14159265, 3.14159265]},
+       # a long Bus Watchdog: this process's stalls beside the emulator are not what is tested here
+       "dynamixel": {"ids": [[1, 2], [3]], "directions": [1.0, -1.0], "offsets": [3.14159265, 3.14159265],
+                     "bus_watchdog_ms": 1000},
        # the emulator shares this process (and its GIL) with the loop: late cycles are not what is tested here
        "supervisor": {"max_missed_in_row": None, "frozen_cycles": 25}}
 
@@ -71,7 +73,7 @@ def test_a_paced_run_through_the_sdk_tracks_and_agrees_with_the_offline_simulati
         setup = build_setup(cfg)
         out = run(cfg, make_backend("dynamixel", cfg, setup, emulator.port), tmp_path, setup=setup)
         state = emulator.state()
-    assert out.status == "completed", out.trip
+    assert out.status in ("completed", "completed_late"), out.trip  # late: over 1 % missed on a loaded machine
     log = load_log(tmp_path)
     sc = get_scenario("qarm-deficiency60")
     offline = sc.run(sc.settings({"t_final": 10.0, "servos": [2.0, 1.0]}), "pac")

@@ -104,7 +104,7 @@ def test_a_stall_skips_the_missed_cycles_and_keeps_plant_reference_and_log_on_th
     cfg = config(duration=1.0, supervisor={"max_missed_in_row": None})
     backend = Stalling(build_setup(cfg))
     out = run(cfg, backend, tmp_path)
-    assert out.status == "completed", out.trip
+    assert out.status == "completed_late", out.trip  # at least 6 of 501 deadlines missed: above 1 %
     h = backend.h
     log = load_log(tmp_path)
     k = np.rint(log.t / h).astype(int)
@@ -267,3 +267,96 @@ def test_preflight_checks_the_duration_that_runs_and_limits_must_be_finite():
         config(supervisor={"joint_upper_deg": [float("nan"), 75.0]})
     with pytest.raises(ParameterError, match="gear"):
         config(dynamixel={"gear": [1.0, float("inf")]})
+
+
+# -- a clock the test drives: missed deadlines without the wall clock ---------------------------------
+
+class FakeClock:
+    """A monotonic clock that moves 1 us per reading and by the requested time per sleep, so that the
+    runner's pacing, its late cycles and its skips depend only on what the test stalls."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self):
+        self.now += 1e-6
+        return self.now
+
+    def sleep(self, seconds):
+        self.now += seconds
+
+
+class LateArm(SimBackend):
+    """The simulated arm whose read of cycle ``k`` takes ``stalls[k]`` seconds of the fake clock."""
+
+    def __init__(self, setup, clock, stalls):
+        super().__init__(setup)
+        self.clock, self.stalls = clock, stalls
+
+    def read(self):
+        r = super().read()
+        self.clock.now += self.stalls.get(self.k - 1, 0.0)
+        return r
+
+
+def _late_run(tmp_path, stalls, **supervisor):
+    cfg = config(supervisor={"max_missed_in_row": None, **supervisor})
+    clock = FakeClock()
+    setup = build_setup(cfg)
+    return run(cfg, LateArm(setup, clock, stalls), tmp_path, setup=setup, clock=clock, sleep=clock.sleep)
+
+
+LATE = {100 + 20 * i: 1.2 * 0.002 for i in range(15)}  # 15 cycles of 1001 whose command goes out late
+
+
+@pytest.mark.parametrize(("limit", "status"), [(None, "completed"), (0.02, "completed"), (0.01, "completed_late"),
+                                               ("default", "completed_late")])
+def test_a_run_that_misses_more_deadlines_than_allowed_completes_late(tmp_path, limit, status):
+    """1.5 % of the deadlines missed: above the default limit (1 %), so the run is completed_late."""
+    out = _late_run(tmp_path, LATE, **({} if limit == "default" else {"max_missed_fraction": limit}))
+    assert out.status == status
+    assert out.timing["missed"] == 15 and out.timing["skipped"] == 0
+    assert out.timing["missed_fraction"] == pytest.approx(15 / 1001)
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["status"] == status and info["max_missed_fraction"] == (0.01 if limit == "default" else limit)
+    assert load_log(tmp_path).t.shape == (1001,)
+
+
+def test_a_stall_past_the_next_deadline_skips_cycles_on_a_fake_clock(tmp_path):
+    """A read 4.5 periods long at cycle 300: that cycle is late and the next 3 are skipped, deterministically."""
+    out = _late_run(tmp_path, {300: 4.5 * 0.002})
+    assert out.status == "completed" and (out.timing["missed"], out.timing["skipped"]) == (4, 3)
+    k = np.rint(load_log(tmp_path).t / 0.002).astype(int)
+    assert k.shape == (998,) and np.flatnonzero(np.diff(k) > 1).tolist() == [300] and k[301] == 304
+
+
+def test_hw_run_exits_4_and_warns_when_it_completes_late(tmp_path, capsys, monkeypatch):
+    import adaptarm.hardware as hardware
+    import adaptarm.hardware.runner as runner
+
+    clock = FakeClock()
+    real_run = hardware.run
+    monkeypatch.setattr(runner, "make_backend", lambda name, cfg, setup, port=None: LateArm(setup, clock, LATE))
+    monkeypatch.setattr(hardware, "run", lambda *a, **k: real_run(*a, clock=clock, sleep=clock.sleep, **k))
+    (tmp_path / "arm.toml").write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 2.0\n'
+                                       "soft_start = 0.0\n[supervisor]\nmax_missed_in_row = 20\n")
+    argv = ["hw", "run", str(tmp_path / "arm.toml"), "--backend", "sim", "--out", str(tmp_path / "log")]
+    assert main([*argv, "--json"]) == 4
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["status"] == "completed_late" and summary["max_missed_fraction"] == 0.01
+    assert summary["timing"]["missed"] == 15
+    err = " ".join(captured.err.split())
+    assert "warning: the run completed late: 1.5 % of its deadlines were missed" in err
+    assert "above supervisor.max_missed_fraction = 1 %; exit 4" in err
+    assert json.loads((tmp_path / "log" / "run.json").read_text())["status"] == "completed_late"
+    (tmp_path / "arm.toml").write_text((tmp_path / "arm.toml").read_text() + "max_missed_fraction = 0.05\n")
+    assert main(argv) == 0
+    assert capsys.readouterr().out.startswith("completed: 1001 samples")
+
+
+def test_a_skip_schedule_is_for_unpaced_runs_and_whole_cycles(tmp_path):
+    cfg = config()
+    for skip, paced in (({10: 2}, True), ({0: 2}, False), ({10: 0}, False), ({10: 1.5}, False), ({True: 1}, False)):
+        with pytest.raises(ParameterError, match="skip"):
+            run(cfg, SimBackend(build_setup(cfg)), None, paced=paced, skip=skip)

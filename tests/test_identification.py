@@ -18,7 +18,7 @@ from adaptarm.identification import identify
 from adaptarm.logs import import_log, read_log
 from adaptarm.scenarios import get_scenario
 
-from .support_logs import sim_hw_log
+from .support_logs import GAPS, exciting_pd_logs, sim_hw_log
 
 # an exciting motion: large amplitudes, both joints, computed torque on the ideal actuator
 EXCITING = {"t_final": 60.0, "amplitude_deg": [40.0, 50.0], "omega": 1.3, "fidelity": "friction",
@@ -325,3 +325,53 @@ def test_a_fit_that_the_model_cannot_explain_says_so(hw_log):
     wrong.dq = np.degrees(log.dq)
     fit = identify(wrong, _exciting_run()[1], min_speed=0.0)
     assert any("explains the torque poorly" in note for note in fit.notes)
+
+
+@pytest.fixture(scope="module")
+def pd_logs(tmp_path_factory):
+    return exciting_pd_logs(tmp_path_factory.mktemp("gaps"))
+
+
+def test_identify_fits_a_log_with_skipped_cycles_as_the_same_log_without(pd_logs, capsys):
+    """A paced run's skipped cycles leave gaps of whole periods in the log's time (24 cycles in 10 gaps
+    here).  identify filters and differences each stretch between the gaps on its own and says so; its
+    estimates stay within one standard deviation of those from the same run without gaps (filtering
+    across the gaps instead puts them 17 to 750 standard deviations off)."""
+    even, gaps = pd_logs
+    fits = {}
+    for name, folder in (("even", even), ("gaps", gaps)):
+        assert main(["identify", str(folder), "--json"]) == 0
+        fits[name] = json.loads(capsys.readouterr().out)
+    a, b = fits["even"], fits["gaps"]
+    assert (b["settings"]["skipped_cycles"], b["settings"]["gaps"], b["settings"]["stretches"]) == (24, 10, 11)
+    assert a["settings"]["skipped_cycles"] == 0 and not any("skipped" in note for note in a["notes"])
+    assert any("24 skipped cycle(s) of 2 ms in 10 gap(s)" in note and "filtered and differenced on its own" in note
+               for note in b["notes"])
+    for pa, pb in zip(a["parameters"], b["parameters"], strict=True):
+        assert abs(pb["estimate"] - pa["estimate"]) <= pa["std"], pa["name"]
+        if pa["unit"].startswith("kg"):
+            assert pb["estimate"] == pytest.approx(pb["nominal"], rel=1e-3, abs=1e-5), pa["name"]
+    np.testing.assert_allclose(b["effectiveness"], a["effectiveness"], rtol=1e-5)
+    assert main(["identify", str(gaps)]) == 0
+    assert "note: the log has 24 skipped cycle(s)" in capsys.readouterr().out
+    # the rows kept: each stretch between the gaps without the filter's edges at its two ends
+    log, plant = read_log(gaps), get_scenario("qarm-deficiency60").build(
+        get_scenario("qarm-deficiency60").settings({"amplitude_deg": [40.0, 50.0], "omega": 1.3}), "pd").model
+    fit = identify(log, plant, min_speed=0.0)
+    edge, step = fit.settings["edge_samples"], fit.settings["decimation"]
+    bounds = [0, *(np.flatnonzero(np.diff(np.rint(log.t / 0.002)) > 1) + 1), log.t.shape[0]]
+    assert len(bounds) == len(GAPS) + 2
+    expected = sum(len(range(edge, stop - start - edge, step)) for start, stop in zip(bounds[:-1], bounds[1:]))
+    assert fit.rows == 2 * expected
+
+
+def test_a_log_off_its_period_grid_is_refused_and_short_stretches_say_so(pd_logs):
+    log = read_log(pd_logs[1])
+    plant = _exciting_run()[1]
+    uneven = copy.copy(log)
+    uneven.t = log.t.copy()
+    uneven.t[5000:] += 0.0007  # a step of 1.35 periods: not a skipped cycle
+    with pytest.raises(ParameterError, match=r"LOG: its samples are not on a grid of one period .* 1\.35 periods"):
+        identify(uneven, plant)
+    with pytest.raises(ParameterError, match="no stretch between them is longer than the filter's edges"):
+        identify(log, plant, cutoff_hz=0.5)  # edges of 3000 samples: longer than every stretch

@@ -250,3 +250,20 @@ def test_the_board_watchdog_setting(fake_sdk):
     for bad in (0.0, -5.0, 1e6):
         with pytest.raises(ParameterError, match="qarm.watchdog_ms"):
             parse_config({**CFG, "qarm": {"watchdog_ms": bad}})
+
+
+def test_a_failed_zero_pwm_leaves_the_board_watchdog_running(fake_sdk, tmp_path):
+    cfg = parse_config(CFG)
+    setup = build_setup(cfg)
+    backend = make_backend("qarm", cfg, setup)
+    backend.open()
+    backend.write(np.array([0.3, 0.3]))
+
+    def unplugged(*args):
+        raise FakeHILError("USB cable pulled")
+
+    backend.card.write = unplugged
+    backend.stop()
+    calls = [c[0] for c in backend.card.calls]
+    assert backend.stop_failures and "watchdog_stop" not in calls  # it expires on its own, zeroing the PWM
+    assert backend.card.watchdog is not None

@@ -19,7 +19,7 @@ from adaptarm.reports.validation import fit_percent, validate_log
 from adaptarm.scenarios import get_scenario
 from adaptarm.trajectories import SampledTrajectory, SmoothSine
 
-from .support_logs import sim_hw_log
+from .support_logs import GAPS, exciting_pd_logs, sim_hw_log
 
 @pytest.fixture(scope="module")
 def hw_log(tmp_path_factory):
@@ -163,3 +163,65 @@ def test_a_continuous_trace_replays_closed_loop_only(tmp_path):
     v = validate_log(read_log(tmp_path / "run"))
     assert v.open is None and "sampled mode" in v.failures["open"]
     assert v.closed is not None and np.max(np.abs(v.closed.q - res.q)) < 1e-6
+
+
+@pytest.fixture(scope="module")
+def pd_logs(tmp_path_factory):
+    return exciting_pd_logs(tmp_path_factory.mktemp("gaps"))
+
+
+def test_a_log_with_skipped_cycles_is_replayed_skipping_them(pd_logs):
+    """A paced run's skipped cycles: the replays run on the sim backend through the runner, skipping the
+    same cycles (the plant holds the last duty over each gap; the law, or the playback of the logged
+    torque, acts only at the logged cycles), so a replay of a sim-backend log reproduces it."""
+    log = read_log(pd_logs[1])
+    basis = replay_basis(log)
+    assert basis.skips == GAPS and "24 skipped cycle(s) of 2 ms in 10 gap(s)" in basis.gap_handling()
+    assert replay_basis(read_log(pd_logs[0])).gap_handling() is None
+    for mode in ("closed", "open"):
+        again = replay(log, basis, mode)
+        np.testing.assert_array_equal(again.t, log.t)
+        for name in ("q", "dq", "qd", "tau", "tau_applied"):
+            np.testing.assert_allclose(getattr(again, name), getattr(log, name), rtol=0, atol=1e-9, err_msg=name)
+        assert again.meta["skipped_cycles"] == 24
+
+
+def test_validate_on_a_log_with_skipped_cycles_matches_the_same_log_without(pd_logs, tmp_path, capsys):
+    """The metrics of the log and of both replays stay within 1 % of those of the same run without gaps
+    (24 of 15001 cycles skipped; the largest difference, 0.4 %, is the peak error's); both replays reproduce
+    their log (fit above 99.999 %), and the output and the report say what was done."""
+    runs = {}
+    for name, folder in zip(("even", "gaps"), pd_logs, strict=True):
+        assert main(["validate", str(folder), "--out", str(tmp_path / name), "--json"]) == 0
+        runs[name] = json.loads(capsys.readouterr().out)
+    even, gaps = runs["even"], runs["gaps"]
+    assert even["gaps"] is None and not even["failures"] and not gaps["failures"]
+    assert gaps["gaps"]["skipped_cycles"] == 24 and gaps["gaps"]["gaps"] == 10
+    for row_even, row_gaps in zip(even["metrics"], gaps["metrics"], strict=True):
+        assert row_even["run"] == row_gaps["run"]
+        for key, value in row_even.items():
+            if key != "run":
+                assert row_gaps[key] == pytest.approx(value, rel=0.01), (row_even["run"], key)
+    for mode in ("closed", "open"):
+        assert all(r["fit_percent"] > 99.999 for r in gaps["differences"][mode] if r["signal"].startswith("angle"))
+    assert "Skipped cycles: The log has 24 skipped cycle(s)" in (tmp_path / "gaps" / "validate.md").read_text()
+    assert main(["validate", str(pd_logs[1]), "--out", str(tmp_path / "text")]) == 0
+    assert "note: the log has 24 skipped cycle(s)" in capsys.readouterr().out
+
+
+def test_records_with_gaps_but_no_run_behind_them_and_uneven_ones_are_refused(pd_logs, tmp_path, capsys):
+    info, table = read_log_table(pd_logs[1])
+    df = table.to_pandas()
+    df.to_csv(tmp_path / "gaps.csv", index=False)
+    keep = ("t", "q1", "q2", "dq1", "dq2", "tau1", "tau2")
+    (tmp_path / "map.toml").write_text('scenario = "qarm-deficiency60"\ncontroller = "pd"\n[columns]\n'
+                                       + "".join(f'{c} = "{c}"\n' for c in keep))
+    assert main(["validate", str(tmp_path / "gaps.csv"), "--map", str(tmp_path / "map.toml"), "--out",
+                 str(tmp_path / "v")]) == 2
+    err = " ".join(capsys.readouterr().err.split())  # the console wraps at 80 columns
+    assert "LOG: its time has 24 skipped cycle(s)" in err and "what ran in the gaps of this record is not known" in err
+    log = read_log(pd_logs[0])
+    log.t = log.t.copy()
+    log.t[7000:] += 0.0011  # 1.55 periods: not a skipped cycle
+    with pytest.raises(ParameterError, match=r"not on a grid of one period .* 1\.55 periods"):
+        replay_basis(log)

@@ -15,7 +15,7 @@ import pytest
 sdk = pytest.importorskip("dynamixel_sdk")
 
 from adaptarm.errors import ParameterError  # noqa: E402
-from adaptarm.hardware import build_setup, load_log, parse_config, run  # noqa: E402
+from adaptarm.hardware import BackendError, build_setup, load_log, parse_config, run  # noqa: E402
 from adaptarm.hardware import dxl_protocol as P  # noqa: E402
 from adaptarm.hardware.dynamixel import bus_watchdog_units  # noqa: E402
 from adaptarm.hardware.emulator import BusEmulator  # noqa: E402
@@ -23,9 +23,11 @@ from adaptarm.hardware.runner import make_backend  # noqa: E402
 
 CFG = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100,
        "settings": {"servos": [2.0, 1.0]},
-       "dynamixel": {"ids": [[1, 2], [3]], "directions": [1.0, -1.0], "offsets": [3.14159265, 3.14159265]},
+       # a long Bus Watchdog unless a test sets its own: this process's stalls are not what is tested
+       "dynamixel": {"ids": [[1, 2], [3]], "directions": [1.0, -1.0], "offsets": [3.14159265, 3.14159265],
+                     "bus_watchdog_ms": 1000},
        # the emulator shares this process (and its GIL) with the loop: late cycles are not what is tested here
-       "supervisor": {"max_missed_in_row": None, "frozen_cycles": 25}}
+       "supervisor": {"max_missed_in_row": None, "max_missed_fraction": None, "frozen_cycles": 25}}
 
 
 def _sdk_port(emulator):
@@ -45,6 +47,7 @@ def _wait_for(condition, timeout, what):
 
 # -- the register, as the e-manual describes it --------------------------------------------------
 
+@pytest.mark.wallclock
 def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clears_on_zero():
     with BusEmulator(parse_config(CFG)) as emu:
         port, ph = _sdk_port(emu)
@@ -79,6 +82,7 @@ def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clear
         port.closePort()
 
 
+@pytest.mark.wallclock
 def test_the_emulated_plant_moves_in_real_time_without_requests():
     with BusEmulator(parse_config(CFG)) as emu:
         port, ph = _sdk_port(emu)
@@ -109,10 +113,13 @@ def test_the_watchdog_setting():
     assert bus_watchdog_units("auto", 0.002) == 1  # 5 periods = 10 ms: one 20 ms unit
     assert bus_watchdog_units("auto", 0.01) == 3  # 50 ms -> 60 ms
     assert bus_watchdog_units(40, 0.002) == 2 and bus_watchdog_units("off", 0.002) == 0
+    assert bus_watchdog_units("auto", 1.0) == 127  # 5 s capped at the register's 2540 ms: still > 2 periods
     with pytest.raises(ParameterError, match="dynamixel.bus_watchdog_ms"):
         bus_watchdog_units(20, 0.05)  # 20 ms < two 50 ms periods: it would stop between cycles
     with pytest.raises(ParameterError, match="dynamixel.bus_watchdog_ms"):
-        bus_watchdog_units("auto", 1.0)  # 5 s: beyond the register's 2540 ms
+        bus_watchdog_units("auto", 2.0)  # even 2540 ms is under two 2 s periods
+    cfg = parse_config({**CFG, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40.0}})
+    assert cfg.dynamixel.bus_watchdog_ms == 40 and isinstance(cfg.dynamixel.bus_watchdog_ms, int)
     for bad in (30, 0, 2560, -20):
         with pytest.raises(ParameterError, match="dynamixel.bus_watchdog_ms"):
             parse_config({**CFG, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": bad}})
@@ -143,7 +150,8 @@ def test_open_arms_the_watchdog_and_clears_an_expiry_an_earlier_run_left(tmp_pat
         backend._write = spy
         out = run(cfg, backend, tmp_path, setup=setup)
         state = emu.state()
-    assert out.status == "completed" and out.stop_errors == [], (out.trip, out.stop_errors)
+    # completed_late: over 1 % of the deadlines missed on a loaded machine (the wall clock paces it)
+    assert out.status in ("completed", "completed_late") and out.stop_errors == [], (out.trip, out.stop_errors)
     # cleared with the torque off, armed (3 units) on every servo once all are set up, cleared at the stop
     assert armed[:3] == [(1, 0, 0), (2, 0, 0), (3, 0, 0)]
     assert [a[:2] for a in armed[3:6]] == [(1, 3), (2, 3), (3, 3)] and all(a[2] == 1 for a in armed[3:6])
@@ -158,11 +166,12 @@ def test_a_stall_longer_than_the_watchdog_stops_the_servos_and_trips_the_run(tmp
         setup = build_setup(cfg)
         backend = make_backend("dynamixel", cfg, setup, emu.port)
         original = backend.write
-        stalled = []
+        stalled, writes = [], []
 
         def write(duty):
             original(duty)
-            if not stalled and emu.plant.k > 400:  # a frozen controller: 0.3 s without a packet
+            writes.append(1)
+            if not stalled and len(writes) == 150:  # a frozen controller: 0.3 s without a packet
                 stalled.append(time.perf_counter())
                 time.sleep(0.3)
 
@@ -175,6 +184,48 @@ def test_a_stall_longer_than_the_watchdog_stops_the_servos_and_trips_the_run(tmp
     assert np.all(arm["driven_until"] <= stalled[0] + 0.040 + emu.step + 0.05), (arm, stalled)
     assert all(s["torque"] == 0 and s["goal_pwm"] == 0 and s["watchdog"] == 0 for s in state.values()), state
     assert load_log(tmp_path).meta["status"] == "tripped"
+
+
+def test_a_stop_whose_torque_off_is_lost_leaves_the_watchdog_armed(tmp_path):
+    cfg = parse_config({**CFG, "duration": 0.3, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40}})
+    with BusEmulator(cfg) as emu:
+        setup = build_setup(cfg)
+        backend = make_backend("dynamixel", cfg, setup, emu.port)
+        original, stop = backend._write, backend.stop
+        stopping = []
+
+        def lossy(dxl_id, field, value):  # the stop's torque-off of servo 3 never gets through
+            if stopping and field == P.TORQUE_ENABLE and dxl_id == 3:
+                raise BackendError("servo 3, write 64: [TxRxResult] There is no status packet!")
+            original(dxl_id, field, value)
+
+        def stop_lossily():
+            stopping.append(1)
+            stop()
+
+        backend._write, backend.stop = lossy, stop_lossily
+        out = run(cfg, backend, tmp_path, setup=setup)
+        _wait_for(lambda: not emu.state()[3]["driving"], 5.0, "servo 3 to stop by its watchdog")
+        state = emu.state()
+    assert out.status == "stop_failed" and any("servo 3" in e for e in out.stop_errors), out.stop_errors
+    assert state[3]["torque"] == 1 and state[3]["watchdog"] == -1  # armed, so it expired and stopped
+    assert all(state[i]["torque"] == 0 and state[i]["watchdog"] == 0 for i in (1, 2)), state
+
+
+def test_a_stall_is_checked_against_the_watchdog_when_the_runner_skips_cycles(tmp_path):
+    cfg = parse_config({**CFG, "duration": 1.0, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40}})
+    with BusEmulator(cfg) as emu:
+        setup = build_setup(cfg)
+        backend = make_backend("dynamixel", cfg, setup, emu.port)
+        backend.open()
+        backend.write(np.array([0.1, 0.1]))
+        backend.skipped(1)  # armed and fed: nothing to report
+        time.sleep(0.3)  # silent past the watchdog
+        with pytest.raises(BackendError, match="Bus Watchdog expired"):
+            backend.skipped(150)
+        backend.stop()
+        backend.close()
+        assert all(s["torque"] == 0 and s["watchdog"] == 0 for s in emu.state().values())
 
 
 # -- a dead or frozen controller process -------------------------------------------------------------
@@ -237,7 +288,7 @@ def test_a_killed_runner_leaves_every_servo_stopped_within_the_watchdog_time(tmp
         again = parse_config({**CFG, "duration": 0.2})
         setup = build_setup(again)
         out = run(again, make_backend("dynamixel", again, setup, emu.port), tmp_path / "again", setup=setup)
-        assert out.status in ("completed", "tripped"), out
+        assert out.status in ("completed", "completed_late", "tripped"), out
         assert out.trip is None or out.trip.rule != "communication", out.trip
         assert all(s["torque"] == 0 and s["watchdog"] == 0 for s in emu.state().values())
 

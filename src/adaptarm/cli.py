@@ -3,7 +3,9 @@ scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped its supervisor), 2 bad
 input, 3 the simulation diverged or its result is invalid (non-finite metrics, an estimate outside its
-bounds), 130 stopped by Ctrl-C or SIGTERM (a hardware run: arm stopped, log kept).
+bounds), 4 a hardware run completed late (more of its deadlines missed than ``[supervisor]
+max_missed_fraction``: status ``completed_late``), 130 stopped by Ctrl-C or SIGTERM (a hardware run: arm
+stopped, log kept).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from . import __version__
 from ._io import dumps_strict
 from .errors import GainConditionWarning, ParameterError, ResultInvalid, SimulationDiverged
 
-EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_LATE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
 err_console = Console(stderr=True, emoji=False, highlight=False)  # user text is shown as typed
 
@@ -143,6 +145,72 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _cell_width(cell: str, kind: str) -> int:
+    """The width a cell needs: all of it in a column that never wraps, its longest word in one that does."""
+    from rich.cells import cell_len
+    from rich.text import Text
+
+    plain = Text.from_markup(cell).plain
+    if kind == "text":
+        return max((cell_len(word) for word in plain.split()), default=0)
+    return max((cell_len(line) for line in plain.splitlines()), default=0)
+
+
+def _print_table(out: Console, title: str, columns: list[tuple[str, str]], rows: list[list[str]], *,
+                 keep: int = 1) -> None:
+    """Print ``rows`` as rich tables whose numbers and names are never cut, at any console width.
+
+    Parameters
+    ----------
+    out : the console (80 columns when it is not a terminal and COLUMNS is not set).
+    title : of the table (markup escaped here).
+    columns : ``(header, kind)`` per column (headers escaped here); ``kind`` ``"number"`` or ``"name"``:
+        never wrapped (a number stays whole); ``"text"``: wrapped between words, a longer word folded.
+    rows : the cells (rich markup: callers escape user text).
+    keep : the leading columns repeated in every part when the table is split.
+
+    Notes
+    -----
+    Rich narrows a table wider than the console by ellipsizing its cells: here the columns after the
+    first ``keep`` are instead split over as many tables as the width needs, each repeating those
+    first columns; a table that cannot be split so is printed one ``header: value`` line per cell.
+    """
+    from rich.markup import render
+
+    need = [max([_cell_width(escape(h), k), *(_cell_width(r[i], k) for r in rows)]) + 2  # + padding
+            for i, (h, k) in enumerate(columns)]
+
+    def fits(idx: list[int]) -> bool:
+        return sum(need[i] for i in idx) + len(idx) + 1 <= out.width  # + the borders
+
+    head, rest = list(range(keep)), list(range(keep, len(columns)))
+    parts: list[list[int]] = []
+    for i in rest:
+        if parts and fits([*head, *parts[-1], i]):
+            parts[-1].append(i)
+        else:
+            parts.append([i])
+    parts = parts or [[]]
+    if not all(fits([*head, *part]) for part in parts):  # too narrow for one column beside the first
+        out.print(f"{title}:", markup=False)
+        for row in rows:
+            out.print("  " + " / ".join(render(row[i]).plain for i in head), markup=False)
+            for i in rest:
+                out.print(f"    {columns[i][0]}: {render(row[i]).plain}", markup=False)
+        return
+    for number, part in enumerate(parts, 1):
+        idx = [*head, *part]
+        suffix = f" (part {number} of {len(parts)})" if len(parts) > 1 else ""
+        table = Table(title=escape(title + suffix))
+        for i in idx:
+            header, kind = columns[i]
+            table.add_column(escape(header), justify="right" if kind == "number" else "left",
+                             no_wrap=kind != "text", overflow="fold")
+        for row in rows:
+            table.add_row(*(row[i] for i in idx))
+        out.print(table)
+
+
 def _run(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import get_scenario, parse_assignments
 
@@ -163,17 +231,13 @@ def _run(args: argparse.Namespace, out: Console) -> int:
         print(dumps_strict(summary))
         return EXIT_OK
     m = result.metrics
-    table = Table(title=escape(f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)"))
-    table.add_column("metric")
-    for j in range(result.n_joints):
-        table.add_column(f"joint {j + 1}", justify="right")
-    for label, values in (
+    rows = [[escape(label), *[f"{v:.4g}" for v in values]] for label, values in (  # "[rad^2 s]" is text, not markup
         ("integral e^2 [rad^2 s]", m.ise), ("integral tau^2 [N^2 m^2 s]", m.ist),
         ("RMS error [deg]", m.rms_error_deg), ("max error [deg]", m.max_error_deg),
         ("final delta_hat", result.delta_hat[-1].tolist()), ("bound enforcements", result.bound_enforcements),
-    ):
-        table.add_row(escape(label), *[f"{v:.4g}" for v in values])  # "[rad^2 s]" is text, not markup
-    out.print(table)
+    )]
+    _print_table(out, f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)",
+                 [("metric", "text"), *((f"joint {j + 1}", "number") for j in range(result.n_joints))], rows)
     out.print(f"average error {m.average_error_deg:.4g} deg; wall time {result.meta['wall_time_s']:.2f} s")
     if args.out:
         out.print(f"wrote {args.out / 'trace.parquet'} and {args.out / 'summary.json'}")
@@ -220,13 +284,11 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
         print(dumps_strict({"scenario": scenario.name, "controller": args.controller, "passed": passed,
                           "checks": [c.to_dict() for c in checks]}))
     else:
-        table = Table(title=escape(f"verification: {scenario.name} / {args.controller.upper()}"))
-        for col in ("check", "passed", "value", "tolerance", "what"):
-            table.add_column(col)
-        for c in checks:
-            table.add_row(escape(c.name), "[green]yes[/]" if c.passed else "[red]NO[/]", f"{c.value:.3g}", f"{c.tolerance:.3g}",
-                          escape(c.detail))
-        out.print(table)
+        rows = [[escape(c.name), "[green]yes[/]" if c.passed else "[red]NO[/]", f"{c.value:.3g}", f"{c.tolerance:.3g}",
+                 escape(c.detail)] for c in checks]
+        _print_table(out, f"verification: {scenario.name} / {args.controller.upper()}",
+                     [("check", "name"), ("passed", "name"), ("value", "number"), ("tolerance", "number"),
+                      ("what", "text")], rows, keep=2)
     return EXIT_OK if passed else EXIT_CHECK_FAILED
 
 
@@ -263,17 +325,18 @@ def _campaign(args: argparse.Namespace, out: Console) -> int:
     if args.json:
         print(dumps_strict(summary))
     else:
-        table = Table(title=f"thesis-ch5, fidelity {args.fidelity}")
-        for col in ("case", "controller", "int e1^2", "int e2^2", "avg error [deg]", "saturated [%]"):
-            table.add_column(escape(col))
+        rows = []
         for entry in summary["cases"]:
             if entry.get("diverged"):
-                table.add_row(entry["case"], entry["controller"], "diverged", "", "", "")
+                rows.append([escape(entry["case"]), escape(entry["controller"]), "diverged", "", "", ""])
                 continue
             m = entry["metrics"]
-            table.add_row(entry["case"], entry["controller"], f"{m['ise'][0]:.4g}", f"{m['ise'][1]:.4g}",
-                          f"{m['average_error_deg']:.3g}", ", ".join(f"{100 * v:.1f}" for v in entry["saturation_fraction"]))
-        out.print(table)
+            rows.append([escape(entry["case"]), escape(entry["controller"]), f"{m['ise'][0]:.4g}", f"{m['ise'][1]:.4g}",
+                         f"{m['average_error_deg']:.3g}",
+                         ", ".join(f"{100 * v:.1f}" for v in entry["saturation_fraction"])])
+        _print_table(out, f"thesis-ch5, fidelity {args.fidelity}",
+                     [("case", "name"), ("controller", "name"), ("int e1^2", "number"), ("int e2^2", "number"),
+                      ("avg error [deg]", "number"), ("saturated [%]", "text")], rows, keep=2)
         abstract = summary["abstract_error_rad2s"]
         for c in ("sac", "bac", "pac"):
             thesis = abstract["thesis_abstract"].get(c)
@@ -368,12 +431,18 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     folder = args.out or Path("out") / f"hw-{args.config.stem}"
     paced = cfg.sim.paced if args.backend == "sim" else True
     outcome = run(cfg, backend, folder, setup=setup, paced=paced, duration=args.duration)
+    limit = cfg.supervisor.max_missed_fraction
     summary = {"status": outcome.status, "trip": outcome.trip.to_dict() if outcome.trip else None,
-               "samples": outcome.samples, "timing": outcome.timing, "log": str(folder),
-               "stop_errors": outcome.stop_errors}
+               "samples": outcome.samples, "timing": outcome.timing, "max_missed_fraction": limit,
+               "log": str(folder), "stop_errors": outcome.stop_errors}
     if outcome.stop_errors:  # the arm may still be driven: say so loudly, whatever else is printed
         err_console.print("[red]STOP FAILED:[/] " + escape("; ".join(outcome.stop_errors)) +
                           " -- the arm may not be at zero PWM: cut its power")
+    if outcome.status == "completed_late":  # on stderr, so that --json keeps stdout one object
+        t = outcome.timing
+        err_console.print(f"[yellow]warning:[/] the run completed late: {100 * t['missed_fraction']:.3g} % of its "
+                          f"deadlines were missed ({t['missed']}, {t['skipped']} of them skipped cycles, the log's "
+                          f"gaps), above supervisor.max_missed_fraction = {100 * limit:g} %; exit {EXIT_LATE}")
     if args.json:
         print(dumps_strict(summary))
     else:
@@ -382,7 +451,8 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
         t = outcome.timing
         out.print(f"compute median {t['compute_median_us']:.0f} us, p99 {t['compute_p99_us']:.0f} us; "
                   f"{t['missed']} missed deadlines", markup=False)
-    return {"completed": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(outcome.status, EXIT_CHECK_FAILED)
+    return {"completed": EXIT_OK, "completed_late": EXIT_LATE, "interrupted": EXIT_INTERRUPTED}.get(outcome.status,
+                                                                                                 EXIT_CHECK_FAILED)
 
 
 def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
@@ -485,13 +555,12 @@ def _identify(args: argparse.Namespace, out: Console) -> int:
         print(dumps_strict(fit.to_dict()))
         return EXIT_OK
     pct = f"{100 * fit.confidence:g} %"
-    table = Table(title=escape(f"identification: {fit.model} from {args.log.name} ({fit.rows} equations)"))
-    for col in ("parameter", "estimate", f"{pct} interval", "nominal", "unit"):
-        table.add_column(escape(col))
-    for name, e, lo, hi, nom, unit in zip(fit.names, fit.estimate, fit.ci_low, fit.ci_high, fit.nominal, fit.units,
-                                          strict=True):
-        table.add_row(escape(name), f"{e:.5g}", f"[{lo:.5g}, {hi:.5g}]", f"{nom:.5g}", escape(unit))
-    out.print(table)
+    rows = [[escape(name), f"{e:.5g}", escape(f"[{lo:.5g}, {hi:.5g}]"), f"{nom:.5g}", escape(unit)]
+            for name, e, lo, hi, nom, unit in zip(fit.names, fit.estimate, fit.ci_low, fit.ci_high, fit.nominal,
+                                                  fit.units, strict=True)]
+    _print_table(out, f"identification: {fit.model} from {args.log.name} ({fit.rows} equations)",
+                 [("parameter", "text"), ("estimate", "number"), (f"{pct} interval", "number"), ("nominal", "number"),
+                  ("unit", "text")], rows)
     out.print(f"condition number {fit.condition_number:.3g}; RMS torque residual "
               + ", ".join(f"{v:.3g}" for v in fit.residual_rms) + f" N m; relative residual {fit.relative_residual:.3g}",
               markup=False)
@@ -524,17 +593,17 @@ def _validate(args: argparse.Namespace, out: Console) -> int:
     if args.json:
         print(dumps_strict({**v.to_dict(), "report": str(paths["markdown"])}))
         return EXIT_OK
-    table = Table(title=escape(f"validation: {args.log.name} against {v.basis.scenario.name} / {v.basis.controller.upper()}"))
     metrics = v.metrics()
-    metrics["run"] = metrics["run"].str.replace(" replay", "").str.replace("-loop", "")  # log, closed, open
-    for col in metrics.columns:
-        table.add_column(escape(str(col)), justify="left" if col == "run" else "right")
-    for row in metrics.itertuples(index=False):
-        table.add_row(*(escape(str(c)) if isinstance(c, str) else f"{c:.4g}" for c in row))
-    out.print(table)
+    runs = metrics["run"].str.replace(" replay", "").str.replace("-loop", "").tolist()  # log, closed, open
+    rows = [[escape(str(col)), *(f"{value:.4g}" for value in metrics[col])] for col in metrics.columns if col != "run"]
+    _print_table(out, f"validation: {args.log.name} against {v.basis.scenario.name} / {v.basis.controller.upper()}",
+                 [("metric", "text"), *((run, "number") for run in runs)], rows)
     for mode, rows in v.differences().items():
         fits = ", ".join(f"{r['signal']} {r['fit_percent']:.1f} %" for r in rows if r["signal"].startswith("angle"))
         out.print(f"{mode}-loop fit: {fits}", markup=False)
+    handling = v.basis.gap_handling()
+    if handling:
+        out.print(f"note: {handling}", markup=False)
     for mode, reason in v.failures.items():
         out.print(f"{mode}-loop replay did not run: {reason}", markup=False)
     out.print(f"report: {paths['markdown']} and {paths['html']}", markup=False)
@@ -590,12 +659,9 @@ def _scenarios(args: argparse.Namespace, out: Console) -> int:
         except ParameterError as exc:  # e.g. a URDF arm without Pinocchio installed
             out.print(f"{sc.name}: {sc.description} (not available: {exc})", markup=False)
             continue
-        table = Table(title=escape(f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})"))
-        table.add_column("setting")
-        table.add_column("default")
-        for key, value in defaults.items():
-            table.add_row(escape(key), escape(json.dumps(value)))
-        out.print(table)
+        _print_table(out, f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})",
+                     [("setting", "name"), ("default", "text")],
+                     [[escape(key), escape(json.dumps(value))] for key, value in defaults.items()])
     return EXIT_OK
 
 

@@ -93,12 +93,12 @@ class SimBackend(Backend):
     written (RK4 sub-steps and joint stops as in the simulator), then measures it; so a loop that
     reads, computes and writes once per period reproduces the simulator's sampled-data run.  The
     wall clock plays no part: pacing is the runner's, and the cycles it skips pass for the plant
-    too (:meth:`skipped`).  ``record`` keeps what was written (tests).
+    too (:meth:`skipped`).  ``record`` keeps what was written in ``writes`` (tests).
     """
 
     name = "sim"
 
-    def __init__(self, setup: Any, *, substeps: int | None = None, engine: str = "auto") -> None:
+    def __init__(self, setup: Any, *, substeps: int | None = None, engine: str = "auto", record: bool = True) -> None:
         from ..simulation.binding import (
             LoopComponents,
             python_namespace,
@@ -130,6 +130,7 @@ class SimBackend(Backend):
             self._ns = python_namespace(parts)
         self.is_open = False
         self.torque_on = False
+        self.record = record
         self.writes: list[FloatArray] = []
         self.stops = 0
 
@@ -190,7 +191,8 @@ class SimBackend(Backend):
         if not self.is_open:
             raise BackendError("sim backend written while closed")
         self.held = np.array(duty, dtype=float) if self.torque_on else np.zeros(self.n_joints)
-        self.writes.append(self.held.copy())
+        if self.record:
+            self.writes.append(self.held.copy())
 
     def stop(self) -> None:
         if self.is_open:

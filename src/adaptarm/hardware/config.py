@@ -35,6 +35,9 @@ class SupervisorConfig(BaseModel):
     pwm_cap: float = Field(0.4, gt=0, le=1)  # |duty| above it trips (the chain's saturation keeps below)
     frozen_cycles: int | None = Field(100, ge=2)  # identical readings in a row while driving; None: off
     max_missed_in_row: int | None = Field(10, ge=1)  # consecutive missed deadlines; None: off
+    # a run that completes with more of its deadlines missed (late or skipped) than this fraction is
+    # "completed_late" (exit 4): it did not run at its rate, and its log has the gaps; None: off
+    max_missed_fraction: float | None = Field(0.01, ge=0, le=1)
     temperature_limit: float | None = Field(50.0, gt=0)  # [C] (qarm.md: keep the motors below 50 C); None: off
     check_gain_condition: bool = True  # pre-flight: refuse gains that violate (3.37)
 
@@ -71,7 +74,7 @@ class DynamixelConfig(BaseModel):
     # the servos' Bus Watchdog (address 98): a servo that hears no instruction for this long stops
     # driving by itself (a dead or frozen controller).  "auto": 5 control periods, rounded up to whole
     # 20 ms units (20 ms at 500 Hz); a number of ms (a multiple of 20, 20..2540); "off": not armed
-    bus_watchdog_ms: int | Literal["auto", "off"] = "auto"
+    bus_watchdog_ms: int | float | Literal["auto", "off"] = "auto"
 
     @model_validator(mode="after")
     def _shape(self) -> DynamixelConfig:
@@ -90,9 +93,11 @@ class DynamixelConfig(BaseModel):
         if any(d not in (1.0, -1.0) for d in self.directions):
             raise ParameterError("dynamixel.directions", "must be +1 or -1")
         wd = self.bus_watchdog_ms
-        if not isinstance(wd, str) and not (20 <= wd <= 2540 and wd % 20 == 0):
-            raise ParameterError("dynamixel.bus_watchdog_ms", "must be \"auto\", \"off\" or a multiple of 20 ms in "
-                                                              f"20..2540 (the register counts 20 ms units), got {wd}")
+        if not isinstance(wd, str):
+            if not (20 <= wd <= 2540 and wd % 20 == 0):
+                raise ParameterError("dynamixel.bus_watchdog_ms", "must be \"auto\", \"off\" or a multiple of 20 ms "
+                                                                  f"in 20..2540 (the register counts 20 ms units), got {wd}")
+            self.bus_watchdog_ms = int(wd)
         return self
 
 

@@ -45,14 +45,14 @@ def bus_watchdog_units(setting: int | str, period: float) -> int:
     two ordinary cycles: refused, naming the setting."""
     if setting == "off":
         return 0
-    if setting == "auto":
-        units = max(1, math.ceil(5.0 * period / P.WATCHDOG_UNIT - 1e-9))
+    if setting == "auto":  # capped at the register's largest: still refused below if under two periods
+        units = min(P.WATCHDOG_MAX, max(1, math.ceil(5.0 * period / P.WATCHDOG_UNIT - 1e-9)))
     else:
         units = int(setting) // 20
     if units > P.WATCHDOG_MAX or units * P.WATCHDOG_UNIT < 2.0 * period:
         raise ParameterError("dynamixel.bus_watchdog_ms", f"the Bus Watchdog (at most {P.WATCHDOG_MAX * 20} ms) must "
                                                           f"span at least two control periods ({2e3 * period:g} ms); "
-                                                          f"raise settings.rate_hz or set it to \"off\"")
+                                                          "raise settings.rate_hz or set it to \"off\"")
     return units
 
 
@@ -94,6 +94,9 @@ class DynamixelBackend(Backend):
             self.port.closePort()
             raise BackendError(f"cannot open {self.port_name} at {self.cfg.baudrate} baud")
         self.is_open = True
+        serial = getattr(self.port, "ser", None)
+        if serial is not None:  # replies meant for an earlier process (killed mid-exchange) must not be read as ours
+            serial.reset_input_buffer()
         self.ph = sdk.PacketHandler(2.0)
         self.writer = sdk.GroupSyncWrite(self.port, self.ph, *P.GOAL_PWM)
         for i in self.ids:
@@ -179,8 +182,7 @@ class DynamixelBackend(Backend):
                 value, result, error = self.ph.read1ByteTxRx(self.port, i, P.BUS_WATCHDOG[0])
                 self._check(result, error, i, "read Bus Watchdog")
                 if value == P.WATCHDOG_EXPIRED:
-                    raise BackendError(f"servo {i}: its Bus Watchdog expired (no instruction for more than "
-                                       f"{20 * self.watchdog_units} ms): it stopped driving")
+                    raise BackendError(self._expired(i))
 
     def write(self, duty: FloatArray) -> None:
         try:
@@ -200,10 +202,24 @@ class DynamixelBackend(Backend):
         if result != self.sdk.COMM_SUCCESS:
             raise BackendError(f"sync write: {self.ph.getTxRxResult(result)}")
 
+    def skipped(self, cycles: int) -> None:
+        """After a stall (the runner skipped cycles): if it outlasted the watchdog, the servos have
+        stopped by themselves; say so rather than drive on blind."""
+        if self.watchdog_units and self.is_open:
+            for i in self.ids:
+                value, result, error = self.ph.read1ByteTxRx(self.port, i, P.BUS_WATCHDOG[0])
+                self._check(result, error, i, "read Bus Watchdog")
+                if value == P.WATCHDOG_EXPIRED:
+                    raise BackendError(self._expired(i))
+
+    def _expired(self, dxl_id: int) -> str:
+        return (f"servo {dxl_id}: its Bus Watchdog expired (no instruction for more than {20 * self.watchdog_units} "
+                "ms): it stopped driving")
+
     def stop(self) -> None:
-        """Goal PWM 0 on every servo (one sync write), then on each servo torque off, Bus Watchdog 0
-        (clears an expiry) and Goal PWM 0; errors are collected, never raised half-way, so every
-        servo is tried."""
+        """Goal PWM 0 on every servo (one sync write), then on each servo torque off and, once that
+        went through, Bus Watchdog 0 (clears an expiry), and Goal PWM 0; errors are collected, never
+        raised half-way, so every servo is tried."""
         if not self.is_open:
             return
         failures = []
@@ -218,9 +234,17 @@ class DynamixelBackend(Backend):
         except BackendError as exc:
             failures.append(str(exc))
         for i in self.ids:
-            for field, value in ((P.TORQUE_ENABLE, 0), (P.BUS_WATCHDOG, 0), (P.GOAL_PWM, 0)):
+            try:
+                self._write(i, P.TORQUE_ENABLE, 0)
+                torque_off = True
+            except (BackendError, OSError) as exc:
+                failures.append(str(exc))
+                torque_off = False
+            # the watchdog is cleared only once the torque is off: a servo whose torque-off was lost
+            # keeps it armed (or expired), its last line of defence
+            for field in ((P.BUS_WATCHDOG, P.GOAL_PWM) if torque_off else (P.GOAL_PWM,)):
                 try:
-                    self._write(i, field, value)
+                    self._write(i, field, 0)
                 except (BackendError, OSError) as exc:
                     failures.append(str(exc))
         self.stop_failures = failures

@@ -37,7 +37,8 @@ from . import dxl_protocol as P
 from .config import HwConfig
 
 FAULTS = ("no_reply", "bad_crc", "frozen", "overload", "overheating", "slow", "clear")
-GOAL_END = 120  # Goal PWM (100) .. Goal Position (116, 4 bytes): the goal values a watchdog expiry locks
+# the goal values a watchdog expiry makes read-only: Goal PWM, Goal Current, Goal Velocity, Goal Position
+GOALS = (P.GOAL_PWM, (102, 2), (104, 4), (116, 4))
 MAX_CATCH_UP = 20  # plant steps per pass of the plant thread before it publishes and looks again
 
 
@@ -98,7 +99,7 @@ class Servo:
             value = data[P.BUS_WATCHDOG[0] - addr]
             if value > P.WATCHDOG_MAX or (self.expired_at is not None and value != 0):
                 return P.ERR_DATA_RANGE  # 0 clears an expiry; nothing else is accepted meanwhile
-        if self.expired_at is not None and addr < GOAL_END and addr + len(data) > P.GOAL_PWM[0]:
+        if self.expired_at is not None and any(addr < a + n and a < addr + len(data) for a, n in GOALS):
             return P.ERR_DATA_RANGE  # goal values are read-only after a watchdog expiry
         if addr <= P.GOAL_PWM[0] < addr + len(data):
             start = P.GOAL_PWM[0] - addr
@@ -126,7 +127,7 @@ class BusEmulator:
         dxl = config.dynamixel
         cfg = config.model_copy(update={"settings": {**config.settings, "rate_hz": 1.0 / step}})
         self.setup = build_setup(cfg)
-        self.plant = SimBackend(self.setup)
+        self.plant = SimBackend(self.setup, record=False)  # it steps for as long as it runs: keep no history
         self.joints = [list(ids) for ids in dxl.ids]
         self.directions = np.asarray(dxl.directions, float)
         self.offsets = np.asarray(dxl.offsets, float)
@@ -170,9 +171,11 @@ class BusEmulator:
     def _plant_pass(self) -> None:
         """Advance the plant to the clock (at most MAX_CATCH_UP steps), then publish the present values.
         While no servo is powered the arm rests where it is and the plant's clock waits."""
+        pending = bool(select.select([self.master], [], [], 0)[0])
         with self.lock:
             now = self.clock()
-            self._watch(now)
+            if not pending:  # bytes not yet read may be an instruction that arrived in time: the bus decides
+                self._watch(now)
             if not any(s.powered for s in self.servos.values()):
                 self.t0 = now - (self.plant.k - 1) * self.step
             due = min(int((now - self.t0) / self.step), self.plant.k - 1 + MAX_CATCH_UP)
@@ -308,21 +311,24 @@ class BusEmulator:
         while not self._stop.is_set():
             ready, _, _ = select.select([self.master], [], [], 0.05)
             if not ready:
+                reader.buf.clear()  # a packet cut short (its sender died mid-write) is dropped after 50 ms of silence
                 continue
             try:
                 data = os.read(self.master, 4096)
             except OSError:
                 break
+            arrived = self.clock()  # as close to the bytes' arrival as the emulator sees it
             for item in reader.feed(data):
                 with self.lock:
                     self.requests += 1
-                    now = self.clock()
-                    self._watch(now)  # an expiry before this packet stands
                     if isinstance(item, tuple):  # a damaged packet: not an instruction
+                        self._watch(arrived)
                         s = self.servos.get(item[0])
                         reply = self._status(s, error=P.ERR_CRC) if s is not None and item[1] == "crc" else b""
                     else:
-                        self._hear(item, now)
+                        self._hear(item, arrived)  # heard first: it arrived before the emulator looked
+                        self._watch(arrived)
+                        self._present_pwm()
                         reply = self._answer(item)
                         self._present_pwm()
                 if reply:
@@ -334,6 +340,8 @@ class BusEmulator:
         self.reading = self.plant.read()
         self._publish()
         self.t0 = self.clock()
+        for s in self.servos.values():
+            s.heard = self.t0
         self.plant_thread = threading.Thread(target=self._run_plant, name="dxl-emulator-plant", daemon=True)
         self.plant_thread.start()
         self.thread = threading.Thread(target=self.serve, name="dxl-emulator", daemon=True)
@@ -355,6 +363,7 @@ class BusEmulator:
         """What the servos hold now (tests: zero PWM and torque off after a trip; the watchdog)."""
         with self.lock:
             self._watch(self.clock())
+            self._present_pwm()
             return {i: {"torque": s.get(P.TORQUE_ENABLE), "goal_pwm": s.get(P.GOAL_PWM, signed=True),
                         "mode": s.get(P.OPERATING_MODE), "error": s.get(P.HARDWARE_ERROR_STATUS),
                         "watchdog": s.get(P.BUS_WATCHDOG, signed=True), "driving": s.driving,

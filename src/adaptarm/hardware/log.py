@@ -131,10 +131,12 @@ def load_log(folder: str | Path) -> SimulationResult:
     return result_from_table(table.to_pandas(), info, where=Path(folder) / "run.json")
 
 
-def result_from_table(df: Any, info: dict[str, Any], *, where: str | Path = "run.json") -> SimulationResult:
+def result_from_table(df: Any, info: dict[str, Any], *, where: str | Path = "run.json",
+                      controller: Any = None) -> SimulationResult:
     """A :class:`SimulationResult` from a table with the run log's columns (:func:`columns`) and the
     log's ``run.json`` content (``config``: scenario, controller, settings; ``n_joints``, ``n_state``,
-    ``n_bounded``): the one reading of a log, native or imported (:mod:`adaptarm.logs`)."""
+    ``n_bounded``): the one reading of a log, native or imported (:mod:`adaptarm.logs`).  ``controller``:
+    the law that ran, where it is not the configuration's (a replay's playback of a torque)."""
     from ..actuators.chain import PWMActuation
     from ..scenarios import get_scenario
 
@@ -150,7 +152,7 @@ def result_from_table(df: Any, info: dict[str, Any], *, where: str | Path = "run
         setup = scenario.build(scenario.settings(cfg.get("settings") or {}), cfg["controller"])
     except (KeyError, TypeError) as exc:
         raise ParameterError("DIR", f"{where} lacks the run's configuration ({exc})") from None
-    ctrl = setup.controller
+    ctrl = setup.controller if controller is None else controller
     x = group("x", ns)
     q, dq, qd, dqd = group("q"), group("dq"), group("qd"), group("dqd")
     e = qd - q

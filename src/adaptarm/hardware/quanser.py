@@ -133,8 +133,8 @@ class QArmBackend(Backend):
             self.card.write(None, 0, None, 0, None, 0, ZERO_PWM, len(ZERO_PWM), None, None, None, np.zeros(len(ZERO_PWM)))
         except Exception as exc:  # noqa: BLE001
             failures.append(f"zero PWM: {exc}")
-        if self.watchdog_armed:
-            try:  # after the zero PWM: the watchdog guards until then
+        if self.watchdog_armed and not failures:
+            try:  # only after the zero PWM went out: until then the watchdog guards (it expires on its own)
                 self.card.watchdog_stop()
                 self.watchdog_armed = False
             except Exception as exc:  # noqa: BLE001

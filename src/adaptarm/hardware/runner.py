@@ -18,7 +18,7 @@ import gc
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +43,21 @@ class StopRequested(Exception):
 
 @dataclass
 class RunOutcome:
-    status: str  # "completed", "tripped", "interrupted", "error", "stop_failed"
+    """How a run ended.
+
+    Attributes
+    ----------
+    status : ``"completed"``; ``"completed_late"`` (completed, but more than the supervisor's
+        ``max_missed_fraction`` of its deadlines were missed: the log has that many late or skipped
+        cycles); ``"tripped"``; ``"interrupted"``; ``"error"``; ``"stop_failed"``
+    trip : the supervisor's trip, if any
+    samples : the samples logged
+    timing : compute and jitter percentiles, ``missed``, ``skipped`` and ``missed_fraction``
+    folder : the log folder (None: no log)
+    stop_errors : what the stop or close could not do
+    """
+
+    status: str
     trip: Trip | None
     samples: int
     timing: dict[str, float]
@@ -142,14 +156,29 @@ def _controller_step(cfg: HwConfig, setup: Any) -> Any:
 
 
 def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any = None, paced: bool = True,
-        duration: float | None = None) -> RunOutcome:
+        duration: float | None = None, clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], Any] = time.sleep, skip: Mapping[int, int] | None = None) -> RunOutcome:
     """Run ``cfg`` on ``backend`` (opened and stopped here); log into ``out`` (None: no log).
 
     Ctrl-C and SIGTERM only set a flag, checked once per cycle: they never interrupt a transfer on the
     bus (which could leave the SDK's port unusable for the stop) nor the stop itself.
+
+    Parameters
+    ----------
+    cfg : the run's configuration.
+    backend : the arm.
+    out : the log folder, or None.
+    setup : the scenario's objects (default: built from ``cfg``).
+    paced : follow ``clock`` (the wall clock); False: run the cycles one after another.
+    duration : seconds (default ``cfg.duration``).
+    clock, sleep : the monotonic clock [s] and the sleep the pacing uses (a test drives them).
+    skip : unpaced runs only: ``{k: m}`` skips the ``m`` cycles from cycle ``k`` on, as a paced run does
+        when it wakes ``m`` deadlines late (the backend is told, the log has the gap, they count as
+        missed): the skipped cycles of a log, replayed (:func:`adaptarm.logs.replay.replay`).
     """
     setup = setup or build_setup(cfg)
     run_duration = float(duration or cfg.duration)
+    skips = _check_skips(skip, paced)
     preflight(cfg, setup, run_duration)
     ctrl, act, traj = setup.controller, setup.effectiveness, setup.trajectory
     n = setup.model.n_joints
@@ -178,7 +207,7 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 raise StopRequested(requested[0])
             backend.open()
             duty = zero
-            t0 = time.perf_counter()
+            t0 = clock()
             q_start = None
             k = -1
             while k + 1 < n_cycles:
@@ -187,21 +216,25 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 k += 1
                 skipped = 0
                 if paced and k == 0:
-                    t0 = time.perf_counter()  # the schedule starts with the first reading
+                    t0 = clock()  # the schedule starts with the first reading
                 elif paced:
-                    _sleep_until(t0 + k * h)
-                    behind = int((time.perf_counter() - t0) / h) - k  # deadlines passed since cycle k's
-                    if behind >= 1:  # cycle k + 1's deadline has passed too: skip to the latest one
-                        skipped = min(behind, n_cycles - 1 - k)
-                        k += skipped
-                        n_skipped += skipped
-                        backend.skipped(skipped)
+                    _sleep_until(t0 + k * h, clock, sleep)
+                    skipped = int((clock() - t0) / h) - k  # deadlines passed since cycle k's
+                elif k in skips:
+                    skipped = skips[k]
+                if skipped >= 1:  # cycle k + 1's deadline has passed too: skip to the latest one
+                    skipped = min(skipped, n_cycles - 1 - k)
+                    k += skipped
+                    n_skipped += skipped
+                    backend.skipped(skipped)
+                else:
+                    skipped = 0
                 t = k * h
                 scheduled = t0 + t
-                woke = time.perf_counter()
+                woke = clock()
                 jitter[k] = max(0.0, woke - scheduled) if paced else 0.0
                 reading = backend.read()
-                started = time.perf_counter()  # compute time: supervisor, reference, law, chain, log (not the I/O)
+                started = clock()  # compute time: supervisor, reference, law, chain, log (not the I/O)
                 if q_start is None:
                     q_start = np.array(reading.q, dtype=float)
                 trip = sup.check_reading(t, reading, driving=bool(np.any(duty != 0.0)))
@@ -223,9 +256,9 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                                     "current": reading.current, "temperature": reading.temperature,
                                     "pwm_measured": reading.pwm, "x": x})
                     break
-                before_write = time.perf_counter()
+                before_write = clock()
                 backend.write(duty)
-                after_write = time.perf_counter()
+                after_write = clock()
                 late = paced and after_write > scheduled + h  # the command went out after the next deadline
                 if log is not None:
                     log.append({"t": t, "compute_us": 1e6 * (before_write - started), "jitter_us": 1e6 * jitter[k],
@@ -236,7 +269,7 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                                 "rate_limit": flags[1], "delta": act.effectiveness.delta(t), "current": reading.current,
                                 "temperature": reading.temperature, "pwm_measured": reading.pwm, "x": x,
                                 "bound_hits": hits})
-                done = time.perf_counter()
+                done = clock()
                 compute[k] = (before_write - started) + (done - after_write)
                 missed[k], ran[k] = late, True
                 x = x_next
@@ -267,11 +300,14 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 except Exception as exc:  # noqa: BLE001 - keep going: the log must still be closed
                     stop_errors.append(f"{what}: {type(exc).__name__}: {exc}")
             stop_errors += list(getattr(backend, "stop_failures", []) or [])
-            if stop_errors and status in ("completed", "interrupted"):
-                status = "stop_failed"
             timing = _timing(compute, jitter, missed, ran, n_skipped)
+            late_limit = cfg.supervisor.max_missed_fraction
+            if status == "completed" and late_limit is not None and timing["missed_fraction"] > late_limit:
+                status = "completed_late"  # ran to the end, but not at its rate: a script must be able to tell
+            if stop_errors and status in ("completed", "completed_late", "interrupted"):
+                status = "stop_failed"
             outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing,
-                       "stop_errors": stop_errors}
+                       "max_missed_fraction": late_limit, "stop_errors": stop_errors}
             if log is not None:
                 log.close(outcome)
     return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out, stop_errors)
@@ -304,14 +340,29 @@ def _timing(compute: np.ndarray, jitter: np.ndarray, late: np.ndarray, ran: np.n
             "missed": n_missed, "skipped": n_skipped, "missed_fraction": n_missed / max(n_ran + n_skipped, 1)}
 
 
-def _sleep_until(deadline: float) -> None:
+def _check_skips(skip: Mapping[int, int] | None, paced: bool) -> dict[int, int]:
+    """``skip`` as a dict of whole numbers >= 1 (cycles from 1 on), for an unpaced run only."""
+    if not skip:
+        return {}
+    if paced:
+        raise ParameterError("skip", "is for an unpaced run (a paced one skips the cycles whose deadlines passed)")
+    out: dict[int, int] = {}
+    for k, m in skip.items():
+        if any(isinstance(v, bool) or not isinstance(v, int | np.integer) for v in (k, m)) or k < 1 or m < 1:
+            raise ParameterError("skip", f"maps a cycle >= 1 to a number of cycles >= 1, got {k!r}: {m!r}")
+        out[int(k)] = int(m)
+    return out
+
+
+def _sleep_until(deadline: float, clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], Any] = time.sleep) -> None:
     """Sleep most of the way, then spin the last fraction of a millisecond (sleep overshoots)."""
     while True:
-        left = deadline - time.perf_counter()
+        left = deadline - clock()
         if left <= 0:
             return
         if left > 0.0015:
-            time.sleep(left - 0.001)
+            sleep(left - 0.001)
 
 
 def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:

@@ -8,7 +8,9 @@ trace, an imported file):
    ``dq`` is the log's, filtered the same way, and ``ddq`` its gradient (or both from ``q``); the regressor is evaluated on them, and its
    columns and the torque then pass through the same filter ("parallel filtering": ``tau_f = Y_f phi``
    holds for the filtered signals, the Coulomb column's switching included); the filter's edge
-   transients are cut off;
+   transients are cut off.  A log with skipped cycles (gaps of whole periods in its time: a paced
+   run's missed deadlines) goes through this step one stretch between gaps at a time, so that no
+   filter or difference spans a gap, and each stretch loses its edges;
 2. the filtered samples are decimated to about twice the cutoff, so that the residuals of the
    kept rows are close to independent (filtered noise is correlated over ``1 / (2 cutoff)``), which
    the confidence intervals assume;
@@ -41,6 +43,7 @@ import numpy as np
 from .._io import atomic_write_text, dumps_strict
 from .._validation import FloatArray
 from ..errors import ParameterError
+from ..logs.grid import SampleGrid, sample_grid
 from ..models.base import KernelModel
 from ..models.identifiable import BaseParameters, regrouping
 from ..simulation.result import SimulationResult
@@ -193,7 +196,9 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
 
     Parameters
     ----------
-    log : the record (``adaptarm.logs.read_log``).
+    log : the record (``adaptarm.logs.read_log``), on a grid of one period; gaps of whole periods
+        (skipped cycles) are allowed and said in the notes and ``settings`` (``skipped_cycles``,
+        ``gaps``, ``stretches``).
     model : gives the regressor and the nominal values (its friction and rotor terms outside the
         regressor are fitted as extra columns).
     cutoff_hz : of the zero-phase low-pass, below half the sample rate.
@@ -263,10 +268,10 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     t = np.asarray(log.t, float)
     if t.shape[0] < 10:
         raise ParameterError("LOG", f"has {t.shape[0]} samples; identification needs many more")
-    dt = np.diff(t)
-    h = float(np.median(dt))
-    if not (h > 0 and np.all(np.abs(dt - h) <= 0.05 * h)):
-        raise ParameterError("LOG", "its samples are not evenly spaced (within 5 %): resample it first")
+    # a paced run's skipped cycles leave gaps of whole periods: each stretch between them is filtered
+    # and differenced on its own below, so that no filter or difference spans a gap
+    grid = sample_grid(t, 0.05)
+    h = grid.period
     rate = 1.0 / h
     if not (math.isfinite(cutoff_hz) and 0.0 < cutoff_hz < 0.5 * rate):
         hint = " (the log's rate is below 10 Hz: is its t in seconds?)" if rate < 10 else ""
@@ -276,6 +281,7 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     if trimmed:
         notes.append(f"the last {trimmed} sample(s) (a supervisor trip: no command) are left out")
         t = np.asarray(log.t, float)
+        grid = SampleGrid(grid.period, grid.cycles[: t.shape[0]])
     applied_ok = bool(np.all(np.isfinite(log.tau_applied)))
     source = ("applied" if applied_ok else "commanded") if torque == "auto" else torque
     if source == "applied" and not applied_ok:
@@ -291,9 +297,24 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
         if not np.all(np.isfinite(arr)):
             raise ParameterError("LOG", f"{name} has non-finite samples: identification needs every sample")
     edge = int(math.ceil(3.0 * rate / cutoff_hz))  # the filter's transients at both ends
-    if t.shape[0] <= 2 * edge + 10:
+    stretches = grid.segments()
+    usable = [(a0, b0) for a0, b0 in stretches if b0 - a0 > 2 * edge + 10]
+    if not usable and grid.gaps == 0:
         raise ParameterError("LOG", f"has {t.shape[0]} samples: too few for the filter's edges ({edge} samples at each "
                                     "end at this cutoff_hz; record longer, or raise cutoff_hz)")
+    if not usable:
+        longest = max(b0 - a0 for a0, b0 in stretches)
+        raise ParameterError("LOG", f"has {grid.describe()}; no stretch between them is longer than the filter's edges "
+                                    f"({edge} samples at each end at this cutoff_hz), the longest has {longest} samples: "
+                                    "too few (a run that keeps its deadlines, or raise cutoff_hz)")
+    if grid.gaps:
+        left_out = len(stretches) - len(usable)
+        notes.append(f"the log has {grid.describe()} (a paced run's missed deadlines; the arm held its last duty "
+                     f"meanwhile): each of the {len(usable)} stretch(es) between the gaps is filtered and differenced "
+                     f"on its own, so that no filter or difference spans a gap, and {edge} samples at each end of each "
+                     "stretch are left out"
+                     + (f"; {left_out} stretch(es) shorter than {2 * edge + 11} samples are left out whole" if left_out
+                        else ""))
     period = _control_period(log, h)
     hardware = log.meta.get("mode") == "hardware"
     b_hold = hold if hold != "auto" else ("end" if source == "applied" and hardware else "start")
@@ -303,53 +324,72 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     # the motion the parallel filter then sees (not on an already attenuated one)
     motion_hz = min(derivative_factor * cutoff_hz, 0.45 * rate)
     sos_motion = signal.butter(order, motion_hz, fs=rate, output="sos")
-    q_f = signal.sosfiltfilt(sos_motion, log.q, axis=0)
-    dq_f = np.gradient(q_f, t, axis=0) if velocity == "position" else signal.sosfiltfilt(sos_motion, log.dq, axis=0)
-    ddq_f = np.gradient(dq_f, t, axis=0)
     step = int(decimation) if decimation is not None else max(1, int(rate / (2.0 * cutoff_hz)))
     if step < 1:
         raise ParameterError("decimation", f"must be >= 1, got {decimation!r}")
-    keep = np.arange(edge, t.shape[0] - edge, step)
-    if min_speed > 0:  # near a reversal the Coulomb column is only as good as the velocity's resolution
-        keep = keep[np.all(np.abs(dq_f[keep]) >= min_speed, axis=1)]
     clipped = np.zeros(t.shape[0], bool)
     for name in ("saturation", "rate_limit", "joint_limit"):
         flags = log.stage_flags.get(name)
         if flags is not None and flags.size:
             clipped |= np.any(flags > 0, axis=1)
     stops = log.stage_flags.get("joint_limit")
+    on_stop = None
     if stops is not None and stops.size and np.any(stops > 0):  # a stop's force is in no column
         on_stop = np.convolve(np.any(stops > 0, axis=1).astype(float), np.ones(2 * edge + 1), mode="same") > 0
-        keep = keep[~on_stop[keep]]
         notes.append("samples near a joint stop are left out (the stop's force is not in the model)")
+    # per stretch: the filtered motion and the kept rows (indices into the stretch)
+    motions = []
+    for a0, b0 in usable:
+        ts = t[a0:b0]
+        q_f = signal.sosfiltfilt(sos_motion, log.q[a0:b0], axis=0)
+        dq_f = (np.gradient(q_f, ts, axis=0) if velocity == "position"
+                else signal.sosfiltfilt(sos_motion, log.dq[a0:b0], axis=0))
+        ddq_f = np.gradient(dq_f, ts, axis=0)
+        keep = np.arange(edge, b0 - a0 - edge, step)
+        if min_speed > 0:  # near a reversal the Coulomb column is only as good as the velocity's resolution
+            keep = keep[np.all(np.abs(dq_f[keep]) >= min_speed, axis=1)]
+        if on_stop is not None:
+            keep = keep[~on_stop[a0 + keep]]
+        motions.append((a0, b0, q_f, dq_f, ddq_f, keep))
+    kept = sum(m[-1].shape[0] for m in motions)
     filled = (log.meta.get("import") or {}).get("filled", {})
     if source == "applied" and ("saturation" in filled or "rate_limit" in filled):
         notes.append("the file has no clipping flags: samples where the actuator saturated cannot be left out of "
                      "the effectiveness, which then comes out low if it did")
-    if keep.shape[0] * n < 3 * (model.n_parameters + 3 * n):
-        raise ParameterError("LOG", f"leaves {keep.shape[0]} samples after the filter's edges, decimation and the minimum "
-                                    f"speed: too few for {model.n_parameters + 3 * n} parameters (record longer and "
-                                    "faster motion, or lower min_speed, --min-speed)")
+    if kept * n < 3 * (model.n_parameters + 3 * n):
+        raise ParameterError("LOG", f"leaves {kept} samples after the filter's edges, decimation and the minimum "
+                                    f"speed{' and the gaps' if grid.gaps else ''}: too few for "
+                                    f"{model.n_parameters + 3 * n} parameters (record longer and faster motion, or "
+                                    "lower min_speed, --min-speed)")
     width = float(model.theta_dict().get("friction_width", 0.0)) if friction_width is None else float(friction_width)
     terms = extra_terms(model)
     base = structural_base(model, terms, width)
     names_full = (*model.parameter_names, *(name for name, _, _ in terms))
-    # parallel filtering: the regressor's columns (from the filtered motion) and the torque pass through
-    # the same filter, so tau_f = A_f x holds for the filtered signals even for the nonlinear columns
-    full = base.reduce(_stack(model, terms, q_f, dq_f, ddq_f, width).reshape(t.shape[0], n, -1))
-    a = signal.sosfiltfilt(sos, full, axis=0)[keep].reshape(keep.shape[0] * n, -1)
+    c_emf = None
     if back_emf is not None and source == "applied":
-        c = np.broadcast_to(np.asarray(back_emf, dtype=float), (n,))
-        if not np.all(np.isfinite(c)) or np.any(c < 0):
-            raise ParameterError("back_emf", f"must be finite and >= 0 per joint [N m s/rad], got {c.tolist()}")
-        held_part = b_raw + c * log.dq  # the duty's torque, held over the period
-        b_timed = _retimed(t, held_part, b_hold, period) - c * log.dq
-    else:
-        b_timed = _retimed(t, b_raw, b_hold, period)
-    b_f = signal.sosfiltfilt(sos, b_timed, axis=0)
-    c_f = signal.sosfiltfilt(sos, _retimed(t, log.tau, c_hold, period), axis=0)
-    b = b_f[keep].reshape(-1)
-    joint = np.tile(np.arange(n), keep.shape[0])
+        c_emf = np.broadcast_to(np.asarray(back_emf, dtype=float), (n,))
+        if not np.all(np.isfinite(c_emf)) or np.any(c_emf < 0):
+            raise ParameterError("back_emf", f"must be finite and >= 0 per joint [N m s/rad], got {c_emf.tolist()}")
+    rows_a, rows_b, rows_c, rows_dq, rows_clipped = [], [], [], [], []
+    for a0, b0, q_f, dq_f, ddq_f, keep in motions:
+        ts = t[a0:b0]
+        # parallel filtering: the regressor's columns (from the filtered motion) and the torque pass through
+        # the same filter, so tau_f = A_f x holds for the filtered signals even for the nonlinear columns
+        full = base.reduce(_stack(model, terms, q_f, dq_f, ddq_f, width).reshape(b0 - a0, n, -1))
+        rows_a.append(signal.sosfiltfilt(sos, full, axis=0)[keep])
+        if c_emf is not None:
+            held_part = b_raw[a0:b0] + c_emf * log.dq[a0:b0]  # the duty's torque, held over the period
+            b_timed = _retimed(ts, held_part, b_hold, period) - c_emf * log.dq[a0:b0]
+        else:
+            b_timed = _retimed(ts, b_raw[a0:b0], b_hold, period)
+        rows_b.append(signal.sosfiltfilt(sos, b_timed, axis=0)[keep])
+        rows_c.append(signal.sosfiltfilt(sos, _retimed(ts, log.tau[a0:b0], c_hold, period), axis=0)[keep])
+        rows_dq.append(dq_f[keep])
+        rows_clipped.append(clipped[a0 + keep])
+    a = np.concatenate(rows_a).reshape(kept * n, -1)
+    b_k, c_k, dq_k, clipped_k = (np.concatenate(rows) for rows in (rows_b, rows_c, rows_dq, rows_clipped))
+    b = b_k.reshape(-1)
+    joint = np.tile(np.arange(n), kept)
     scale = np.linalg.norm(a, axis=0)
     if np.any(scale == 0):
         raise ParameterError("LOG", "does not excite " + ", ".join(base.describe()[i] for i in np.flatnonzero(scale == 0))
@@ -382,7 +422,7 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
     units = tuple(units_full[c] for c in base.columns)
     lam = lam_ci = None
     if source == "applied":
-        lam, lam_ci = _effectiveness(c_f[keep], b_f[keep], dq_f[keep], clipped[keep], confidence)
+        lam, lam_ci = _effectiveness(c_k, b_k, dq_k, clipped_k, confidence)
         if lam is None:
             notes.append("no commanded torque without a clipping stage in the kept rows: effectiveness not estimated")
     relative = float(np.linalg.norm(res) / max(np.linalg.norm(b), np.finfo(float).tiny))
@@ -409,7 +449,8 @@ def identify(log: SimulationResult, model: KernelModel, *, cutoff_hz: float = 10
                 "back_emf": None if back_emf is None else np.broadcast_to(np.asarray(back_emf, float), (n,)).tolist(),
                 "control_period": period, "velocity": velocity,
                 "derivative_factor": float(derivative_factor), "min_speed": float(min_speed), "decimation": step,
-                "edge_samples": edge, "rate_hz": rate, "friction_width": width, "extra_terms": fitted_kinds}
+                "edge_samples": edge, "rate_hz": rate, "friction_width": width, "extra_terms": fitted_kinds,
+                "skipped_cycles": grid.skipped, "gaps": grid.gaps, "stretches": len(usable)}
     return IdentificationResult(
         names=names, estimate=x, std=std, ci_low=x - tq * std, ci_high=x + tq * std, nominal=base.beta(nominal_full),
         units=units, confidence=float(confidence), condition_number=cond, residual_rms=residual_rms,

@@ -6,11 +6,18 @@ Both start from the log's first state, at the log's sample rate and for its dura
 scenario's settings (the log's own unless told otherwise).  The closed-loop reference is the one the
 run used: a hardware run's soft start onto the scenario's trajectory, a simulation's trajectory, or,
 for an imported file, its logged ``qd``, ``dqd`` as a table (accelerations by differences, said).
+
+A hardware log whose time has gaps (a paced run skipped the cycles whose deadlines had passed; the
+arm held the last duty over them) is replayed as it ran: on the sim backend, through the runner, with
+the same cycles skipped (:func:`adaptarm.hardware.runner.run`'s ``skip``).  So in both modes the plant
+holds the last duty across each gap, the law (closed loop) or the playback of the logged torque (open
+loop) runs only at the logged cycles, and the actuator chain only where it ran.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,18 +28,34 @@ from ..scenarios import get_scenario
 from ..simulation.result import SimulationResult
 from ..simulation.simulator import simulate
 from ..trajectories.trajectories import SampledTrajectory, SoftStart, Trajectory
+from .grid import SampleGrid, sample_grid
 
 
 @dataclass(frozen=True)
 class ReplayBasis:
     """What a replay of one log runs: scenario, settings, controller, the closed-loop reference and
-    what it is (``reference_kind``)."""
+    what it is (``reference_kind``), and the log's time grid (``grid``: its skipped cycles, if any)."""
 
     scenario: Any
     settings: Any
     controller: str
     reference: Trajectory
     reference_kind: str
+    grid: SampleGrid | None = field(default=None, repr=False)
+
+    @property
+    def skips(self) -> dict[int, int]:
+        """``{first skipped cycle: how many}`` of the log's gaps (empty: none)."""
+        return self.grid.skips() if self.grid is not None else {}
+
+    def gap_handling(self) -> str | None:
+        """What the replays do about the log's gaps, in a sentence (None: it has none)."""
+        if not self.skips or self.grid is None:
+            return None
+        return (f"the log has {self.grid.describe()} (a paced run's missed deadlines): both replays run on the sim "
+                "backend through the runner and skip the same cycles, so the plant holds the last duty across "
+                "each gap and the law (closed loop) or the logged torque (open loop) acts only at the logged "
+                "cycles, as on the arm; their delivered torque is read from the current, as the log's is")
 
 
 def logged_run(log: SimulationResult) -> tuple[str | None, str | None, dict[str, Any]]:
@@ -65,9 +88,13 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
     for label, values in (("q", log.q), ("dq", log.dq), ("t", t)):
         if not np.all(np.isfinite(values)):
             raise ParameterError("LOG", f"its {label} has non-finite samples: the comparison with a replay needs every one")
-    h = float(np.median(np.diff(t)))
-    if not (h > 0 and np.all(np.abs(np.diff(t) - h) <= 1e-6 * max(h, 1e-12) + 1e-9)):
-        raise ParameterError("LOG", "its samples are not on an even grid: a replay runs at one sample rate")
+    grid = sample_grid(t, 1e-6)
+    h = grid.period
+    native_hardware = log.meta.get("mode") == "hardware" and "import" not in log.meta
+    if grid.skipped and not native_hardware:
+        raise ParameterError("LOG", f"its time has {grid.describe()}: a replay follows the skipped cycles of an "
+                                    "adaptarm hardware log (the arm held its last duty over them), but what ran in the "
+                                    "gaps of this record is not known; cut it at a gap or resample it")
     if abs(t[0]) > 1e-9:
         raise ParameterError("LOG", f"starts at t = {t[0]:g} s, not 0: a replay starts where the run started")
     # the log's settings where it ran this scenario (only those the scenario takes: a summary holds more)
@@ -98,9 +125,10 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
     filled = (log.meta.get("import") or {}).get("filled", {})
     cfg = log.meta.get("config") or {}
     if log.meta.get("mode") == "hardware" and "qd" not in filled and "import" not in log.meta:
-        # tabulated at the samples (the loop evaluates a reference only there): the same values, compiled
+        # tabulated at the samples (the loop evaluates a reference only there): the same values, compiled;
+        # a log with gaps is replayed by the runner, which soft-starts the trajectory itself
         soft = SoftStart(setup.trajectory, log.q[0], float(cfg.get("soft_start", 0.0)))
-        reference: Trajectory = SampledTrajectory(t, *soft.evaluate_many(t))
+        reference: Trajectory = soft if grid.skipped else SampledTrajectory(t, *soft.evaluate_many(t))
         kind = f"the scenario's trajectory, soft-started from the logged first pose over {cfg.get('soft_start', 0.0):g} s"
     elif "import" in log.meta and "qd" not in filled:
         if "dqd" in filled:  # the file's qd with the scenario's dqd would not be one reference
@@ -112,7 +140,7 @@ def replay_basis(log: SimulationResult, against: str | None = None, overrides: d
     else:
         reference = setup.trajectory
         kind = "the scenario's trajectory"
-    return ReplayBasis(scenario, s, ctrl, reference, kind)
+    return ReplayBasis(scenario, s, ctrl, reference, kind, grid)
 
 
 def replay(log: SimulationResult, basis: ReplayBasis, mode: str) -> SimulationResult:
@@ -120,6 +148,8 @@ def replay(log: SimulationResult, basis: ReplayBasis, mode: str) -> SimulationRe
     reference) or ``"open"`` (:class:`~adaptarm.laws.controllers.Playback` of the logged torque)."""
     if mode not in ("closed", "open"):
         raise ParameterError("mode", f"must be 'closed' or 'open', got {mode!r}")
+    if basis.skips:
+        return _replay_with_skips(log, basis, mode)
     setup = basis.scenario.build(basis.settings, basis.controller)
     q0, dq0 = np.asarray(log.q[0], float), np.asarray(log.dq[0], float)
     if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(dq0))):
@@ -141,3 +171,52 @@ def replay(log: SimulationResult, basis: ReplayBasis, mode: str) -> SimulationRe
         traj = basis.reference
     return simulate(setup.model, ctrl, traj, setup.effectiveness, q0, dq0, setup.options, meta,
                     sensor=setup.sensor, limits=setup.limits)
+
+
+def _replay_with_skips(log: SimulationResult, basis: ReplayBasis, mode: str) -> SimulationResult:
+    """A hardware log with skipped cycles replayed as it ran: the runner, unpaced, on the sim backend of
+    ``basis`` (the plant stepped by the simulator's own loop functions), skipping the log's cycles; the
+    closed loop runs the controller, the open loop plays the logged torque back one row per cycle run.
+    Its supervisor only stops a replay that stops making sense (non-finite readings or commands)."""
+    import tempfile
+
+    from ..actuators.chain import PWMActuation
+    from ..hardware.backends import SimBackend
+    from ..hardware.config import parse_config
+    from ..hardware.log import read_log_table, result_from_table
+    from ..hardware.runner import run
+
+    setup = basis.scenario.build(basis.settings, basis.controller)
+    if not isinstance(setup.effectiveness, PWMActuation):
+        raise ParameterError("LOG", "has skipped cycles, which a replay follows on the sim backend: that needs the PWM "
+                                    "actuator chain (fidelity motor or above)")
+    q0, dq0 = np.asarray(log.q[0], float), np.asarray(log.dq[0], float)
+    controller = setup.controller
+    if mode == "open":
+        tau = np.asarray(log.tau, float)
+        if not np.all(np.isfinite(tau)):
+            raise ParameterError("LOG", "its commanded torque has non-finite samples: it cannot be played back")
+        controller = Playback(setup.controller.model, tau, mu=setup.controller.mu)
+    setup = dataclasses.replace(setup, controller=controller, q0=q0, dq0=dq0)
+    logged = log.meta.get("config") or {}
+    n = setup.model.n_joints
+    fixed = basis.scenario.fixed_settings()  # the scenario's own (a case's), refused as settings
+    settings = {k: v for k, v in basis.settings.model_dump(mode="json", exclude_unset=True).items() if k not in fixed}
+    cfg = parse_config({
+        "scenario": basis.scenario.name, "controller": basis.controller, "settings": settings,
+        "duration": float(log.t[-1]),
+        "soft_start": float(logged.get("soft_start", 0.0)), "engine": logged.get("engine", "auto"),
+        "supervisor": {"joint_lower_deg": [-1e6] * n, "joint_upper_deg": [1e6] * n, "position_margin_deg": 0.0,
+                       "speed_limit": None, "pwm_cap": 1.0, "frozen_cycles": None, "max_missed_in_row": None,
+                       "max_missed_fraction": None, "temperature_limit": None, "check_gain_condition": False}})
+    with tempfile.TemporaryDirectory(prefix="adaptarm-replay-") as folder:
+        outcome = run(cfg, SimBackend(setup, engine=cfg.engine), folder, setup=setup, paced=False, skip=basis.skips)
+        if outcome.status == "interrupted":
+            raise KeyboardInterrupt  # Ctrl-C stops the command, not just this replay
+        if outcome.status != "completed":
+            raise ParameterError("LOG", f"its replay on the sim backend stopped ({outcome.status}: {outcome.trip})")
+        info, table = read_log_table(folder)
+    res = result_from_table(table.to_pandas(), info, controller=controller)
+    res.meta.update({"scenario": basis.scenario.name, "replay": mode, "reference": basis.reference_kind,
+                     "skipped_cycles": outcome.timing["skipped"]})
+    return res

@@ -47,6 +47,11 @@ class ModelKernels(NamedTuple):
     # the articulated-body algorithm), which ``KernelModel.forward_dynamics`` then uses instead of
     # solving with M: verify's forward/inverse check compares two independent algorithms
     forward_dynamics: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray] | None = None
+    # optional: ``forward_dynamics_into(theta, q, dq, tau, out)`` writes ``M^-1 (tau - C dq - G - F)`` into
+    # ``out`` and allocates nothing: what the simulated plant calls four times per RK4 step (generated
+    # as scalar code for the models whose equations are symbolic); without it the plant solves with
+    # ``inertia`` and ``bias``
+    forward_dynamics_into: Callable[[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray], None] | None = None
 
 
 @runtime_checkable

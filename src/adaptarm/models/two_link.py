@@ -22,6 +22,7 @@ from .._kernel import kernel
 
 from .._validation import FloatArray, as_positive_scalar
 from ..errors import ParameterError
+from ._two_link_generated import two_link_forward_dynamics_into
 from .base import KernelModel, ModelKernels
 
 THETA_NAMES = ("p1", "p2", "p3", "fd1", "fd2")
@@ -91,6 +92,7 @@ TWO_LINK_KERNELS = ModelKernels(
     friction=two_link_friction,
     regressor=two_link_regressor,
     regressor_parameters=two_link_parameters,
+    forward_dynamics_into=two_link_forward_dynamics_into,  # the plant's accelerations, scalar code
 )
 
 

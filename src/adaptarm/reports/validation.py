@@ -92,9 +92,17 @@ class Validation:
         return {mode: difference_statistics(self.log, res) for mode, res in (("closed", self.closed), ("open", self.open))
                 if res is not None}
 
+    def gaps(self) -> dict[str, Any] | None:
+        """The log's skipped cycles and what the replays did about them (None: it has none)."""
+        grid, handling = self.basis.grid, self.basis.gap_handling()
+        if grid is None or handling is None:
+            return None
+        return {"skipped_cycles": grid.skipped, "gaps": grid.gaps, "period": grid.period, "handling": handling}
+
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.basis.scenario.name, "controller": self.basis.controller,
                 "reference": self.basis.reference_kind, "settings": self.basis.settings.model_dump(mode="json"),
+                "gaps": self.gaps(),
                 "metrics": self.metrics().to_dict(orient="records"), "differences": self.differences(),
                 "failures": self.failures, "engines": {m: r.meta.get("engine") for m, r in (("closed", self.closed),
                                                                                            ("open", self.open)) if r}}
@@ -157,6 +165,9 @@ def validation_markdown(v: Validation, name: str, figure: str | None) -> str:
              "- **open-loop replay**: the log's commanded torque, sample by sample, through the simulated actuator "
              "chain into the simulated plant: the plant model's error alone, without the controller's correction "
              "(it accumulates: open-loop drift is expected to grow with time).", ""]
+    handling = s.gap_handling()
+    if handling:
+        lines += [f"Skipped cycles: {handling[0].upper()}{handling[1:]}.", ""]
     for mode, reason in v.failures.items():
         lines += [f"The {mode}-loop replay did not run: {reason}.", ""]
     lines += ["## Metrics", "", table_md(v.metrics()), "", "## Differences from the log", ""]
@@ -165,10 +176,12 @@ def validation_markdown(v: Validation, name: str, figure: str | None) -> str:
     lines += ["Fit: 100 (1 - ||y_sim - y|| / ||y - mean(y)||) %, as MATLAB's `compare` (100 exact, 0 no better than "
               "the log's mean).", ""]
     if "open" in v.differences():
+        timing = ("" if handling else  # a replay on the sim backend reads its current as the log does
+                  ", and for a hardware log by a sample's timing too: the log's is Kt times the current read at the "
+                  "start of a cycle, before that cycle's duty goes out; the simulation's is the torque of the cycle's "
+                  "own duty")
         lines += ["In the open-loop replay the commanded torque is the log's by construction; its delivered torque "
-                  "differs where the simulated chain does (back-EMF at another speed, saturation), and for a hardware "
-                  "log by a sample's timing too: the log's is Kt times the current read at the start of a cycle, "
-                  "before that cycle's duty goes out; the simulation's is the torque of the cycle's own duty.", ""]
+                  f"differs where the simulated chain does (back-EMF at another speed, saturation){timing}.", ""]
     if figure:
         lines += ["## Traces", "", f"![log and replays]({figure})", ""]
     return "\n".join(lines) + "\n"

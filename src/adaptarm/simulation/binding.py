@@ -28,7 +28,8 @@ from . import plant as PL
 
 SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes (entries numbered from 1)
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
-PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = "
+PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = "
+               "advance = effectiveness_delta = "
                "actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: "
                "bound by the engine")
 
@@ -91,7 +92,8 @@ class LoopComponents:
         k = self.model.kernels
         return {
             "inertia": k.inertia, "coriolis": k.coriolis, "gravity": k.gravity, "friction": k.friction,
-            "bias": k.bias, "reference": self.trajectory.trajectory_kernel,
+            "bias": k.bias, "forward_dynamics_into": k.forward_dynamics_into,
+            "reference": self.trajectory.trajectory_kernel,
             "measure": self.sensor.measure_kernel if self.sensor is not None else PL.exact_measure,
             "regressor": self.controller.model.kernels.regressor, "controller_law": self.controller.law_kernel,
             "controller_advance": self.controller.advance_kernel,
@@ -117,6 +119,7 @@ class LoopComponents:
                                                 self.sensor, self.limits)
         k = self.model.kernels
         out = {"inertia": k.inertia, "coriolis": k.coriolis, "gravity": k.gravity, "friction": k.friction, "bias": k.bias,
+               "forward_dynamics_into": k.forward_dynamics_into,
                "reference": lambda params, t: traj.evaluate(t),
                "control": lambda params, x, t, q, dq, qd, dqd, ddqd: ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd),
                "advance": lambda params, x, dx, h, n_bounded: ctrl.advance(x, dx, h),

@@ -46,7 +46,7 @@ import numpy as np
 
 from adaptarm._kernel import matvec
 from adaptarm.models.base import spd_solve
-from adaptarm.simulation.integrators import rk4, rk4_step_for
+from adaptarm.simulation.integrators import rk4_into, rk4_into_for
 
 COMPILE = False  # the compiled engine's copy says True
 CACHE = False
@@ -62,7 +62,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = bias = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
 
 
 @_jit
@@ -93,6 +93,20 @@ if bias is None:
 
 
 @_jit
+def forward_dynamics_from_terms(theta, q, dq, torque, out):
+    """``out = M(q)^-1 (torque - bias(q, dq))`` by the model's inertia and bias kernels: the plant's
+    accelerations for a model without a ``forward_dynamics_into`` kernel of its own (a model whose
+    equations are symbolic has one generated as scalar code, which allocates nothing)."""
+    ddq = spd_solve(inertia(theta, q), torque - bias(theta, q, dq))
+    for i in range(ddq.shape[0]):
+        out[i] = ddq[i]
+
+
+if forward_dynamics_into is None:
+    forward_dynamics_into = forward_dynamics_from_terms
+
+
+@_jit
 def drive_from_deliver(act_params, t, lam, held, q, dq, w):
     """An actuation without drivetrain states: ``deliver``'s torque; ``w`` is empty, and so its derivative
     (``w`` itself: no allocation in the integrator's stages)."""
@@ -104,17 +118,17 @@ if drive is None:
 
 
 @_jit
-def plant_rhs(t, z, held, plant_params, eff_params, act_params):
-    """``z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
+def plant_rhs_into(t, z, out, held, plant_params, eff_params, act_params):
+    """``out = z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
     input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none)."""
     n = held.shape[0]
     q, dq, w = z[:n], z[n:2 * n], z[2 * n:]
     torque, dw = drive(act_params, t, 1.0 + effectiveness_delta(eff_params, t), held, q, dq, w)
-    out = np.empty(z.shape[0])
-    out[:n] = dq
-    out[n:2 * n] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))
-    out[2 * n:] = dw
-    return out
+    for i in range(n):
+        out[i] = dq[i]
+    forward_dynamics_into(plant_params, q, dq, torque, out[n:2 * n])
+    for i in range(dw.shape[0]):
+        out[2 * n + i] = dw[i]
 
 
 @_jit
@@ -132,8 +146,17 @@ def continuous_rhs(t, y, n, plant_params, ref_params, ctrl_params, eff_params, a
     return out
 
 
-# RK4 calling plant_rhs directly (a function passed as an argument value numba could not cache)
-plant_step = rk4_step_for(plant_rhs) if COMPILE else rk4(plant_rhs)
+# RK4 calling plant_rhs_into directly (a function passed as an argument value numba could not cache):
+# ``plant_step_into(t, z, h, work, held, plant_params, eff_params, act_params)`` advances z in place
+plant_step_into = rk4_into_for(plant_rhs_into) if COMPILE else rk4_into(plant_rhs_into)
+
+
+@_jit
+def plant_step(t, z, h, held, plant_params, eff_params, act_params):
+    """One RK4 step of the plant as a new state (for a caller outside the loop: the sim backend)."""
+    out = z.copy()
+    plant_step_into(t, out, h, np.empty((5, z.shape[0])), held, plant_params, eff_params, act_params)
+    return out
 
 
 @_jit
@@ -171,6 +194,7 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
      count_rec, hit_count_rec) = records
     sums, counts, hit_count = tallies
     z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
+    work = np.empty((5, z.shape[0]))  # the integrator's stages, once per call: the plant allocates nothing
     n = z_rec.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
     n_flags = counts.shape[0] - 1
     hs = h / substeps
@@ -222,7 +246,7 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
         hit_count += hits
         on_stop = np.zeros(n)
         for j in range(substeps):
-            z = plant_step(tk + j * hs, z, hs, held, plant_params, eff_params, act_params)
+            plant_step_into(tk + j * hs, z, hs, work, held, plant_params, eff_params, act_params)
             joints, on = limit(lim_params, z[:2 * n])
             z[:2 * n] = joints
             on_stop = np.maximum(on_stop, on)

@@ -2,8 +2,8 @@
 adaptarm's plant model in real time.
 
 It opens a pseudo-terminal and runs two threads.  The bus thread answers ping, read, write, sync read
-and sync write (with CRC) for the configured servos from their control tables, at once: it never
-waits on the physics.  The plant thread advances the scenario's plant (the simulated arm of
+and sync write (with CRC) for the configured servos from their control tables, at once: it waits on
+the physics only for the lock around a table update.  The plant thread advances the scenario's plant (the simulated arm of
 :class:`~adaptarm.hardware.backends.SimBackend`: QArm links, friction, rotor inertia, motor with
 back-EMF) with the wall clock in whole steps, whether or not requests arrive, driven by each servo's
 Goal PWM while its torque is on, it is in PWM mode and its Bus Watchdog has not expired; the arm rests

@@ -357,6 +357,8 @@ CLI_CASES = [
     P(run_case(CH4, "rate_hz=1e9"), "rate_hz", "range-rate_hz-1e9"),
     P(run_case(CH4, "substeps=100000"), "substeps", "range-substeps-1e5"),
     P(run_case(CH4, "rate_hz=0.01", "t_final=1"), "rate_hz", "range-period-longer-than-t_final"),
+    P(verify_case("--horizon", "1", sets=("rate_hz=0.5", "t_final=4")), ("horizon", "two controller periods"),
+      "verify-horizon-shorter-than-two-periods"),
     P(run_case(CH4, "t_final=1e6"), "t_final", "range-too-many-samples"),
     P(run_case(CH4, "rtol=2"), "rtol", "range-rtol"),
     P(run_case(CH4, "delta_min=-1", ctrl="bac"), "delta_min", "range-delta_min-eq-minus1"),
@@ -691,6 +693,9 @@ API_CASES = [
     A(lambda: SAC(ARM, **_with(G, kr=[1, 2, 3])), "kr", "sac-kr-len"),
     A(lambda: SAC(ARM, **_with(G, kr=True)), "kr", "sac-kr-bool"),
     A(lambda: SAC(ARM, **_with(G, kr=[NAN, 1])), "kr", "sac-kr-nan"),
+    A(lambda: SAC(ARM, **_with(G, kr=np.array([0.55 + 1j, 0.6]))), "kr", "sac-kr-complex-array"),
+    A(lambda: SAC(ARM, **_with(G, kr=[0.55 + 0j, 0.6])), "kr", "sac-kr-complex-entry"),
+    A(lambda: SAC(ARM, **_with(G, mu=np.array(1.5 + 0j))), "mu", "sac-mu-complex-0d"),
     A(lambda: SAC(ARM, **_with(G, kr="abc")), "kr", "sac-kr-str"),
     A(lambda: SAC(ARM, **_with(G, kr=[[1, 2], [3, 4]])), "kr", "sac-kr-non-diagonal"),
     A(lambda: SAC(ARM, **_with(G, kr=None)), "kr", "sac-kr-none"),
@@ -952,3 +957,18 @@ def test_cli_good_input_control(argv: list[str], names: tuple[str, ...], files: 
 
 def test_case_counts() -> None:
     assert len(CLI_CASES) + len(API_CASES) >= 170
+
+
+def test_a_reader_that_leaves_early_ends_the_command_quietly(tmp_path: Path) -> None:
+    """``adaptarm run ... --json | head``: the closed pipe ends the command with 141 (128 + SIGPIPE), as
+    a shell reports for any writer whose reader left, and no traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "adaptarm.cli", "run", CH4, "--set", "t_final=0.2", "--json"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader leaves before the command writes
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err

@@ -24,12 +24,25 @@ def load_example(tmp_path):
     return module
 
 
-def test_readme_custom_controller_runs_compiled_with_its_state_by_name(tmp_path, capsys):
+@pytest.fixture
+def example(tmp_path, capsys):
+    """The README's block, loaded, and what it printed; the controller it registers is removed afterwards."""
+    from adaptarm.scenarios import unregister_controller
+
+    try:
+        module = load_example(tmp_path)
+        yield module, capsys.readouterr().out
+    finally:
+        unregister_controller("sac-integral")
+        sys.modules.pop("readme_custom_controller", None)
+
+
+def test_readme_custom_controller_runs_compiled_with_its_state_by_name(example):
     pytest.importorskip("numba")
-    ex = load_example(tmp_path)
+    ex, printed = example
     res = ex.res
     assert res.meta["engine"] == "compiled", res.meta["engine_reason"]
-    assert "compiled" in capsys.readouterr().out
+    assert "compiled" in printed
     integral = res.states["integral"]
     # the state is the integral of the error: forward Euler of e over the samples
     h = res.t[1] - res.t[0]
@@ -49,3 +62,19 @@ def test_readme_custom_controller_runs_compiled_with_its_state_by_name(tmp_path,
     assert np.max(np.abs(plain.q - res.q)) > 1e-3
     df = res.to_pandas()
     assert {"integral1", "integral2"} <= set(df.columns)
+
+
+def test_readme_custom_controller_registers_its_own_setting(example):
+    """The block registers ``sac-integral`` with its own ``ki``: the scenario's run took ki = 2, and the
+    integral term acts (ki = 0 is SAC)."""
+    from adaptarm.scenarios import controller_settings, get_scenario
+
+    example, _ = example
+    assert controller_settings("sac-integral") is example.SACIntegralSettings
+    assert example.run.meta["settings"]["ki"] == 2.0
+    assert example.run.states["integral"].shape[1] == 2
+    ch4 = get_scenario("thesis-ch4")
+    sac = ch4.run(ch4.settings({"t_final": 2.0}), "sac")
+    zero = ch4.run(ch4.settings({"ki": 0.0, "t_final": 2.0}), "sac-integral")
+    np.testing.assert_allclose(zero.q, sac.q, rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(example.run.q - sac.q)) > 1e-4

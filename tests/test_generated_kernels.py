@@ -60,3 +60,49 @@ def test_the_loop_gives_the_same_run_with_the_generated_kernel_as_with_the_array
     for name in ("q", "dq", "tau", "delta_hat"):
         np.testing.assert_allclose(getattr(runs[0], name), getattr(runs[1], name), rtol=1e-9, atol=1e-12, err_msg=name)
     assert runs[0].metrics.ise == pytest.approx(runs[1].metrics.ise, rel=1e-9)
+
+
+@pytest.mark.parametrize("joints", [2, 4])
+def test_the_qarm_forward_dynamics_into_equals_the_array_kernels(joints):
+    """The generated QArm plant (DH offsets, rotor inertias and Stribeck friction folded in) against the
+    array kernels it replaces in the loop, solved, at random states and parameters: friction by sign
+    and by tanh, with and without a Stribeck peak."""
+    import importlib
+
+    from adaptarm.models import qarm, qarm_shoulder_elbow
+
+    Q = importlib.import_module("adaptarm.models.qarm")  # the module (adaptarm.models.qarm is also a function)
+
+    arm = qarm_shoulder_elbow() if joints == 2 else qarm()
+    k = arm.kernels
+    names = Q.THETA_NAMES_2 if joints == 2 else Q.THETA_NAMES_4
+    fd = Q.gen.qarm2_forward_dynamics_into if joints == 2 else Q.gen.qarm4_forward_dynamics_into
+    assert k.forward_dynamics_into is fd
+    rng = np.random.default_rng(11 + joints)
+    out = np.empty(joints)
+    for trial in range(200):
+        theta = arm.theta.copy()
+        for i, name in enumerate(names):
+            if name.startswith(("bv", "bc", "bs", "jr", "m", "I")) and name != "m_L":
+                theta[i] = rng.uniform(0.5, 1.5) * (theta[i] if theta[i] != 0 else 0.05)
+        theta[names.index("m_L")] = rng.uniform(0.0, 0.3)
+        theta[names.index("friction_width")] = (0.0, 1e-3, 0.05)[trial % 3]
+        q, dq, tau = rng.uniform(-1.5, 1.5, joints), rng.uniform(-3, 3, joints), rng.uniform(-5, 5, joints)
+        fd(theta, q, dq, tau, out)
+        bias = k.coriolis(theta, q, dq) @ dq + k.gravity(theta, q) + k.friction(theta, dq)
+        arrays = spd_solve(k.inertia(theta, q), tau - bias)
+        np.testing.assert_allclose(out, arrays, rtol=1e-11, atol=1e-11, err_msg=f"trial {trial}")
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_a_qarm_run_with_the_generated_plant_equals_the_array_path(engine):
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings({"t_final": 2.0, "fidelity": "motor"}), "pac")
+    arm = setup.model
+    arrays = replace(arm, kernels=arm.kernels._replace(forward_dynamics_into=None))
+    opts = setup.options.model_copy(update={"engine": engine})
+    runs = [simulate(model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts,
+                     sensor=setup.sensor, limits=setup.limits) for model in (arm, arrays)]
+    assert runs[0].meta["engine"] == engine
+    for name in ("q", "dq", "tau", "delta_hat"):
+        np.testing.assert_allclose(getattr(runs[0], name), getattr(runs[1], name), rtol=1e-9, atol=1e-12, err_msg=name)

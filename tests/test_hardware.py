@@ -360,3 +360,24 @@ def test_a_skip_schedule_is_for_unpaced_runs_and_whole_cycles(tmp_path):
     for skip, paced in (({10: 2}, True), ({0: 2}, False), ({10: 0}, False), ({10: 1.5}, False), ({True: 1}, False)):
         with pytest.raises(ParameterError, match="skip"):
             run(cfg, SimBackend(build_setup(cfg)), None, paced=paced, skip=skip)
+
+
+def test_late_cycles_are_blamed_on_the_bus_and_a_simulated_or_emulated_arm_is_named(tmp_path):
+    """Late reads (bus I/O) on the sim backend: the run says the lateness was the simulated arm's
+    answering, not the controller's and not a real bus; on a pty port it names the emulator, and on a
+    serial adapter the arm's bus (issue 21, item 1)."""
+    from adaptarm.hardware.dynamixel import emulated_port
+    from adaptarm.hardware.runner import lateness
+
+    out = _late_run(tmp_path, LATE, max_missed_fraction=0.01)
+    assert out.status == "completed_late" and out.timing["late_by"] == {"wake-up": 0, "bus I/O": 15, "compute": 0}
+    assert out.timing["io_p99_us"] > 0 and "mostly waiting on the bus (15 of 15 late cycles" in out.timing["lateness"]
+    assert "a simulated arm" in out.timing["lateness"] and "not the arm's lateness" in out.timing["lateness"]
+    assert json.loads((tmp_path / "run.json").read_text())["timing"]["lateness"] == out.timing["lateness"]
+    timing = {**out.timing}
+    pty = lateness(timing, {"port": "/dev/pts/7", "emulated": emulated_port("/dev/pts/7")}, 0.002)
+    usb = lateness(timing, {"port": "/dev/ttyUSB0", "emulated": emulated_port("/dev/ttyUSB0")}, 0.002)
+    assert "/dev/pts/7 is a pseudo-terminal: the emulator" in pty and "the arm's bus answered late" in usb
+    compute = lateness({**timing, "late_by": {"wake-up": 1, "bus I/O": 0, "compute": 9}}, {"emulated": None}, 0.002)
+    assert compute.startswith("mostly in the controller's own computation (9 of 10 late cycles")
+    assert lateness({**timing, "late_by": {"wake-up": 0, "bus I/O": 0, "compute": 0}, "skipped": 0}, {}, 0.002) is None

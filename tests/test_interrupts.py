@@ -77,7 +77,8 @@ def test_a_sweep_stops_its_workers_and_resumes(tmp_path):
     chunks = out / "chunks"
     proc = _start(["sweep", str(spec), "--out", str(out), "--workers", "2"], tmp_path)
     rc, latency, _, err = _interrupt(proc, signal.SIGTERM, 0.0,
-                                     wait_for=lambda: chunks.exists() and any(chunks.iterdir()))
+                                     wait_for=lambda: chunks.exists() and any(chunks.glob("chunk-*.parquet")))
+    # a finished chunk, not the temporary file of one being written (atomic writes rename at the end)
     assert rc == 130 and "Traceback" not in err and latency < 5.0
     assert not _leftovers(out)
     done = subprocess.run([*ADAPTARM, "sweep", str(spec), "--out", str(out), "--workers", "2", "--json"],

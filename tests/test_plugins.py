@@ -73,8 +73,15 @@ def test_an_installed_plugin_scenario_and_controller_run_from_the_cli(plugin_pat
     assert summary["controller_settings"]["kp"] == [60.0, 60.0]  # 4 x the block's default kp of 15
     bad = _cli(plugin_path, "run", "light-arm", "--set", "payload=-1", cwd=tmp_path)
     assert bad.returncode == 2 and "payload" in bad.stderr and "Traceback" not in bad.stderr
+    # the plugin starts on its trajectory with exact estimates: V and dV/dt stay at round-off (1e-22), where
+    # the identity is judged by its absolute floor, not relative to a near-zero rate (issue 21, item 6)
     checked = _cli(plugin_path, "verify", "light-arm", "--controller", "pac", "--horizon", "1", "--json", cwd=tmp_path)
-    assert checked.returncode in (0, 1) and json.loads(checked.stdout)["checks"]
+    checks = {c["name"]: c for c in json.loads(checked.stdout)["checks"]}
+    assert checked.returncode == 1 and checks["lyapunov_identity_pac"]["passed"], checks["lyapunov_identity_pac"]
+    assert "vacuous" in checks["lyapunov_proof_pac"]["detail"]  # nothing moved: the projection was never tested
+    checked = _cli(plugin_path, "verify", "light-arm", "--controller", "bac", "--horizon", "1", "--json", cwd=tmp_path)
+    failed = [c["name"] for c in json.loads(checked.stdout)["checks"] if not c["passed"]]
+    assert checked.returncode == 0 and not failed, failed
 
 
 def test_a_controller_registered_in_a_script_is_available_in_every_scenario():

@@ -131,3 +131,17 @@ def test_sac_and_pd_results_have_consistent_shapes(arm):
         res = run(arm, ctrl, t_final=0.1)
         assert res.delta_hat.shape == (101, 2) and np.all(res.delta_hat == 0)
         assert res.bound_enforcements == [0, 0]
+
+
+def test_a_t_final_between_samples_ends_at_the_nearest_sample_and_says_so(arm):
+    from adaptarm.simulation.options import DurationWarning
+
+    with pytest.warns(DurationWarning, match=r"ends at the nearest sample, 1.33333 s \(give 1.33333 s or 1.66667 s"):
+        opts = SimulationOptions(t_final=1.5, rate_hz=3.0, engine="python")
+    res = simulate(arm, SAC(arm, **CH4_GAINS), thesis_ch4_trajectory(), LAM, [0.5, 0.5], options=opts)
+    assert res.t[-1] == pytest.approx(4.0 / 3.0, rel=1e-12)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DurationWarning)
+        SimulationOptions(t_final=0.3, rate_hz=1000.0)  # 300 samples, to round-off: no warning

@@ -249,8 +249,10 @@ def test_articulated_body_forward_dynamics_equals_pinocchio_aba_and_the_mass_mat
 
 def test_the_forward_dynamics_kernel_compiles_and_agrees_with_python():
     numba = pytest.importorskip("numba")
+    from adaptarm._kernel import enable_numba
     from adaptarm.models import tree as T
 
+    enable_numba()
     arm = from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint3": 0.2})
     compiled = numba.njit(lambda th, q, dq, tau: T.tree_forward_dynamics(th, q, dq, tau))
     for q, dq, tau in _states(7, count=3):
@@ -263,3 +265,26 @@ def test_bad_rotor_inertia_names_the_joint():
     for bad in (-0.1, float("nan"), True, "0.1"):
         with pytest.raises(ParameterError, match="rotor_inertia.*joint2"):
             from_urdf(shipped_urdf("arm7"), rotor_inertia={"joint2": bad})
+
+
+LINK2 = ('<mass value="3.7449705973382854"/>', 'ixx="0.036831476323119783" ixy="0" ixz="0" iyy="0.036831476323119783" '
+         'iyz="0" izz="0.071662952646239564"')
+
+
+@pytest.mark.parametrize(("old", "new", "says"), [
+    ('izz="0.071662952646239564"', 'izz="nan"', "izz = 'nan'"),
+    ('<mass value="3.7449705973382854"/>', '<mass value="nan"/>', "mass = 'nan'"),
+    ('<mass value="3.7449705973382854"/>', '<mass value="-1.0"/>', "mass = -1 kg"),
+    ('<mass value="3.7449705973382854"/>', '<mass value="inf"/>', "mass = 'inf'"),
+    ('izz="0.071662952646239564"', 'izz="0.5"', "triangle inequality"),
+    ('ixx="0.036831476323119783"', 'ixx="-0.036831476323119783"', "not positive semi-definite"),
+    ('<origin xyz="0.18 0 0"/>', '<origin xyz="0.18 nan 0"/>', "inertial origin xyz"),
+])
+def test_a_urdf_link_no_body_can_have_is_refused_naming_it(tmp_path, old, new, says):
+    text = shipped_urdf("two_link").read_text()
+    assert text.count(old) == 1
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(text.replace(old, new))
+    with pytest.raises(ParameterError, match="link 'link2'") as err:
+        from_urdf(bad)
+    assert says in str(err.value) and err.value.parameter == "path"

@@ -81,6 +81,17 @@ def test_the_validation_report_and_its_cli(hw_log, tmp_path, capsys):
     assert json.loads((tmp_path / "v" / "validate.json").read_text())["differences"].keys() == {"closed", "open"}
 
 
+def test_user_text_in_the_html_report_is_shown_never_run(hw_log, tmp_path, capsys):
+    import shutil
+
+    tagged = tmp_path / "<img src=x onerror=alert(1)>"  # a folder name is user text like any other
+    shutil.copytree(hw_log, tagged)
+    assert main(["validate", str(tagged), "--out", str(tmp_path / "v")]) == 0
+    html = (tmp_path / "v" / "validate.html").read_text()
+    assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert "<img alt=" in html  # the report's own figure is still an image
+
+
 def test_validate_an_imported_mat_file(hw_log, tmp_path, capsys):
     info, table = read_log_table(hw_log)
     df = table.to_pandas()

@@ -7,26 +7,53 @@ Without numba it changes nothing, so numba stays an optional dependency.
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable[..., object])
 
-try:  # pragma: no cover - exercised by whichever environment runs the tests
-    from numba.extending import register_jitable as _register
-except ImportError:  # pragma: no cover
-    _register = None
+# numba is found, not imported: importing it costs about 0.3 s, which a command that never compiles
+# (``--help``, a Python-engine run, a report) should not pay
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+_pending: list[Callable[..., object]] = []
+_registered = False
 
 
 def kernel(fn: F) -> F:
-    """Register ``fn`` as callable from numba-compiled code (identity without numba)."""
-    if _register is None:
-        return fn
-    _register(fn)
+    """Register ``fn`` as callable from numba-compiled code (identity without numba).
+
+    Registration happens when numba is first needed (:func:`enable_numba`, which the compiled engine
+    calls); a kernel defined after that is registered at once.
+    """
+    if HAVE_NUMBA:
+        if _registered:
+            from numba.extending import register_jitable
+
+            register_jitable(fn)
+        else:
+            _pending.append(fn)
     return fn
 
 
-HAVE_NUMBA = _register is not None
+def enable_numba() -> bool:
+    """Import numba and register every :func:`kernel` with it; False without numba.
+
+    The compiled engine calls this before it compiles.  Call it yourself before ``numba.njit`` compiles
+    code of your own that calls adaptarm's kernels.
+    """
+    global _registered
+    if not HAVE_NUMBA:
+        return False
+    if not _registered:
+        from numba.extending import register_jitable
+
+        _define_overloads()
+        for fn in _pending:
+            register_jitable(fn)
+        _pending.clear()
+        _registered = True
+    return True
 
 
 def matvec(a, x):  # type: ignore[no-untyped-def]
@@ -41,7 +68,8 @@ def rmatvec(a, x):  # type: ignore[no-untyped-def]
     return a.T @ x
 
 
-if _register is not None:  # pragma: no branch
+def _define_overloads() -> None:
+    """The compiled forms of :func:`matvec` and :func:`rmatvec`."""
     import numpy as _np
     from numba.extending import overload as _overload
 

@@ -21,6 +21,10 @@ def reject_bool(name: str, value: Any) -> None:
     items = value if isinstance(value, (list, tuple)) else [value]
     if any(isinstance(v, (bool, np.bool_)) for v in items) or (isinstance(value, np.ndarray) and value.dtype == bool):
         raise ParameterError(name, f"expected numbers, not booleans (got {value!r})")
+    if any(isinstance(v, (complex, np.complexfloating)) for v in items) or (
+            isinstance(value, np.ndarray) and np.iscomplexobj(value)):
+        # NumPy would drop the imaginary part with only a warning: a gain is a real number
+        raise ParameterError(name, f"expected real numbers, got complex ones ({value!r})")
 
 
 def as_vector(name: str, value: ArrayLike, size: int | None = None) -> FloatArray:

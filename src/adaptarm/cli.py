@@ -5,7 +5,8 @@ Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped 
 input, 3 the simulation diverged or its result is invalid (non-finite metrics, an estimate outside its
 bounds), 4 a hardware run completed late (more of its deadlines missed than ``[supervisor]
 max_missed_fraction``: status ``completed_late``), 130 stopped by Ctrl-C or SIGTERM (a hardware run: arm
-stopped, log kept).
+stopped, log kept), 141 stdout closed by its reader (``| head``).  A hardware run whose log cannot be
+written (a full disk: status ``log_failed``) exits 2 after the arm is stopped.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import logging
 import os
 import signal
 import sys
@@ -30,8 +32,19 @@ from ._io import dumps_strict
 from .errors import GainConditionWarning, ParameterError, ResultInvalid, SimulationDiverged
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_LATE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a reader that left (`| head`)
 
 err_console = Console(stderr=True, emoji=False, highlight=False)  # user text is shown as typed
+
+
+class _StderrLines(logging.Handler):
+    """adaptarm's INFO messages (``compiling the loop ...``) as plain lines on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            err_console.print(self.format(record), markup=False, highlight=False)
+        except Exception:  # noqa: BLE001 - a log line must never end a command
+            self.handleError(record)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -367,20 +380,30 @@ def _sweep(args: argparse.Namespace, out: Console) -> int:
     folder = args.out or Path("out") / f"sweep-{args.spec.stem}"
     columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]} runs/s"),
                TimeRemainingColumn())
-    with Progress(*columns, console=err_console, transient=bool(args.json)) as bar:
-        task = bar.add_task("sweep", total=None, rate="-")
-        started: dict[str, float] = {}
+    # the bar starts with the work: a refusal before it (a damaged folder, a bad peer) is one line alone
+    bar = Progress(*columns, console=err_console, transient=bool(args.json))
+    task = None
+    started: dict[str, float] = {}
 
-        def progress(done: int, total: int) -> None:
-            import time
+    def progress(done: int, total: int) -> None:
+        import time
 
-            now = time.perf_counter()
-            first = started.setdefault("t", now)
-            base = started.setdefault("done", done)
-            rate = (done - base) / (now - first) if now > first else 0.0
-            bar.update(task, completed=done, total=total, rate=f"{rate:.1f}")
+        nonlocal task
+        if task is None:
+            bar.start()
+            task = bar.add_task("sweep", total=None, rate="-")
+        now = time.perf_counter()
+        first = started.setdefault("t", now)
+        base = started.setdefault("done", done)
+        rate = (done - base) / (now - first) if now > first else 0.0
+        bar.update(task, completed=done, total=total, rate=f"{rate:.1f}")
 
-        path, stats = run_sweep(spec, folder, workers=args.workers, dask=args.dask, progress=progress)
+    try:
+        path, stats = run_sweep(spec, folder, workers=args.workers, dask=args.dask, progress=progress,
+                                note=lambda message: err_console.print(f"note: {message}", markup=False))
+    finally:
+        if task is not None:
+            bar.stop()
     if args.json:
         print(dumps_strict({"table": str(path), **stats}))
     else:
@@ -438,11 +461,20 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
     if outcome.stop_errors:  # the arm may still be driven: say so loudly, whatever else is printed
         err_console.print("[red]STOP FAILED:[/] " + escape("; ".join(outcome.stop_errors)) +
                           " -- the arm may not be at zero PWM: cut its power")
+    if outcome.status == "log_failed":  # e.g. a full disk: the run was stopped, the arm first
+        kept = (f"{folder / 'run.json'} could not be written either: the log folder is incomplete (its run.json "
+                "says running)" if outcome.log_incomplete else
+                f"run.json records it (status log_failed); log.arrow holds the {outcome.samples} samples written before")
+        raise ParameterError("--out", f"{outcome.log_error}; the arm was stopped first (zero PWM, torque off); {kept}")
     if outcome.status == "completed_late":  # on stderr, so that --json keeps stdout one object
         t = outcome.timing
         err_console.print(f"[yellow]warning:[/] the run completed late: {100 * t['missed_fraction']:.3g} % of its "
                           f"deadlines were missed ({t['missed']}, {t['skipped']} of them skipped cycles, the log's "
-                          f"gaps), above supervisor.max_missed_fraction = {100 * limit:g} %; exit {EXIT_LATE}")
+                          f"gaps), above supervisor.max_missed_fraction = {100 * limit:g} %; exit {EXIT_LATE}",
+                          markup=True, highlight=False)
+    late_trip = outcome.trip is not None and outcome.trip.rule == "missed_deadlines"
+    if (outcome.status == "completed_late" or late_trip) and outcome.timing.get("lateness"):
+        err_console.print(f"late: {outcome.timing['lateness']}", markup=False)
     if args.json:
         print(dumps_strict(summary))
     else:
@@ -680,6 +712,10 @@ def main(argv: list[str] | None = None) -> int:
                    and threading.current_thread() is threading.main_thread())
     if handle_term:
         signal.signal(signal.SIGTERM, _terminate)
+    lines = _StderrLines(logging.INFO)
+    announcer = logging.getLogger("adaptarm.compile")
+    announcer.addHandler(lines)
+    level, announcer.level = announcer.level, logging.INFO
     with warnings.catch_warnings():
         warnings.simplefilter("always", GainConditionWarning)
         warnings.showwarning = lambda msg, *a, **k: err_console.print(f"[yellow]warning:[/] {escape(str(msg))}")  # type: ignore[assignment]
@@ -698,6 +734,11 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "json", False):
                 print(dumps_strict({"invalid": True, "message": str(exc)}))
             return EXIT_DIVERGED
+        except BrokenPipeError:  # the reader of stdout left (`adaptarm run ... --json | head`): nothing to say to it
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's own flush at exit does not fail again
+            os.close(devnull)
+            return EXIT_BROKEN_PIPE
         except KeyboardInterrupt:
             if args.command == "hw" and args.hw_command == "emulate":
                 err_console.print("interrupted: the bus emulator stopped and closed its port", markup=False)
@@ -712,6 +753,8 @@ def main(argv: list[str] | None = None) -> int:
                 os._exit(EXIT_INTERRUPTED)
             return EXIT_INTERRUPTED
         finally:
+            announcer.removeHandler(lines)
+            announcer.setLevel(level)
             if handle_term:
                 signal.signal(signal.SIGTERM, previous)
 

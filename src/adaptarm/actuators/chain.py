@@ -13,13 +13,16 @@ An actuation is a loop component (:mod:`adaptarm.simulation.sampled_loop`): it p
 ``torque_kernel(params, t, lam, held, dq) -> torque``, where ``lam`` is the diagonal of Lambda(t)
 that the loop evaluates from the effectiveness, ``outputs`` the stage outputs named by
 ``output_names`` and ``flags`` the clip flags named by ``stage_names`` (one row per name).
+``params`` is the actuation's :meth:`~Actuation.kernel_parameters`: a :class:`typing.NamedTuple`
+declared beside each kind (:class:`PWMParameters`, :class:`BacklashPWMParameters`), whose fields the
+kernels read by name; an extended kind holds its parent's parameters as one field.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -38,6 +41,66 @@ XM540_CURRENT_LIMIT = 2047 * 2.69e-3  # A: the XM540's Current Limit (address 38
 RATED_TEMPERATURE = 25.0  # deg C: the winding temperature the datasheet's R, Kt and no-load speed hold at
 COPPER_TEMPERATURE_COEFFICIENT = 0.00393  # 1/K: winding resistance R(T) = R (1 + a (T - 25))
 MAGNET_TEMPERATURE_COEFFICIENT = -0.0012  # 1/K: NdFeB remanence, so Kt and Ke scale by (1 + b (T - 25))
+
+
+# -- kernel parameters, one structure per kind (floats Python floats, arrays float64 C-contiguous) ---
+
+
+class MotorParameters(NamedTuple):
+    """:class:`Motor` as it acts (:meth:`Motor.kernel_parameters`): ``kt`` [N m/A], ``resistance``
+    [ohm] (both at the winding temperature), ``supply`` [V], ``ke`` [V s/rad] (0 without back-EMF) and
+    ``current_limit`` [A per servo] (inf: none)."""
+
+    kt: float
+    resistance: float
+    supply: float
+    ke: float
+    current_limit: float
+
+
+class LinearPWMParameters(NamedTuple):
+    """:class:`LinearTorqueToPWM` (2.10): per-joint ``scale`` and ``servos``, and ``kt``, ``resistance``,
+    ``supply``."""
+
+    scale: FloatArray
+    servos: FloatArray
+    kt: float
+    resistance: float
+    supply: float
+
+
+class PWMParameters(NamedTuple):
+    """:class:`PWMActuation` (:func:`pwm_sample`, :func:`pwm_torque`): the torque-to-PWM law, the
+    saturation's ``pwm_limit`` and the rate limiter's ``pwm_rate`` [1/s] (inf where the stage is off),
+    the motor's servos per joint and the motor."""
+
+    conversion: LinearPWMParameters
+    pwm_limit: float
+    pwm_rate: float
+    motor_servos: FloatArray
+    motor: MotorParameters
+
+
+class GearParameters(NamedTuple):
+    """:class:`BacklashPWMActuation`'s gear per joint: half its gap [rad], its contact stiffness
+    [N m/rad] and damping [N m s/rad]."""
+
+    half_gap: FloatArray
+    stiffness: FloatArray
+    damping: FloatArray
+
+
+class BacklashPWMParameters(NamedTuple):
+    """:class:`BacklashPWMActuation`: the PWM chain's parameters, its gear and the rotors' reflected
+    inertia per joint [kg m^2]."""
+
+    pwm: PWMParameters
+    gear: GearParameters
+    rotor_inertia: FloatArray
+
+
+def _array(value: Any) -> FloatArray:
+    return np.ascontiguousarray(value, dtype=np.float64)
 
 
 # -- stage kernels (pure; the compiled engine calls the same functions) --------------------------
@@ -92,56 +155,75 @@ def ideal_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatA
 
 
 @kernel
-def pwm_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
+def pwm_sample(params: PWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
     """:class:`PWMActuation` with the linear torque-to-PWM law: Lambda, (2.10), saturation, rate limiter.
 
-    ``params = (scale, servos, (kt, resistance, supply), pwm_limit, pwm_rate, motor_servos, motor)``
-    (a stage switched off has an infinite limit or rate); state = the rate limiter's previous output.
-    Outputs: ``lambda_tau``, ``duty_command``, ``duty_saturated``; flags: saturation, rate limit.
+    ``params`` a :class:`PWMParameters` (a stage switched off has an infinite limit or rate); state =
+    the rate limiter's previous output.  Outputs: ``lambda_tau``, ``duty_command``,
+    ``duty_saturated``; flags: saturation, rate limit.
     """
-    scale, servos, conv, limit, rate = params[0], params[1], params[2], params[3], params[4]
+    conv = params.conversion
     n = tau.shape[0]
     outputs = np.empty((3, n))
     flags = np.empty((2, n))
     outputs[0] = lam * tau
-    outputs[1] = linear_duty(outputs[0], scale, servos, conv[0], conv[1], conv[2])
-    outputs[2], flags[0] = saturate(outputs[1], limit)
-    held, flags[1] = rate_limit(state, outputs[2], rate * h)
+    outputs[1] = linear_duty(outputs[0], conv.scale, conv.servos, conv.kt, conv.resistance, conv.supply)
+    outputs[2], flags[0] = saturate(outputs[1], params.pwm_limit)
+    held, flags[1] = rate_limit(state, outputs[2], params.pwm_rate * h)
     return held, held.copy(), outputs, flags
 
 
 @kernel
-def pwm_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
+def pwm_torque(params: PWMParameters, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
     """:class:`PWMActuation`: the motor's torque for the held duty (Lambda acted at the sample)."""
-    servos, motor = params[5], params[6]
-    return motor_torque(held, dq, servos, motor[0], motor[1], motor[2], motor[3], motor[4])
+    motor = params.motor
+    return motor_torque(held, dq, params.motor_servos, motor.kt, motor.resistance, motor.supply, motor.ke,
+                        motor.current_limit)
 
 
 @kernel
-def backlash_drive(params, t: float, lam: FloatArray, held: FloatArray, q: FloatArray, dq: FloatArray,
-                   w: FloatArray) -> tuple[FloatArray, FloatArray]:
+def backlash_sample(params: BacklashPWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray,
+                    h: float):
+    """:class:`BacklashPWMActuation`'s sample: :func:`pwm_sample` with its PWM chain's parameters."""
+    return pwm_sample(params.pwm, state, t, lam, tau, h)
+
+
+@kernel
+def backlash_torque(params: BacklashPWMParameters, t: float, lam: FloatArray, held: FloatArray,
+                    dq: FloatArray) -> FloatArray:
+    """:func:`pwm_torque` with :class:`BacklashPWMActuation`'s PWM chain (the motor straight on the link;
+    with drivetrain states the loop calls :func:`backlash_drive` instead)."""
+    return pwm_torque(params.pwm, t, lam, held, dq)
+
+
+@kernel
+def backlash_drive(params: BacklashPWMParameters, t: float, lam: FloatArray, held: FloatArray, q: FloatArray,
+                   dq: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
     """:class:`BacklashPWMActuation`: the motor's rotor behind a gear with backlash, as drivetrain states.
 
-    ``w = (theta_m, omega_m)``, the rotor's angle and speed in joint units; ``params`` are
-    :class:`PWMActuation`'s, then ``gear = (half gap, stiffness, damping)`` per joint and the rotor's
-    reflected inertia.  The rotor feels the motor's torque (back-EMF from its own speed) and the gear's;
-    the link feels the gear's, which is zero inside the gap ``|theta_m - q| <= half gap`` and a stiff,
-    damped, one-sided contact outside it (a dead zone: Nordin and Gutman, *Automatica* 38(10), 2002)."""
-    servos, motor, gear, rotor = params[5], params[6], params[7], params[8]
+    ``w = (theta_m, omega_m)``, the rotor's angle and speed in joint units; ``params`` a
+    :class:`BacklashPWMParameters`: the PWM chain's (``params.pwm``), the gear's half gap, stiffness and
+    damping per joint (``params.gear``) and the rotor's reflected inertia.  The rotor feels the motor's
+    torque (back-EMF from its own speed) and the gear's; the link feels the gear's, which is zero inside
+    the gap ``|theta_m - q| <= half gap`` and a stiff, damped, one-sided contact outside it (a dead zone:
+    Nordin and Gutman, *Automatica* 38(10), 2002)."""
+    motor, gear = params.pwm.motor, params.gear
+    half_gap, stiffness, damping = gear.half_gap, gear.stiffness, gear.damping
     n = held.shape[0]
     theta_m, omega_m = w[:n], w[n:]
-    tau_m = motor_torque(held, omega_m, servos, motor[0], motor[1], motor[2], motor[3], motor[4])
+    tau_m = motor_torque(held, omega_m, params.pwm.motor_servos, motor.kt, motor.resistance, motor.supply, motor.ke,
+                         motor.current_limit)
     tau_c = np.zeros(n)
     for i in range(n):
         gap = theta_m[i] - q[i]
         slip = omega_m[i] - dq[i]
-        if gap > gear[0, i]:
-            tau_c[i] = max(0.0, gear[1, i] * (gap - gear[0, i]) + gear[2, i] * slip)  # pushes, never pulls
-        elif gap < -gear[0, i]:
-            tau_c[i] = min(0.0, gear[1, i] * (gap + gear[0, i]) + gear[2, i] * slip)
+        if gap > half_gap[i]:
+            tau_c[i] = max(0.0, stiffness[i] * (gap - half_gap[i]) + damping[i] * slip)  # pushes, never pulls
+        elif gap < -half_gap[i]:
+            tau_c[i] = min(0.0, stiffness[i] * (gap + half_gap[i]) + damping[i] * slip)
     dw = np.empty(2 * n)
     dw[:n] = omega_m
-    dw[n:] = (tau_m - tau_c) / rotor
+    dw[n:] = (tau_m - tau_c) / params.rotor_inertia
     return tau_c, dw
 
 
@@ -352,19 +434,22 @@ class Motor:
             return 0.0
         return self.ke * self._thermal(MAGNET_TEMPERATURE_COEFFICIENT)
 
-    def kernel_parameters(self) -> FloatArray:
-        """``(Kt, R, supply, Ke, current limit)`` as the motor acts (inf: no limit)."""
-        return np.array([self.hot_kt, self.hot_resistance, self.supply, self.effective_ke,
-                         np.inf if self.current_limit is None else self.current_limit])
+    def kernel_parameters(self) -> MotorParameters:
+        """Kt, R, supply, Ke and the current limit as the motor acts (inf: no limit)."""
+        return MotorParameters(kt=float(self.hot_kt), resistance=float(self.hot_resistance), supply=float(self.supply),
+                               ke=float(self.effective_ke),
+                               current_limit=np.inf if self.current_limit is None else float(self.current_limit))
 
     def current(self, duty: FloatArray, dq: FloatArray) -> FloatArray:
         """Current per servo [A] (limited)."""
         p = self.kernel_parameters()
-        return motor_current(np.asarray(duty, float), np.asarray(dq, float), p[1], p[2], p[3], p[4])
+        return motor_current(np.asarray(duty, float), np.asarray(dq, float), p.resistance, p.supply, p.ke,
+                             p.current_limit)
 
     def torque(self, duty: FloatArray, dq: FloatArray) -> FloatArray:
         p = self.kernel_parameters()
-        return motor_torque(duty, dq, np.asarray(self.servos, float), p[0], p[1], p[2], p[3], p[4])
+        return motor_torque(duty, dq, np.asarray(self.servos, float), p.kt, p.resistance, p.supply, p.ke,
+                            p.current_limit)
 
     def describe(self) -> dict[str, Any]:
         return {"servos": list(self.servos), "kt": self.kt, "resistance": self.resistance, "supply": self.supply,
@@ -398,8 +483,9 @@ class Actuation(ABC):
     def init(self) -> FloatArray:
         return np.zeros(0)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        """The values ``sample_kernel`` and ``torque_kernel`` take."""
+    def kernel_parameters(self) -> Any:
+        """The values ``sample_kernel`` and ``torque_kernel`` take: the kind's NamedTuple (or a user
+        kind's plain tuple), floats as Python floats and arrays float64 C-contiguous."""
         raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
 
     def _kernels(self) -> tuple[Any, Any]:
@@ -437,7 +523,7 @@ class IdealActuation(Actuation):
     torque_kernel = staticmethod(ideal_torque)
 
     def kernel_parameters(self) -> tuple[Any, ...]:
-        return ()
+        return ()  # its kernels read nothing
 
     # the Python methods go through the effectiveness object (its own apply, if a user replaced it)
     def sample_stages(self, state, t, tau, h):  # type: ignore[override]
@@ -500,16 +586,18 @@ class PWMActuation(Actuation):
                 return f"actuator stage {type(part).__name__}.{hit} is set on the instance (no compiled kernel)"
         return None
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
+    def kernel_parameters(self) -> PWMParameters:
         """The chain as :func:`pwm_sample` and :func:`pwm_torque` take it (linear torque-to-PWM only)."""
         cv, mo = self.conversion, self.motor
         reason = self._without_kernel()
         if reason:
             raise NotImplementedError(reason)
-        return (cv.scale, cv.servos, np.array([cv.kt, cv.resistance, cv.supply]),
-                float(self.saturation.limit) if self.saturation.enabled else np.inf,
-                float(self.rate_limiter.rate) if self.rate_limiter.enabled else np.inf,
-                np.asarray(mo.servos, float), mo.kernel_parameters())
+        conversion = LinearPWMParameters(scale=_array(cv.scale), servos=_array(cv.servos), kt=float(cv.kt),
+                                         resistance=float(cv.resistance), supply=float(cv.supply))
+        return PWMParameters(conversion=conversion,
+                             pwm_limit=float(self.saturation.limit) if self.saturation.enabled else np.inf,
+                             pwm_rate=float(self.rate_limiter.rate) if self.rate_limiter.enabled else np.inf,
+                             motor_servos=_array(mo.servos), motor=mo.kernel_parameters())
 
     def sample_stages(self, state, t, tau, h):  # type: ignore[override]
         # the stage objects, in the order of pwm_sample (the compiled engine's kernel for the standard stages)
@@ -550,6 +638,8 @@ class BacklashPWMActuation(PWMActuation):
     rotor_inertia: Any = None
     stiffness: float = 5000.0
     damping: float = 5.0
+    sample_kernel = staticmethod(backlash_sample)
+    torque_kernel = staticmethod(backlash_torque)
     drive_kernel = staticmethod(backlash_drive)
 
     def __post_init__(self) -> None:
@@ -565,10 +655,12 @@ class BacklashPWMActuation(PWMActuation):
         self.stiffness = as_positive_scalar("stiffness", self.stiffness)
         self.damping = as_positive_scalar("damping", self.damping, allow_zero=True)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
+    def kernel_parameters(self) -> BacklashPWMParameters:
         n = self.n_joints
-        gear = np.vstack((0.5 * self.backlash, np.full(n, self.stiffness), np.full(n, self.damping)))
-        return (*super().kernel_parameters(), gear, np.asarray(self.rotor_inertia, float))
+        gear = GearParameters(half_gap=_array(0.5 * self.backlash), stiffness=np.full(n, float(self.stiffness)),
+                              damping=np.full(n, float(self.damping)))
+        return BacklashPWMParameters(pwm=super().kernel_parameters(), gear=gear,
+                                     rotor_inertia=_array(self.rotor_inertia))
 
     def drive_init(self, q0: FloatArray, dq0: FloatArray) -> FloatArray:
         return np.concatenate((np.asarray(q0, float), np.asarray(dq0, float)))

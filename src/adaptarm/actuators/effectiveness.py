@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,32 +27,47 @@ def _check_delta(name: str, delta: FloatArray, allow_dead: bool) -> FloatArray:
     return delta
 
 
-@kernel
-def constant_delta(params, t: float) -> FloatArray:
-    """delta(t) of :class:`ConstantEffectiveness`; ``params = (delta,)``."""
-    return params[0].copy()
+class ConstantEffectivenessParameters(NamedTuple):
+    """:class:`ConstantEffectiveness`'s delta per joint."""
+
+    delta: FloatArray
+
+
+class StepFaultParameters(NamedTuple):
+    """:class:`StepFault`: delta per joint before and from ``t_fault`` [s]."""
+
+    before: FloatArray
+    after: FloatArray
+    t_fault: float
 
 
 @kernel
-def step_delta(params, t: float) -> FloatArray:
-    """delta(t) of :class:`StepFault`; ``params = (before, after, t_fault)``."""
-    before, after, t_fault = params
-    return (after if t >= t_fault else before).copy()
+def constant_delta(params: ConstantEffectivenessParameters, t: float) -> FloatArray:
+    """delta(t) of :class:`ConstantEffectiveness`: ``params.delta``."""
+    return params.delta.copy()
+
+
+@kernel
+def step_delta(params: StepFaultParameters, t: float) -> FloatArray:
+    """delta(t) of :class:`StepFault`: ``params.after`` from ``params.t_fault``, ``params.before`` until then."""
+    return (params.after if t >= params.t_fault else params.before).copy()
 
 
 class Effectiveness(ABC):
     """Diagonal control effectiveness; ``delta(t)`` returns the diagonal of delta at time t.
 
     A kind with a compiled kernel sets ``delta_kernel(params, t) -> delta`` (module level, ``@kernel``)
-    and :meth:`kernel_parameters`; ``delta`` then only calls it, and the compiled engine calls the same
-    function.  A kind without one overrides :meth:`delta` (Python engine only).
+    and :meth:`kernel_parameters` (a :class:`typing.NamedTuple` its kernel reads by name, or a plain
+    tuple; floats as Python floats, arrays float64 C-contiguous); ``delta`` then only calls it, and the
+    compiled engine calls the same function.  A kind without one overrides :meth:`delta` (Python engine
+    only).
     """
 
     n_joints: int
     allow_dead: bool = False
     delta_kernel: Any = None
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
+    def kernel_parameters(self) -> Any:
         """The values ``delta_kernel`` takes."""
         raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
 
@@ -99,8 +114,8 @@ class ConstantEffectiveness(Effectiveness):
         self._delta = _check_delta("delta", d, allow_dead)
         self.n_joints = d.shape[0]
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self._delta,)
+    def kernel_parameters(self) -> ConstantEffectivenessParameters:
+        return ConstantEffectivenessParameters(delta=np.ascontiguousarray(self._delta, dtype=np.float64))
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "constant", "delta": self._delta.tolist()}
@@ -128,8 +143,10 @@ class StepFault(Effectiveness):
     def after(self) -> FloatArray:
         return self._after.copy()
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self._before, self._after, float(self.t_fault))
+    def kernel_parameters(self) -> StepFaultParameters:
+        return StepFaultParameters(before=np.ascontiguousarray(self._before, dtype=np.float64),
+                                   after=np.ascontiguousarray(self._after, dtype=np.float64),
+                                   t_fault=float(self.t_fault))
 
     @property
     def breakpoints(self) -> tuple[float, ...]:

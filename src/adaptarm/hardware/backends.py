@@ -99,11 +99,8 @@ class SimBackend(Backend):
     name = "sim"
 
     def __init__(self, setup: Any, *, substeps: int | None = None, engine: str = "auto", record: bool = True) -> None:
-        from ..simulation.binding import (
-            LoopComponents,
-            python_namespace,
-            why_not_compiled,
-        )
+        from ..simulation.binding import LoopComponents, loop_functions
+        from ..simulation.loop_data import Schedule
 
         act = setup.effectiveness
         if not isinstance(act, PWMActuation):
@@ -115,19 +112,9 @@ class SimBackend(Backend):
         self.substeps = int(substeps or setup.options.substeps)
         parts = LoopComponents(setup.model, setup.controller, setup.trajectory, act, setup.sensor, setup.limits)
         self._parts = parts
-        # the loop's own plant step, sensor and joint limits: compiled when every component allows it
-        self.engine = "python"
-        self._params = {"plant": setup.model.theta, "effectiveness": (0.0,), "actuation": (0.0,), "measure": (0.0,),
-                        "limit": (0.0,)}
-        if engine != "python" and why_not_compiled(parts) is None:
-            from ..simulation import compiled
-
-            module, _where = compiled.loop_module(parts)
-            self._ns = {name: getattr(module, name) for name in ("plant_step", "limit", "measure")}
-            self._params = parts.kernel_parameters()
-            self.engine = "compiled"
-        else:
-            self._ns = python_namespace(parts)
+        # the loop's own integrating half, sensor and joint limits: compiled when every component allows it
+        self._fn, self._params, self.engine = loop_functions(parts, engine)
+        self._schedule = Schedule.of_period(self.h, self.substeps, setup.controller.n_delta)
         self.is_open = False
         self.torque_on = False
         self.record = record
@@ -138,28 +125,25 @@ class SimBackend(Backend):
         n = self.n_joints
         q0, dq0 = np.asarray(self.setup.q0, float), np.asarray(self.setup.dq0, float)
         self.z = np.concatenate((q0, dq0, self._parts.drive_states(q0, dq0)))  # (q, dq, drivetrain states)
+        self._work = np.empty((5, self.z.shape[0]))  # the integrator's stages
         self.sensor_state = self.setup.sensor.init(self.z[:n]) if self.setup.sensor is not None else np.zeros(0)
         self.held = np.zeros(n)
         self.k = 0
         self.is_open = True
         self.torque_on = True
         # one throw-away call of each loop function, so loading compiled code never stalls a cycle
-        p, hs = self._params, self.h / self.substeps
-        z = self._ns["plant_step"](0.0, self.z.copy(), hs, self.held, p["plant"], p["effectiveness"], p["actuation"])
-        self._ns["limit"](p["limit"], z[:2 * n].copy())
-        self._ns["measure"](p["measure"], self.sensor_state.copy(), self.z[:n].copy(), self.z[n:2 * n].copy(), self.h)
+        from ..simulation.binding import first_call
+
+        p = self._params
+        with first_call(self._fn, "integrate_period", self._parts):
+            self._fn.integrate_period(p, self._schedule, 0.0, self.z.copy(), self.held, self._work)
+        with first_call(self._fn, "measure", self._parts):
+            self._fn.measure(p.measure, self.sensor_state.copy(), self.z[:n].copy(), self.z[n:2 * n].copy(), self.h)
 
     def _advance(self) -> None:
-        """One period of the plant with the held duty (RK4 sub-steps, then the joint stops)."""
-        h, p = self.h, self._params
-        hs = h / self.substeps
-        t0 = (self.k - 1) * h
-        n = self.n_joints
-        for j in range(self.substeps):
-            self.z = self._ns["plant_step"](t0 + j * hs, self.z, hs, self.held, p["plant"], p["effectiveness"],
-                                            p["actuation"])
-            joints, _on = self._ns["limit"](p["limit"], self.z[:2 * n].copy())
-            self.z[:2 * n] = joints
+        """One period of the plant with the held duty: the loop's integrating half (RK4 sub-steps, then
+        the joint stops after each)."""
+        self._fn.integrate_period(self._params, self._schedule, (self.k - 1) * self.h, self.z, self.held, self._work)
         self.k += 1
 
     def skipped(self, cycles: int) -> None:
@@ -168,7 +152,7 @@ class SimBackend(Backend):
         n, h, p = self.n_joints, self.h, self._params
         for _ in range(cycles if self.k > 0 else 0):
             self._advance()
-            _q, _dq, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:2 * n], h)
+            _q, _dq, self.sensor_state = self._fn.measure(p.measure, self.sensor_state, self.z[:n], self.z[n:2 * n], h)
 
     def read(self) -> Reading:
         if not self.is_open:
@@ -178,7 +162,7 @@ class SimBackend(Backend):
             self._advance()
         else:
             self.k = 1
-        q_m, dq_m, self.sensor_state = self._ns["measure"](p["measure"], self.sensor_state, self.z[:n], self.z[n:2 * n], h)
+        q_m, dq_m, self.sensor_state = self._fn.measure(p.measure, self.sensor_state, self.z[:n], self.z[n:2 * n], h)
         motor = self.act.motor
         servos = np.asarray(motor.servos, float)
         speed = self.act.motor_speed(self.z) if hasattr(self.act, "motor_speed") else self.z[n:2 * n]
@@ -205,4 +189,5 @@ class SimBackend(Backend):
         self.is_open = False
 
     def describe(self) -> dict[str, Any]:
-        return {"backend": self.name, "substeps": self.substeps, "period": self.h, "engine": self.engine}
+        return {"backend": self.name, "substeps": self.substeps, "period": self.h, "engine": self.engine,
+                "emulated": "a simulated arm"}

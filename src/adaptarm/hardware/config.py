@@ -5,7 +5,7 @@ Example (``examples/qarm-pac-60.toml``)::
     scenario = "qarm-deficiency60"   # what runs: model, controller gains, trajectory, actuator chain
     controller = "pac"
     duration = 20.0                  # [s]
-    soft_start = 2.0                 # [s] ramp from the measured pose onto the trajectory (0: off)
+    soft_start = 2.0                 # [s] ramp from the measured pose onto the trajectory (0: off; at most 3600)
     [settings]                       # scenario settings, as with --set
     rate_hz = 500.0
     [supervisor]
@@ -121,6 +121,9 @@ class QArmConfig(BaseModel):
         return self
 
 
+MAX_SOFT_START = 3600.0  # [s] the longest soft start accepted
+
+
 class HwConfig(BaseModel):
     """A hardware run."""
 
@@ -129,7 +132,9 @@ class HwConfig(BaseModel):
     controller: str = "pac"
     settings: dict[str, Any] = {}
     duration: float = Field(20.0, gt=0, le=24 * 3600)
-    soft_start: float = Field(2.0, ge=0)
+    # [s] the ramp onto the trajectory: 0 (off) to an hour (a longer one is no soft start, and its
+    # powers overflow mid-run)
+    soft_start: float = Field(2.0, ge=0, le=MAX_SOFT_START)
     engine: Literal["auto", "python"] = "auto"  # auto: the compiled controller + chain step when available
     log_chunk: int = Field(250, ge=1, le=1_000_000)  # samples per flushed log chunk
     supervisor: SupervisorConfig = SupervisorConfig()

@@ -256,4 +256,16 @@ class DynamixelBackend(Backend):
 
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name, "port": self.port_name, "ids": self.joints, "baudrate": self.cfg.baudrate,
-                "bus_watchdog_ms": 20 * self.watchdog_units if self.watchdog_units else "off"}
+                "bus_watchdog_ms": 20 * self.watchdog_units if self.watchdog_units else "off",
+                "emulated": emulated_port(self.port_name)}
+
+
+def emulated_port(port: str) -> str | None:
+    """What the port is when it is not a serial adapter: ``"a pseudo-terminal"`` for a pty (Linux
+    ``/dev/pts/N``, macOS ``/dev/ttysNNN``: what ``adaptarm hw emulate`` opens), else None.  The runner
+    says so when cycles were late, so that an emulator that could not keep up on a busy machine is not
+    taken for an arm whose bus is late."""
+    import os
+
+    real = os.path.realpath(port)
+    return "a pseudo-terminal" if real.startswith(("/dev/pts/", "/dev/ttys")) else None

@@ -9,12 +9,18 @@ the scenario's actuator chain (effectiveness injection, torque-to-PWM, saturatio
 the objects the simulator uses, or their compiled step), check the command, write it, log the
 sample, advance the controller.  On a supervisor trip the zero PWM goes out in the same cycle; on a
 trip, an exception, Ctrl-C or SIGTERM the backend is stopped (zero PWM on every joint, torque off)
-and closed, and the log is closed with the outcome.
+and closed, and the log is closed with the outcome.  A log that cannot be written (a full disk) stops
+the run the same way, with the status ``log_failed``.
+
+Memory: the cycle-timing statistics are kept as running counts and histograms (:class:`CycleStats`),
+not per cycle, so a run holds the same memory however long it lasts: the log's buffer of
+``log_chunk`` samples, refused where it does not fit.
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import signal
 import threading
 import time
@@ -30,10 +36,11 @@ from ..actuators.chain import PWMActuation
 from ..errors import ParameterError
 from ..laws.controllers import AdaptiveController
 from ..scenarios import get_scenario
+from ..simulation.binding import first_call
 from ..trajectories.trajectories import soft_start_reference
 from .backends import Backend, BackendError, SimBackend
 from .config import HwConfig
-from .log import RunLog
+from .log import LogWriteError, RunLog, columns
 from .supervisor import Supervisor, Trip
 
 
@@ -49,12 +56,15 @@ class RunOutcome:
     ----------
     status : ``"completed"``; ``"completed_late"`` (completed, but more than the supervisor's
         ``max_missed_fraction`` of its deadlines were missed: the log has that many late or skipped
-        cycles); ``"tripped"``; ``"interrupted"``; ``"error"``; ``"stop_failed"``
+        cycles); ``"tripped"``; ``"interrupted"``; ``"error"``; ``"stop_failed"``; ``"log_failed"``
+        (the log could not be written, e.g. a full disk: the arm was stopped, ``log_error`` says why)
     trip : the supervisor's trip, if any
     samples : the samples logged
     timing : compute and jitter percentiles, ``missed``, ``skipped`` and ``missed_fraction``
     folder : the log folder (None: no log)
     stop_errors : what the stop or close could not do
+    log_error : what could not be written to the log folder, if anything
+    log_incomplete : ``run.json`` could not be written at the end either (it still says ``running``)
     """
 
     status: str
@@ -63,6 +73,8 @@ class RunOutcome:
     timing: dict[str, float]
     folder: Path | None
     stop_errors: list[str] = field(default_factory=list)  # what the stop or close could not do
+    log_error: str | None = None
+    log_incomplete: bool = False
 
 
 def build_setup(cfg: HwConfig) -> Any:
@@ -85,10 +97,11 @@ def preflight(cfg: HwConfig, setup: Any, duration: float | None = None) -> list[
     n = setup.model.n_joints
     sup = Supervisor(cfg.supervisor, n)
     run_duration = float(duration or cfg.duration)
-    t_all = np.linspace(0.0, run_duration, max(2, int(run_duration * 200) + 1))
+    n_t = max(2, int(run_duration * 200) + 1)  # 200 points a second, from 0 to the end
     lo_q, hi_q = np.full(n, np.inf), np.full(n, -np.inf)
-    for start in range(0, t_all.shape[0], 100_000):  # in blocks: memory bounded however long the run
-        block = setup.trajectory.evaluate_many(t_all[start:start + 100_000])[0]
+    for start in range(0, n_t, 100_000):  # in blocks: memory bounded however long the run
+        t_block = np.arange(start, min(start + 100_000, n_t)) * (run_duration / (n_t - 1))
+        block = setup.trajectory.evaluate_many(t_block)[0]
         lo_q, hi_q = np.minimum(lo_q, block.min(axis=0)), np.maximum(hi_q, block.max(axis=0))
     for j in range(n):
         lo, hi = float(lo_q[j]), float(hi_q[j])
@@ -141,18 +154,17 @@ def _signals_as_flag():  # type: ignore[no-untyped-def]
             signal.signal(sig, previous)
 
 
-def _controller_step(cfg: HwConfig, setup: Any) -> Any:
-    """The compiled controller + chain step when the engine allows it, else None (the objects)."""
-    if cfg.engine == "python":
-        return None
-    from ..simulation.binding import LoopComponents, why_not_compiled
+def _sampling_half(cfg: HwConfig, setup: Any) -> tuple[Any, Any, Any, str]:
+    """The loop's sampling half (:func:`~adaptarm.simulation.sampled_loop.sample_period`: law,
+    effectiveness, chain, update), compiled unless ``engine = "python"`` or a component has no kernel:
+    ``((functions, components), parameters, schedule, engine)``, ``functions`` the loop module or the
+    Python engine's namespace."""
+    from ..simulation.binding import LoopComponents, loop_functions
+    from ..simulation.loop_data import Schedule
 
     parts = LoopComponents(setup.model, setup.controller, setup.trajectory, setup.effectiveness)
-    if why_not_compiled(parts) is not None:
-        return None
-    from ..simulation.compiled import controller_step_function
-
-    return controller_step_function(setup.controller, setup.effectiveness)
+    fn, params, engine = loop_functions(parts, cfg.engine)
+    return (fn, parts), params, Schedule.of_period(setup.options.period, 1, setup.controller.n_delta), engine
 
 
 def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any = None, paced: bool = True,
@@ -185,24 +197,28 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
     h = setup.options.period
     n_cycles = int(round(run_duration / h)) + 1
     sup = Supervisor(cfg.supervisor, n, h)
-    step = _controller_step(cfg, setup)
+    (functions, parts), params, schedule, engine = _sampling_half(cfg, setup)
+    sample_period = functions.sample_period
     info = {"config": cfg.model_dump(mode="json"), "backend": backend.describe(), "period": h,
-            "engine": "compiled" if step is not None else "python", "paced": paced, "duration": run_duration}
+            "engine": engine, "paced": paced, "duration": run_duration}
+    if out is not None:
+        check_log_memory(cfg.log_chunk, len(columns(n, ctrl.n_state, ctrl.n_delta, tuple(act.output_names),
+                                                    tuple(act.stage_names))))
     try:
-        log = RunLog(out, info, n, ctrl.n_state, ctrl.n_delta, cfg.log_chunk) if out is not None else None
+        log = (RunLog(out, info, n, ctrl.n_state, ctrl.n_delta, cfg.log_chunk, tuple(act.output_names),
+                      tuple(act.stage_names)) if out is not None else None)
     except OSError as exc:
         raise ParameterError("--out", f"cannot write the log to {out}: {exc.strerror or exc}") from None
-    compute = np.zeros(n_cycles)
-    jitter = np.zeros(n_cycles)
-    missed = np.zeros(n_cycles, dtype=bool)  # a cycle run late (its command after the next deadline)
-    ran = np.zeros(n_cycles, dtype=bool)  # the cycles run (the others were skipped or not reached)
+    stats = CycleStats()  # the cycles run: compute time, jitter, late ones (the others were skipped or not reached)
     status, k, n_skipped = "completed", 0, 0
     x, a_state = ctrl.init(), act.init()
+    output_names, flag_names = tuple(act.output_names), tuple(act.stage_names)
     zero = np.zeros(n)
     stop_errors: list[str] = []
     with _signals_as_flag() as requested, _collector_paused():
         try:
-            _warm_up(step, ctrl, act, traj, n, h)  # compile or load the step before the arm is taken
+            with first_call(functions, "sample_period", parts):  # compile or load it before the arm is taken
+                _warm_up(sample_period, params, schedule, ctrl, act, traj, n)
             if requested:
                 raise StopRequested(requested[0])
             backend.open()
@@ -232,7 +248,7 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 t = k * h
                 scheduled = t0 + t
                 woke = clock()
-                jitter[k] = max(0.0, woke - scheduled) if paced else 0.0
+                jitter_k = max(0.0, woke - scheduled) if paced else 0.0
                 reading = backend.read()
                 started = clock()  # compute time: supervisor, reference, law, chain, log (not the I/O)
                 if q_start is None:
@@ -240,13 +256,8 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 trip = sup.check_reading(t, reading, driving=bool(np.any(duty != 0.0)))
                 if trip is None:
                     qd, dqd, ddqd = soft_start_reference(traj, t, q_start, cfg.soft_start)
-                    if step is not None:
-                        tau, x_next, hits, duty, a_state, outputs, flags = step(
-                            x, reading.q, reading.dq, qd, dqd, ddqd, h, t, a_state)
-                    else:
-                        tau, dx = ctrl.evaluate(x, t, reading.q, reading.dq, qd, dqd, ddqd)
-                        duty, a_state, outputs, flags = act.sample_stages(a_state, t, tau, h)
-                        x_next, hits = ctrl.advance(x, dx, h)
+                    sample = sample_period(params, schedule, t, x, a_state, reading.q, reading.dq, qd, dqd, ddqd)
+                    duty, a_state = sample.held, sample.a
                     trip = sup.check_command(t, duty)
                 if trip is not None:
                     backend.write(zero)  # the same cycle
@@ -261,18 +272,18 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 after_write = clock()
                 late = paced and after_write > scheduled + h  # the command went out after the next deadline
                 if log is not None:
-                    log.append({"t": t, "compute_us": 1e6 * (before_write - started), "jitter_us": 1e6 * jitter[k],
+                    log.append({"t": t, "compute_us": 1e6 * (before_write - started), "jitter_us": 1e6 * jitter_k,
                                 "missed": float(late), "supervisor_ok": 1.0,
                                 "q": reading.q, "dq": reading.dq,
-                                "qd": qd, "dqd": dqd, "tau": tau, "lambda_tau": outputs[0], "duty_command": outputs[1],
-                                "duty_saturated": outputs[2], "duty": duty, "saturation": flags[0],
-                                "rate_limit": flags[1], "delta": act.effectiveness.delta(t), "current": reading.current,
-                                "temperature": reading.temperature, "pwm_measured": reading.pwm, "x": x,
-                                "bound_hits": hits})
+                                "qd": qd, "dqd": dqd, "tau": sample.tau, "duty": duty, "delta": sample.delta,
+                                "current": reading.current, "temperature": reading.temperature,
+                                "pwm_measured": reading.pwm, "x": x, "bound_hits": sample.hits,
+                                **dict(zip(output_names, sample.outputs, strict=True)),
+                                **dict(zip(flag_names, sample.flags, strict=True))})
                 done = clock()
-                compute[k] = (before_write - started) + (done - after_write)
-                missed[k], ran[k] = late, True
-                x = x_next
+                stats.add((before_write - started) + (done - after_write), jitter_k, late,
+                          io=(started - woke) + (after_write - before_write))
+                x = sample.x
                 trip = sup.check_timing(t, bool(late), skipped=skipped)
                 if trip is not None:
                     backend.write(zero)
@@ -284,6 +295,9 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
         except KeyboardInterrupt:  # raised by code rather than delivered to our handler
             status = "interrupted"
             sup.external(max(k, 0) * h, "interrupted", "KeyboardInterrupt")
+        except LogWriteError as exc:  # a full disk: stop the arm, say what the folder holds
+            status = "log_failed"
+            sup.external(max(k, 0) * h, "log", str(exc))
         except BackendError as exc:
             status = "tripped"
             sup.external(max(k, 0) * h, "communication", str(exc))
@@ -300,44 +314,143 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                 except Exception as exc:  # noqa: BLE001 - keep going: the log must still be closed
                     stop_errors.append(f"{what}: {type(exc).__name__}: {exc}")
             stop_errors += list(getattr(backend, "stop_failures", []) or [])
-            timing = _timing(compute, jitter, missed, ran, n_skipped)
+            if log is not None:
+                log.finish()  # the last chunk and the stream's end (a write error is kept, not raised)
+                if log.error is not None and status not in ("log_failed", "error"):
+                    status = "log_failed"
+                    sup.external(max(k, 0) * h, "log", log.error)
+            timing = stats.timing(n_skipped)
             late_limit = cfg.supervisor.max_missed_fraction
             if status == "completed" and late_limit is not None and timing["missed_fraction"] > late_limit:
                 status = "completed_late"  # ran to the end, but not at its rate: a script must be able to tell
             if stop_errors and status in ("completed", "completed_late", "interrupted"):
                 status = "stop_failed"
+            timing["lateness"] = lateness(timing, info["backend"], h)
             outcome = {"status": status, "trip": sup.trip.to_dict() if sup.trip else None, "timing": timing,
                        "max_missed_fraction": late_limit, "stop_errors": stop_errors}
             if log is not None:
-                log.close(outcome)
-    return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out, stop_errors)
+                log.close(outcome)  # never raises an OSError: log.error, log.info_error say what failed
+                status = log.info["status"]  # log_failed where the file's close failed too
+    return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out, stop_errors,
+                      log_error=log.error if log is not None else None,
+                      log_incomplete=log is not None and log.info_error is not None)
 
 
-def _warm_up(step: Any, ctrl: Any, act: Any, traj: Any, n: int, h: float) -> None:
-    """One throw-away evaluation of the law and the chain (numba loads or compiles on first call)."""
+def _warm_up(sample_period: Any, params: Any, schedule: Any, ctrl: Any, act: Any, traj: Any, n: int) -> None:
+    """One throw-away sample of the law and the chain (numba loads or compiles on first call)."""
     z = np.zeros(n)
     qd, dqd, ddqd = traj.evaluate(0.0)
-    if step is not None:
-        step(ctrl.init(), z, z, qd, dqd, ddqd, h, 0.0, act.init())
+    sample_period(params, schedule, 0.0, ctrl.init(), act.init(), z, z, qd, dqd, ddqd)
+
+
+class CycleStats:
+    """The cycle-timing statistics of a run in constant memory: the cycles run and run late, and
+    histograms of compute time and jitter with :data:`BINS_PER_DECADE` logarithmic bins per decade
+    from 1 ns to 1000 s (a percentile is its bin's geometric middle: within 0.6 %; 0 is its own bin)."""
+
+    BINS_PER_DECADE = 200
+    LOWEST = 1e-9  # [s]
+    DECADES = 12
+
+    def __init__(self) -> None:
+        n_bins = self.DECADES * self.BINS_PER_DECADE + 2  # 0 (and below 1 ns), the decades, above 1000 s
+        self.compute = [0] * n_bins
+        self.jitter = [0] * n_bins
+        self.io = [0] * n_bins
+        self.ran = 0
+        self.late = 0
+        # what made each late cycle late: the largest of its wake-up delay, its bus I/O and its compute
+        self.late_by = {"wake-up": 0, "bus I/O": 0, "compute": 0}
+
+    def _bin(self, seconds: float) -> int:
+        if not seconds >= self.LOWEST:  # 0, NaN
+            return 0
+        if seconds >= self.LOWEST * 10.0**self.DECADES:
+            return len(self.compute) - 1
+        return int(math.log10(seconds / self.LOWEST) * self.BINS_PER_DECADE) + 1
+
+    def add(self, compute: float, jitter: float, late: bool, io: float = 0.0) -> None:
+        """One cycle run: its compute time, jitter (how late it woke) and bus I/O time (the read and the
+        write) [s], and whether its command went out late."""
+        self.compute[self._bin(compute)] += 1
+        self.jitter[self._bin(jitter)] += 1
+        self.io[self._bin(io)] += 1
+        self.ran += 1
+        self.late += bool(late)
+        if late:
+            parts = {"wake-up": jitter, "bus I/O": io, "compute": compute}
+            self.late_by[max(parts, key=lambda k: parts[k])] += 1
+
+    def percentile(self, which: str, q: float) -> float:
+        """The ``q`` percentile [s] of ``"compute"`` or ``"jitter"`` over the cycles run (0 if none)."""
+        hist = getattr(self, which)
+        if self.ran == 0:
+            return 0.0
+        rank = round(q / 100.0 * (self.ran - 1))  # the sample's index in sorted order
+        seen = 0
+        for i, count in enumerate(hist):
+            seen += count
+            if seen > rank:
+                break
+        if i == 0:
+            return 0.0
+        return self.LOWEST * 10.0 ** ((i - 0.5) / self.BINS_PER_DECADE)
+
+    def timing(self, n_skipped: int) -> dict[str, float]:
+        """Percentiles over the cycles run; missed deadlines = the cycles run late + the cycles skipped,
+        out of the cycles run or skipped."""
+        n_missed = self.late + n_skipped
+        return {"compute_median_us": 1e6 * self.percentile("compute", 50),
+                "compute_p99_us": 1e6 * self.percentile("compute", 99),
+                "jitter_p99_us": 1e6 * self.percentile("jitter", 99),
+                "io_median_us": 1e6 * self.percentile("io", 50), "io_p99_us": 1e6 * self.percentile("io", 99),
+                "late_by": dict(self.late_by),
+                "missed": n_missed, "skipped": n_skipped, "missed_fraction": n_missed / max(self.ran + n_skipped, 1)}
+
+
+def lateness(timing: dict[str, Any], backend: dict[str, Any], period: float) -> str | None:
+    """Why a run's cycles were late, in a sentence, and whose lateness it was: the arm's bus, the
+    controller's computer, or (the port is a pseudo-terminal, or the arm simulated) an emulator on
+    this machine that could not keep up; None when no cycle was late."""
+    late_by = timing.get("late_by") or {}
+    n_late = sum(late_by.values())
+    if not n_late and not timing.get("skipped"):
+        return None
+    cause = max(late_by, key=lambda k: late_by[k]) if n_late else "wake-up"
+    share = f"{late_by.get(cause, 0)} of {n_late} late cycles" if n_late else f"{timing.get('skipped', 0)} skipped cycles"
+    ms = 1e3 * period
+    if cause == "bus I/O":
+        where = (f"mostly waiting on the bus ({share}; read + write p99 {timing.get('io_p99_us', 0.0) / 1e3:.3g} ms "
+                 f"of a {ms:.3g} ms period)")
+        if backend.get("emulated"):
+            whose = (f"the port {backend.get('port')} is {backend.get('emulated')}: the emulator, which runs on this "
+                     "machine, answered late (a busy machine; it is not the arm's lateness)")
+        else:
+            whose = "the arm's bus answered late (baud rate, the USB adapter's latency timer, cabling)"
+    elif cause == "compute":
+        where = (f"mostly in the controller's own computation ({share}; compute p99 "
+                 f"{timing.get('compute_p99_us', 0.0) / 1e3:.3g} ms of a {ms:.3g} ms period)")
+        whose = "this computer was too slow or too busy for the rate (engine = \"auto\" compiles the law)"
     else:
-        tau, dx = ctrl.evaluate(ctrl.init(), 0.0, z, z, qd, dqd, ddqd)
-        act.sample_stages(act.init(), 0.0, tau, h)
-        ctrl.advance(ctrl.init(), dx, h)
+        where = (f"mostly waking late ({share}; wake-up jitter p99 {timing.get('jitter_p99_us', 0.0) / 1e3:.3g} ms "
+                 f"of a {ms:.3g} ms period)")
+        whose = "the operating system ran the controller late (a busy machine)"
+    return f"{where}: {whose}"
 
 
-def _timing(compute: np.ndarray, jitter: np.ndarray, late: np.ndarray, ran: np.ndarray,
-            n_skipped: int) -> dict[str, float]:
-    """Percentiles over the cycles run; missed deadlines = the cycles run late + the cycles skipped,
-    out of the cycles run or skipped."""
-    n_ran = int(ran.sum())
-    n_missed = int(late.sum()) + n_skipped
-    if n_ran == 0:  # a trip or a stop before the first command: zeros, not NaN
-        ran = np.zeros_like(ran)
-        ran[0] = True
-    return {"compute_median_us": float(1e6 * np.median(compute[ran])),
-            "compute_p99_us": float(1e6 * np.percentile(compute[ran], 99)),
-            "jitter_p99_us": float(1e6 * np.percentile(jitter[ran], 99)),
-            "missed": n_missed, "skipped": n_skipped, "missed_fraction": n_missed / max(n_ran + n_skipped, 1)}
+def check_log_memory(chunk: int, n_columns: int) -> None:
+    """Refuse a ``log_chunk`` whose buffer cannot fit in the available memory: the buffer of ``chunk``
+    samples of ``n_columns`` float64 columns, twice while a chunk is written (the rest of a run's
+    memory does not grow with its duration or rate)."""
+    from ..simulation.simulator import available_memory
+
+    need = 2 * 8 * chunk * n_columns
+    free = available_memory()
+    if free is not None and need > 0.5 * free:
+        fit = max(1, int(0.25 * free / (8 * n_columns)))
+        raise ParameterError("log_chunk", f"{chunk:,} samples of {n_columns} columns need about {need / 1024**3:.2g} GiB "
+                                          f"while a chunk is written, and {free / 1024**3:.2g} GiB are available: at "
+                                          f"most {fit:,} fit (the default 250 is plenty)")
 
 
 def _check_skips(skip: Mapping[int, int] | None, paced: bool) -> dict[int, int]:
@@ -367,7 +480,7 @@ def _sleep_until(deadline: float, clock: Callable[[], float] = time.perf_counter
 
 def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:
     if name == "sim":
-        return SimBackend(setup, engine=cfg.engine)
+        return SimBackend(setup, engine=cfg.engine, record=False)  # no history of its writes: memory stays flat
     if name == "dynamixel":
         from .dynamixel import DynamixelBackend
 

@@ -9,17 +9,22 @@ Every controller threads its state explicitly (diffrax style)::
 ``evaluate`` is safe inside an adaptive ODE solver (the continuous mode calls it at every stage);
 ``advance`` is the discrete update used at the controller's sample instants.
 
-A controller is three things: its gains as a tuple (:meth:`Controller.kernel_parameters`), its state
-as named groups (:meth:`Controller.state_layout`), and two pure kernels, ``law_kernel(params, x, e, de,
-yd) -> (tau, dx)`` and ``advance_kernel(params, x, dx, h, n_bounded) -> (x_next, hits)``.  ``evaluate``
-and ``advance`` only call them, so the compiled engine can call the same kernels (README, *Writing
-your own controller*).
+A controller is three things: its gains as a named structure (:meth:`Controller.kernel_parameters`,
+a :class:`typing.NamedTuple` declared beside each kind: :class:`SACGains`, :class:`BACGains`,
+:class:`PACGains`, :class:`PDGains`, :class:`PlaybackParameters`), its state as named groups
+(:meth:`Controller.state_layout`), and two pure kernels, ``law_kernel(params, x, e, de, yd) -> (tau,
+dx)`` and ``advance_kernel(params, x, dx, h, n_bounded) -> (x_next, hits)``, which read the gains by
+name (``params.sac.mu``, ``params.delta_min``).  A kind that extends another composes its gains (BAC's
+and PAC's hold SAC's as the field ``sac``).  ``evaluate`` and ``advance`` only call the kernels, so the
+compiled engine can call the same ones (README, *Writing your own controller*); numba compiles and
+caches functions of NamedTuples, so the fields must keep their types: floats as Python floats, arrays
+as float64 C-contiguous.
 """
 
 from __future__ import annotations
 
 import warnings
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,6 +35,62 @@ from ..models.base import KernelModel, inverse_dynamics_kernel
 from . import kernels as K
 
 UpdateSign = Literal["proof", "as_printed"]
+
+
+# -- kernel parameters, one structure per kind (read by name in adaptarm.laws.kernels) ---------------
+
+
+class SACGains(NamedTuple):
+    """The desired-compensation gains every adaptive law shares ((3.3), (3.16)-(3.18)): diagonals of
+    ``mu``, ``Kr`` and ``Gamma``, the damping gain ``kn`` and the bounding function ``rho = rho0 + rho1
+    ||e||``."""
+
+    mu: FloatArray
+    kr: FloatArray
+    kn: float
+    rho0: float
+    rho1: float
+    gamma_phi: FloatArray
+
+
+class BACGains(NamedTuple):
+    """BAC's gains: SAC's, then the effectiveness update (3.33): its learning rates, bounds and sign."""
+
+    sac: SACGains
+    gamma_delta: FloatArray
+    delta_min: FloatArray
+    delta_max: FloatArray
+    sign: float
+
+
+class PACGains(NamedTuple):
+    """PAC's gains: SAC's, then the effectiveness update (3.34): its learning rates, bounds, the
+    projection's boundary layer ``epsilon`` and the sign."""
+
+    sac: SACGains
+    gamma_delta: FloatArray
+    delta_min: FloatArray
+    delta_max: FloatArray
+    epsilon: float
+    sign: float
+
+
+class PDGains(NamedTuple):
+    """The PD baseline's diagonal gains."""
+
+    kp: FloatArray
+    kd: FloatArray
+
+
+class PlaybackParameters(NamedTuple):
+    """:class:`Playback`'s torque table, one row per sample."""
+
+    torque: FloatArray
+
+
+def _array(value: Any) -> FloatArray:
+    """A kernel parameter array: float64, C-contiguous (so numba's type of the structure is stable)."""
+    return np.ascontiguousarray(value, dtype=np.float64)
 
 
 def gain_condition_margin(kr: ArrayLike, mu: ArrayLike, kn: float) -> float:
@@ -81,8 +142,10 @@ class Controller:
         """Initial controller state."""
         return np.zeros(self.n_state)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        """The gains as the tuple ``law_kernel`` and ``advance_kernel`` take (floats and float arrays)."""
+    def kernel_parameters(self) -> Any:
+        """The gains as ``law_kernel`` and ``advance_kernel`` take them: the kind's NamedTuple (a user
+        kind may return a plain tuple that its own kernels unpack), its floats Python floats and its
+        arrays float64 C-contiguous."""
         raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
 
     def phi_hat(self, x: FloatArray) -> FloatArray:
@@ -204,8 +267,9 @@ class AdaptiveController(Controller):
     def state_layout(self) -> tuple[tuple[str, int], ...]:
         return (("phi_hat", self.n_phi),)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi)
+    def kernel_parameters(self) -> SACGains:
+        return SACGains(mu=_array(self.mu), kr=_array(self.kr), kn=float(self.kn), rho0=float(self.rho0),
+                        rho1=float(self.rho1), gamma_phi=_array(self.gamma_phi))
 
     def init(self) -> FloatArray:
         return self.phi_hat0.copy()
@@ -331,9 +395,9 @@ class BAC(_EffectivenessEstimating):
     def state_layout(self) -> tuple[tuple[str, int], ...]:
         return (("phi_hat", self.n_phi), ("delta_log_odds", self.n_delta))
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi, self.gamma_delta,
-                self.lower, self.upper, self.sign)
+    def kernel_parameters(self) -> BACGains:
+        return BACGains(sac=super().kernel_parameters(), gamma_delta=_array(self.gamma_delta),
+                        delta_min=_array(self.lower), delta_max=_array(self.upper), sign=float(self.sign))
 
     def init(self) -> FloatArray:
         return np.concatenate([self.phi_hat0, K.log_odds_of_bounded(self.delta_hat0, self.lower, self.upper)])
@@ -373,9 +437,10 @@ class PAC(_EffectivenessEstimating):
             raise ParameterError("epsilon", f"must be in (0, {half:.6g}) (half the narrowest bound interval), got {eps}")
         self.eps = eps
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.mu, self.kr, self.kn, self.rho0, self.rho1, self.gamma_phi, self.gamma_delta,
-                self.lower, self.upper, self.eps, self.sign)
+    def kernel_parameters(self) -> PACGains:
+        return PACGains(sac=super().kernel_parameters(), gamma_delta=_array(self.gamma_delta),
+                        delta_min=_array(self.lower), delta_max=_array(self.upper), epsilon=float(self.eps),
+                        sign=float(self.sign))
 
     def _delta_lyapunov(self, x_delta: FloatArray, delta_true: FloatArray) -> Any:
         dt = delta_true - x_delta
@@ -407,8 +472,8 @@ class PD(Controller):
         super().__init__(model, kp_v / kd_v)
         self.kp, self.kd = kp_v, kd_v
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.kp, self.kd)
+    def kernel_parameters(self) -> PDGains:
+        return PDGains(kp=_array(self.kp), kd=_array(self.kd))
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()
@@ -446,8 +511,8 @@ class Playback(Controller):
     def state_layout(self) -> tuple[tuple[str, int], ...]:
         return (("sample", 1),)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.torque,)
+    def kernel_parameters(self) -> PlaybackParameters:
+        return PlaybackParameters(torque=_array(self.torque))
 
     def settings(self) -> dict[str, Any]:
         out = super().settings()

@@ -34,11 +34,16 @@ update direction, so the projection scales the wrong half-plane and does not kee
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .._kernel import kernel, matvec, rmatvec
 
 from .._validation import FloatArray
+
+if TYPE_CHECKING:  # the parameter structures live beside their controllers (which import this module)
+    from .controllers import BACGains, PACGains, PDGains, PlaybackParameters, SACGains
 
 SIGN_PROOF = 1.0
 SIGN_AS_PRINTED = -1.0
@@ -127,86 +132,98 @@ def desired_compensation(
     return u, gamma_phi * rmatvec(yd, r), r
 
 
+@kernel
+def sac_compensation(
+    gains: SACGains, phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`desired_compensation` with the gains of a :class:`~adaptarm.laws.controllers.SACGains`."""
+    return desired_compensation(phi_hat, e, de, yd, gains.mu, gains.kr, gains.kn, gains.rho0, gains.rho1,
+                                gains.gamma_phi)
+
+
 # -- control laws --------------------------------------------------------------------------------
 # One kernel per law, ``law(params, x, e, de, yd) -> (tau, dx)``, with ``params`` the controller's
-# tuple of gains (:meth:`~adaptarm.laws.controllers.Controller.kernel_parameters`), ``x`` its state,
+# gains, a NamedTuple read by name (:meth:`~adaptarm.laws.controllers.Controller.kernel_parameters`:
+# :class:`~adaptarm.laws.controllers.SACGains`, ``BACGains``, ``PACGains``, ...), ``x`` its state,
 # ``e = qd - q``, ``de = dqd - dq`` and ``yd`` the regressor of the controller's model at the desired
 # trajectory; and one update per law, ``advance(params, x, dx, h, n_bounded) -> (x_next, hits)``.
 
 
 @kernel
-def sac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """SAC (3.17)-(3.18); ``params = (mu, kr, kn, rho0, rho1, gamma_phi)``, ``x = phi_hat``."""
-    mu, kr, kn, rho0, rho1, gamma_phi = params
-    u, dphi, _ = desired_compensation(x, e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+def sac_law(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """SAC (3.17)-(3.18); ``params`` a :class:`~adaptarm.laws.controllers.SACGains`, ``x = phi_hat``."""
+    u, dphi, _ = sac_compensation(params, x, e, de, yd)
     return u, dphi
 
 
 @kernel
-def bac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """BAC (3.31)-(3.33) with its estimate in log-odds; ``params = (mu, kr, kn, rho0, rho1, gamma_phi,
-    gamma_delta, delta_min, delta_max, s)``, ``x = [phi_hat, l]``."""
-    mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, sign = params
+def bac_law(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """BAC (3.31)-(3.33) with its estimate in log-odds; ``params`` a
+    :class:`~adaptarm.laws.controllers.BACGains`, ``x = [phi_hat, l]``."""
+    lower, upper = params.delta_min, params.delta_max
     p = yd.shape[1]
     n = e.shape[0]
-    u, dphi, r = desired_compensation(x[:p], e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+    u, dphi, r = sac_compensation(params.sac, x[:p], e, de, yd)
     tau = u / (1.0 + bounded_from_log_odds(x[p : p + n], lower, upper))
     dx = np.empty(p + n)
     dx[:p] = dphi
-    dx[p:] = bac_log_odds_rate(lower, upper, gamma_delta, r, tau, sign)
+    dx[p:] = bac_log_odds_rate(lower, upper, params.gamma_delta, r, tau, params.sign)
     return tau, dx
 
 
 @kernel
-def pac_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """PAC (3.31), (3.32), (3.34); ``params = (mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta,
-    delta_min, delta_max, epsilon, s)``, ``x = [phi_hat, delta_hat]``."""
-    mu, kr, kn, rho0, rho1, gamma_phi, gamma_delta, lower, upper, eps, sign = params
+def pac_law(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """PAC (3.31), (3.32), (3.34); ``params`` a :class:`~adaptarm.laws.controllers.PACGains`,
+    ``x = [phi_hat, delta_hat]``."""
     p = yd.shape[1]
     n = e.shape[0]
-    u, dphi, r = desired_compensation(x[:p], e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi)
+    u, dphi, r = sac_compensation(params.sac, x[:p], e, de, yd)
     tau = u / (1.0 + x[p : p + n])
     dx = np.empty(p + n)
     dx[:p] = dphi
-    dx[p:] = pac_rate(x[p : p + n], lower, upper, eps, gamma_delta, r, tau, sign)
+    dx[p:] = pac_rate(x[p : p + n], params.delta_min, params.delta_max, params.epsilon, params.gamma_delta, r, tau,
+                      params.sign)
     return tau, dx
 
 
 @kernel
-def pd_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """PD baseline ``tau = kp e + kd de``; ``params = (kp, kd)``, no state."""
-    kp, kd = params
-    return kp * e + kd * de, np.zeros(0)
+def pd_law(params: PDGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """PD baseline ``tau = kp e + kd de``; ``params`` a :class:`~adaptarm.laws.controllers.PDGains`, no state."""
+    return params.kp * e + params.kd * de, np.zeros(0)
 
 
 @kernel
-def playback_law(params, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """:class:`~adaptarm.laws.controllers.Playback`: row ``k`` of the torque table ``params[0]`` (N rows;
-    the last beyond it), whatever the error, where the state ``x[0] = k / N`` counts the samples (a
+def playback_law(params: PlaybackParameters, x: FloatArray, e: FloatArray, de: FloatArray,
+                 yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:class:`~adaptarm.laws.controllers.Playback`: row ``k`` of the torque table ``params.torque`` (N
+    rows; the last beyond it), whatever the error, where the state ``x[0] = k / N`` counts the samples (a
     fraction, so that it stays within any state bound however long the table)."""
-    table = params[0]
+    table = params.torque
     rows = table.shape[0]
     k = int(min(max(x[0] * rows + 0.5, 0.0), rows - 1.0))
     return table[k].copy(), np.zeros(1)
 
 
 @kernel
-def playback_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
+def playback_advance(params: PlaybackParameters, x: FloatArray, dx: FloatArray, h: float,
+                     n_bounded: int) -> tuple[FloatArray, FloatArray]:
     """The playback's sample counter: ``x[0] + 1 / N`` per sample (its rounding error, about ``k`` ulps,
     stays far below the half row :func:`playback_law` rounds to)."""
-    return x + 1.0 / params[0].shape[0], np.zeros(n_bounded)
+    return x + 1.0 / params.torque.shape[0], np.zeros(n_bounded)
 
 
 @kernel
 def euler_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
-    """Forward Euler ``x + h dx`` (exact for BAC's log-odds with ``r tau`` held); never enforces a bound."""
+    """Forward Euler ``x + h dx`` (exact for BAC's log-odds with ``r tau`` held); never enforces a bound
+    (and reads no parameter: any controller's, a user's plain tuple included)."""
     return x + h * dx, np.zeros(n_bounded)
 
 
 @kernel
-def pac_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
-    """PAC's update: forward Euler clipped onto ``[delta_min, delta_max]`` (:func:`clipped_euler_step`)."""
-    return clipped_euler_step(x, dx, h, x.shape[0] - n_bounded, params[7], params[8])
+def pac_advance(params: PACGains, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
+    """PAC's update: forward Euler clipped onto ``[params.delta_min, params.delta_max]``
+    (:func:`clipped_euler_step`)."""
+    return clipped_euler_step(x, dx, h, x.shape[0] - n_bounded, params.delta_min, params.delta_max)
 
 
 @kernel

@@ -35,12 +35,12 @@ names a signal the file lacks, or a log column that does not exist, is refused n
 from __future__ import annotations
 
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._toml import load_toml
 from ..errors import ParameterError
 from ..hardware.log import GROUPS_PER_JOINT, SCALARS, columns, result_from_table
 from ..simulation.result import SimulationResult
@@ -54,15 +54,7 @@ def load_column_map(source: str | Path | dict[str, Any]) -> dict[str, Any]:
     if isinstance(source, dict):
         cmap = dict(source)
     else:
-        path = Path(source)
-        try:
-            cmap = tomllib.loads(path.read_text())
-        except OSError as exc:
-            raise ParameterError("--map", f"cannot read {path}: {exc.strerror or exc}") from None
-        except UnicodeDecodeError:
-            raise ParameterError("--map", f"{path} is not a text (UTF-8) TOML file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError("--map", f"{path} is not valid TOML: {exc}") from None
+        cmap = load_toml(source, "--map")
     unknown = set(cmap) - {"scenario", "controller", "settings", "columns", "scale"}
     if unknown:
         raise ParameterError("--map", f"unknown key {sorted(unknown)[0]!r}; a column map has scenario, controller, "

@@ -8,7 +8,7 @@ derivation are ``theta = phi + [0, beta - pi/2, -beta, 0]`` and are formed insid
 Figures (``../shared/reference/qarm.md``): geometry [UM, PY], masses, COM distances and inertias [DP],
 friction ``tau_f = Bv dphi + Bc sign(dphi)`` [SL].  ``friction_width > 0`` replaces ``sign`` by
 ``tanh(dphi / friction_width)`` (smooth, for simulation).  ``bs*`` > 0 adds a Stribeck peak, so the
-torque at breakaway is ``Bc + bs`` (see :func:`stribeck_friction`; zero by default).  ``jr*`` are reflected rotor inertias added
+torque at breakaway is ``Bc + bs`` (see :func:`adaptarm.models.friction.stribeck_joint`; zero by default).  ``jr*`` are reflected rotor inertias added
 to the diagonal of M (zero unless the motor fidelity layer is on).  The wrist inertia I4A is 6.528e-4
 [DP] (5.528e-4 in [SL]); only the 4-joint model uses it.
 """
@@ -24,6 +24,7 @@ from .._validation import FloatArray
 from ..errors import ParameterError
 from . import _qarm_generated as gen
 from .base import KernelModel, ModelKernels
+from .friction import stribeck_friction  # noqa: F401 - the QArm's friction, also importable from here
 from .qarm_parameters import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
 
 L1, L2, L3, L4, L5 = 0.14, 0.35, 0.05, 0.25, 0.15
@@ -58,31 +59,6 @@ PHI_UNITS_2 = _units(PHI_NAMES_2)
 PHI_UNITS_4 = _units(PHI_NAMES_4)
 _PHI2_INDEX = np.array([PARAM_NAMES_4.index(k) for k in PHI_NAMES_2])
 _PHI4_INDEX = np.array([PARAM_NAMES_4.index(k) for k in PHI_NAMES_4])
-
-
-@kernel
-def stribeck_friction(bv: FloatArray, bc: FloatArray, width: float, bs: FloatArray, breakaway_velocity: float,
-                      dq: FloatArray) -> FloatArray:
-    """Viscous, Coulomb and Stribeck friction per joint (the Stribeck form of MathWorks Simscape's
-    Rotational Friction block; Armstrong-Helouvry, Dupont and Canudas de Wit, Automatica 30(7), 1994):
-
-        tau_f = bv w + bc sgn(w) + sqrt(2 e) bs exp(-(w / w_st)^2) w / w_st,   w_st = sqrt(2) w_brk
-
-    ``sgn`` is ``tanh(w / width)`` for ``width > 0``, else the sign.  The Stribeck term peaks at the
-    breakaway velocity ``w_brk`` with exactly ``bs``: the breakaway torque is ``bc + bs`` there and
-    falls to the Coulomb level as the joint speeds up (stick-slip when a controller holds the joint
-    near rest).  ``bs = 0`` leaves the term out (the two-parameter friction of [SL], bit for bit)."""
-    if width > 0.0:
-        out = bv * dq + bc * np.tanh(dq / width)
-    else:
-        out = bv * dq + bc * np.sign(dq)
-    peaked = False
-    for i in range(bs.shape[0]):  # a loop, not np.any: no temporary array on the plant's hot path
-        peaked = peaked or bs[i] != 0.0
-    if peaked:
-        w = dq / (np.sqrt(2.0) * breakaway_velocity)
-        out = out + np.sqrt(2.0 * np.e) * bs * np.exp(-w * w) * w
-    return out
 
 
 # -- shoulder/elbow model: q = [phi2, phi3] --------------------------------------------------
@@ -212,9 +188,13 @@ def qarm4_parameters(theta: FloatArray) -> FloatArray:
     return theta[_PHI4_INDEX]
 
 
-QARM2_KERNELS = ModelKernels(qarm2_inertia, qarm2_coriolis, qarm2_gravity, qarm2_friction, qarm2_regressor, qarm2_parameters)
+# the plant's accelerations: scalar code generated from the derivation (the array kernels above, solved,
+# are the reference the tests hold it to)
+QARM2_KERNELS = ModelKernels(qarm2_inertia, qarm2_coriolis, qarm2_gravity, qarm2_friction, qarm2_regressor, qarm2_parameters,
+                             forward_dynamics_into=gen.qarm2_forward_dynamics_into)
 QARM2_PRINTED_KERNELS = QARM2_KERNELS._replace(regressor=qarm2_regressor_as_printed)
-QARM4_KERNELS = ModelKernels(qarm4_inertia, qarm4_coriolis, qarm4_gravity, qarm4_friction, qarm4_regressor, qarm4_parameters)
+QARM4_KERNELS = ModelKernels(qarm4_inertia, qarm4_coriolis, qarm4_gravity, qarm4_friction, qarm4_regressor, qarm4_parameters,
+                             forward_dynamics_into=gen.qarm4_forward_dynamics_into)
 
 # The regressors cover the rigid body only: they are exact when these entries are zero.
 REGRESSOR_EXCLUDES_2 = ("m_L", "bv2", "bv3", "bc2", "bc3", "jr2", "jr3", "bs2", "bs3")

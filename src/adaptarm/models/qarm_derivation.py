@@ -21,7 +21,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from .symbolic import christoffel_coriolis, generated_header
+from .symbolic import christoffel_coriolis, forward_dynamics_into_source, generated_header
 
 from .qarm_parameters import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
 
@@ -218,7 +218,10 @@ def generate() -> str:
     """Source of ``_qarm_generated.py``."""
     parts = generated_header("adaptarm.models.qarm_derivation", [
         "Kernels in DH angles ``th``; ``p`` is the physical parameter vector in the order of",
-        "``PARAM_NAMES_4``.  The tests compare these with the sympy expressions they come from."])
+        "``PARAM_NAMES_4``.  ``qarm*_forward_dynamics_into`` take the hardware's angles ``q`` and the",
+        "model's whole ``theta`` (friction and rotor inertias included).  The tests compare these with",
+        "the sympy expressions they come from and with the array kernels."])
+    parts += ["from .friction import stribeck_joint", ""]
     for joints in (2, 4):
         s = qarm_symbolic(joints)
         params = {sym: f"p[{i}]" for i, sym in enumerate(s.params.values())}
@@ -233,7 +236,38 @@ def generate() -> str:
             (f"{tag}_regressor", "p, th, dth, ddth", s.regressor, (params, angle, rate, acc)),
         ):
             parts += ["", "@kernel", _kernel_source(name, args, expr, _used_symbols(expr, maps)), ""]
+        parts += ["", "@kernel", _forward_dynamics_source(joints), ""]
     return "\n".join(parts).rstrip() + "\n"
+
+
+def _forward_dynamics_source(joints: int) -> str:
+    """``qarm<joints>_forward_dynamics_into(theta, q, dq, tau, out)``: the plant's accelerations
+    ``(M + diag(jr))^-1 (tau - F(dq) - C dq - G)`` as scalar code, in the hardware's joint angles ``q``
+    (the DH offsets and the reflected rotor inertias added here, as the array kernels of
+    :mod:`adaptarm.models.qarm` add them; the friction by :func:`adaptarm.models.friction.stribeck_joint`,
+    joint by joint)."""
+    from .qarm import THETA_NAMES_2, THETA_NAMES_4  # the full parameter layout (the kernels' module)
+
+    s = qarm_symbolic(joints)
+    names = THETA_NAMES_2 if joints == 2 else THETA_NAMES_4
+    index = {name: i for i, name in enumerate(names)}
+    joint_ids = (2, 3) if joints == 2 else (1, 2, 3, 4)
+    offsets = {2: " + theta[{beta}] - 0.5 * np.pi", 3: " - theta[{beta}]"}  # DH angle = hardware angle + offset
+    jr = sp.symbols(" ".join(f"jr{j}" for j in joint_ids), real=True)
+    tau = sp.symbols(" ".join(f"tau{j}" for j in joint_ids), real=True)
+    inertia = s.inertia + sp.diag(*jr)
+    bias = s.coriolis * sp.Matrix(s.dtheta) + s.gravity
+    subs: dict[sp.Symbol, str] = {sym: f"theta[{i}]" for i, sym in enumerate(s.params.values())}
+    for k, (j, angle) in enumerate(zip(joint_ids, s.theta, strict=True)):
+        subs[angle] = f"q[{k}]" + offsets.get(j, "").format(beta=index["beta"])
+    subs.update({rate: f"dq[{k}]" for k, rate in enumerate(s.dtheta)})
+    subs.update({sym: f"theta[{index[f'jr{j}']}]" for sym, j in zip(jr, joint_ids, strict=True)})
+    for k, (sym, j) in enumerate(zip(tau, joint_ids, strict=True)):
+        friction = ", ".join(f"theta[{index[name]}]" for name in (f"bv{j}", f"bc{j}", "friction_width", f"bs{j}",
+                                                                 "breakaway_velocity"))
+        subs[sym] = f"tau[{k}] - stribeck_joint({friction}, dq[{k}])"
+    return forward_dynamics_into_source(f"qarm{joints}_forward_dynamics_into", "theta, q, dq, tau, out", inertia, bias,
+                                        subs, tau)
 
 
 def _used_symbols(expr: sp.Matrix, maps: tuple[dict[sp.Symbol, str], ...]) -> dict[sp.Symbol, str]:

@@ -102,6 +102,7 @@ def from_urdf(
         model = pin.buildModelFromUrdf(str(p))
     except Exception as exc:  # noqa: BLE001 - the parser's errors are ValueError, RuntimeError, ...
         raise ParameterError("path", f"{p} is not a valid URDF: {str(exc).strip()[:300]}") from None
+    check_link_inertias(p)
     movable = [model.names[j] for j in range(1, model.njoints)]
     fixed = dict(fixed or {})
     for key in (*fixed, *(joints or ())):
@@ -187,3 +188,66 @@ def _body_name(model: Any, joint_id: int) -> str:
         if frame.parentJoint == joint_id and str(frame.type).endswith("BODY"):
             return str(frame.name)
     return str(model.names[joint_id])
+
+
+def check_link_inertias(path: Path) -> None:
+    """Refuse a URDF whose links' inertial data no body can have, naming the link and the value.
+
+    Each ``<inertial>``: a finite mass ``>= 0``, a finite inertia tensor (about the centre of mass)
+    that is positive semi-definite and whose principal moments satisfy the triangle inequality
+    (each at most the sum of the other two: the moments of a real mass distribution), and a finite
+    ``<origin>``.  A NaN here would otherwise simulate as a link whose mass or rotational inertia is
+    simply gone.  (A link without ``<inertial>`` is massless, as the URDF specification says.)
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ParameterError("path", f"{path} is not valid XML: {exc}") from None
+    for link in root.iter("link"):
+        name = link.get("name", "?")
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+
+        def number(element: Any, attr: str, what: str, default: str | None = None) -> float:
+            text = element.get(attr, default) if element is not None else default
+            try:
+                value = float(text) if text is not None else float("nan")
+            except ValueError:
+                value = float("nan")
+            if not np.isfinite(value):
+                raise ParameterError("path", f"{path.name}: link {name!r} has {what} = {text!r}: a finite number is needed")
+            return value
+
+        mass = number(inertial.find("mass"), "value", "mass")
+        if mass < 0:
+            raise ParameterError("path", f"{path.name}: link {name!r} has mass = {mass:g} kg: it must be >= 0")
+        origin = inertial.find("origin")
+        if origin is not None:
+            for attr in ("xyz", "rpy"):
+                for part in (origin.get(attr) or "0 0 0").split():
+                    try:
+                        ok = np.isfinite(float(part))
+                    except ValueError:
+                        ok = False
+                    if not ok:
+                        raise ParameterError("path", f"{path.name}: link {name!r} has inertial origin {attr} = "
+                                                     f"{origin.get(attr)!r}: finite numbers are needed")
+        tensor = inertial.find("inertia")
+        if tensor is None:
+            continue
+        i = {a: number(tensor, a, a, "0") for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        inertia = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
+                            [i["ixz"], i["iyz"], i["izz"]]])
+        moments = np.linalg.eigvalsh(inertia)
+        tol = 1e-9 * max(float(np.sum(np.abs(moments))), 1e-300)
+        shown = ", ".join(f"{v:.6g}" for v in moments)
+        if moments[0] < -tol:
+            raise ParameterError("path", f"{path.name}: link {name!r} has an inertia tensor that is not positive "
+                                         f"semi-definite (principal moments {shown} kg m^2)")
+        if moments[2] > moments[0] + moments[1] + tol:
+            raise ParameterError("path", f"{path.name}: link {name!r} has principal moments {shown} kg m^2, which "
+                                         "break the triangle inequality (the largest exceeds the sum of the other two): "
+                                         "no mass distribution has them")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from html import escape
 from pathlib import Path
 
 import markdown
@@ -25,11 +26,28 @@ def table_md(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
     return cells.to_markdown(index=False, floatfmt=floatfmt, missingval="–")
 
 
+def markdown_to_html(markdown_text: str) -> str:
+    """The HTML of a report's Markdown, with any raw HTML in it shown as text, never run.
+
+    Reports quote what users typed (file names, folder names, scenario and setting names): a file
+    called ``<img src=x onerror=...>.csv`` must print as that name.  Python-Markdown passes raw HTML
+    through, so its two raw-HTML readers are switched off and the ``<`` and ``&`` they would have kept
+    are escaped like any other text.
+    """
+    md = markdown.Markdown(extensions=["tables", "fenced_code"])
+    md.preprocessors.deregister("html_block")
+    md.inlinePatterns.deregister("html")
+    md.inlinePatterns.deregister("entity")
+    return md.convert(markdown_text)
+
+
 def write_report(markdown_text: str, md_path: Path, html_path: Path, title: str) -> None:
-    """Write the Markdown and its HTML rendering, each atomically."""
+    """Write the Markdown and its HTML rendering, each atomically (user text escaped in both the body
+    and the title)."""
     atomic_write_text(md_path, markdown_text)
-    body = markdown.markdown(markdown_text, extensions=["tables", "fenced_code"])
-    html = f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{title}</title><style>{CSS}</style></head>\n<body>\n{body}\n</body></html>\n"
+    body = markdown_to_html(markdown_text)
+    html = (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{escape(title)}</title><style>{CSS}</style>"
+            f"</head>\n<body>\n{body}\n</body></html>\n")
     atomic_write_text(html_path, html)
 
 

@@ -128,16 +128,11 @@ def _short_repr(value: Any, limit: int = 80) -> str:
 
 
 def read_toml(path: str | Path, name: str) -> dict[str, Any]:
-    """The table of a TOML file; an unreadable or invalid file is a ParameterError named ``name``."""
-    import tomllib
+    """The table of a TOML file; an unreadable, non-UTF-8, invalid or too deeply nested file is a
+    ParameterError named ``name`` (:func:`adaptarm._toml.load_toml`)."""
+    from .._toml import load_toml
 
-    p = Path(path)
-    try:
-        return tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ParameterError(name, f"cannot read {p}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(name, f"{p} is not valid TOML: {exc}") from None
+    return load_toml(path, name)
 
 
 def parse_model(model: type[BaseModel], data: dict[str, Any], name: str,
@@ -161,12 +156,55 @@ def parse_model(model: type[BaseModel], data: dict[str, Any], name: str,
         raise validation_message(exc) from None
 
 
+class _ComposedSettingsModel:
+    """``scenario.settings_model``: the settings class the scenario declares (a class attribute, a
+    property or ``cached_property``, or an instance attribute) with the settings block of every
+    registered controller composed in (:func:`~adaptarm.scenarios.controllers.compose_settings`), so
+    that every user of ``settings_model`` (``Scenario.settings``, sweep specs, replays) knows a
+    controller's own settings.  A data descriptor: it stays in front of what a ``cached_property``
+    stores in the instance."""
+
+    def __get__(self, instance: Any, owner: type | None = None) -> Any:
+        from .controllers import compose_settings
+
+        own = instance.__dict__.get("settings_model", _MISSING) if instance is not None else _MISSING
+        if own is _MISSING:
+            try:
+                own = (owner or type(instance))._own_settings_model  # type: ignore[union-attr]
+            except AttributeError:
+                raise AttributeError("settings_model") from None
+            if not isinstance(own, type) and hasattr(type(own), "__get__"):  # a property of the scenario
+                if instance is None:
+                    return own
+                own = own.__get__(instance, owner)
+        return compose_settings(own) if isinstance(own, type) else own
+
+    def __set__(self, instance: Any, value: Any) -> None:
+        instance.__dict__["settings_model"] = value
+
+    def __delete__(self, instance: Any) -> None:
+        instance.__dict__.pop("settings_model", None)
+
+
+_MISSING = object()
+
+
 class Scenario(ABC):
-    """A named, fully specified study: settings model + how to build a run."""
+    """A named, fully specified study: settings model + how to build a run.
+
+    ``settings_model`` is the class a subclass declares, with the settings of the registered
+    controllers composed in (:class:`_ComposedSettingsModel`)."""
 
     name: ClassVar[str]
     description: ClassVar[str]
-    settings_model: ClassVar[type[BaseModel]]
+    settings_model: ClassVar[type[BaseModel]] = _ComposedSettingsModel()  # type: ignore[assignment]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        own = cls.__dict__.get("settings_model")
+        if own is not None and not isinstance(own, _ComposedSettingsModel):  # the class the subclass declares
+            cls._own_settings_model = own
+            cls.settings_model = _ComposedSettingsModel()  # type: ignore[assignment]
 
     @property
     def controllers(self) -> tuple[str, ...]:

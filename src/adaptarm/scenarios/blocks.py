@@ -6,7 +6,9 @@ or strings for numbers, finite numbers only), and checks the rules across its fi
 built; the scenario's settings class inherits the blocks and adds its own plant and trajectory
 fields.  Per-joint fields (one number or one per joint) are checked against the scenario's
 ``n_joints``.  A rule is reported as a :class:`~adaptarm.errors.ParameterError` naming the setting as
-the user types it (:func:`adaptarm.scenarios.base.parse_model`).
+the user types it (:func:`adaptarm.scenarios.base.parse_model`).  A registered controller's own
+settings are a block of the same kind, composed into every scenario's settings
+(:func:`adaptarm.scenarios.controllers.compose_settings`).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ NonNegative = Annotated[float, Field(ge=0)]
 Vector = Annotated[float | list[float], PER_JOINT]
 OptionalVector = Annotated[float | list[float] | None, PER_JOINT]
 PositiveVector = Annotated[Positive | list[Positive], PER_JOINT]
+NonNegativeVector = Annotated[NonNegative | list[NonNegative], PER_JOINT]
 ParameterGain = Annotated[Positive | list[Positive], PER_PARAMETER]
 OptionalParameterGain = Annotated[Positive | list[Positive] | None, PER_PARAMETER]
 

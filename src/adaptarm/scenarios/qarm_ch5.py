@@ -189,7 +189,7 @@ def with_hardware_effects(s: QArmSettings) -> QArmSettings:
     if "velocity_cutoff_hz" in s.model_fields_set:
         fitted.pop("velocity", None)
     merged = {**s.model_dump(), **fitted, "fidelity": "limits"}
-    return QArmSettings(**merged)
+    return type(s)(**merged)  # the class of s: with the settings of registered controllers
 
 
 # The campaign's values of the shared blocks' settings (section 5.1; our choices where it is silent).
@@ -226,7 +226,7 @@ class QArmScenario(Scenario):
                 "bc3", "jr2", "jr3")
 
     def build(self, settings: BaseModel, controller: str) -> Setup:
-        s = settings if isinstance(settings, QArmSettings) else QArmSettings(**settings.model_dump())
+        s = settings if isinstance(settings, QArmSettings) else self.settings_model(**settings.model_dump())
         self.check_controller(controller)
         if s.fidelity == "hardware":
             s = with_hardware_effects(s)

@@ -7,7 +7,9 @@ sweeps and reports by declaring entry points (``pyproject.toml``)::
     my-arm = "my_package.scenarios:MyArmScenario"     # a Scenario subclass, an instance, or a
                                                       # callable returning one or a list of them
     [project.entry-points."adaptarm.controllers"]
-    my-law = "my_package.laws:build_my_law"           # factory(model, settings) -> Controller
+    my-law = "my_package.laws:build_my_law"           # factory(model, settings) -> Controller; its
+                                                      # attribute ``settings``: the law's own settings
+                                                      # block, if it has gains of its own
 
 or, in a script, by calling :func:`register_scenario` and
 :func:`~adaptarm.scenarios.controllers.register_controller`.  A plugin that fails to load is

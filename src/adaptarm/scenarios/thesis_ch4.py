@@ -75,7 +75,7 @@ class ThesisCh4(Scenario):
         return ("p1", "p2", "p3", "fd1", "fd2")
 
     def build(self, settings: BaseModel, controller: str) -> Setup:
-        s = settings if isinstance(settings, ThesisCh4Settings) else ThesisCh4Settings(**settings.model_dump())
+        s = settings if isinstance(settings, ThesisCh4Settings) else self.settings_model(**settings.model_dump())
         self.check_controller(controller)
         model = two_link_imi(p1=s.p1, p2=s.p2, p3=s.p3, fd1=s.fd1, fd2=s.fd2)  # what the controller knows
         return Setup(

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -20,13 +21,13 @@ from .._kernel import HAVE_NUMBA
 from .._validation import FloatArray
 from ..actuators.chain import Actuation
 from ..actuators.effectiveness import Effectiveness
-from ..errors import SimulationDiverged
+from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import AdaptiveController, Controller
 from ..models.base import KernelModel
 from ..trajectories.trajectories import Trajectory
+from . import loop_data as D
 from . import plant as PL
 
-SIGNALS = ("tau", "q", "dq", "controller state")  # the loop's divergence codes (entries numbered from 1)
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
 PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = "
                "advance = effectiveness_delta = "
@@ -103,15 +104,32 @@ class LoopComponents:
             "limit": self.limits.limits_kernel if self.limits is not None else PL.free_joints,
         }
 
-    def kernel_parameters(self) -> dict[str, Any]:
+    def kernel_parameters(self) -> D.LoopParameters:
         """Each component's kernel parameters, as the loop takes them."""
-        return {
-            "plant": self.model.theta, "reference": self.trajectory.kernel_parameters(),
-            "measure": self.sensor.kernel_parameters() if self.sensor is not None else (0.0,),
-            "control": (self.controller.model.theta, self.controller.kernel_parameters()),
-            "effectiveness": self.effectiveness.kernel_parameters(), "actuation": self.actuation.kernel_parameters(),
-            "limit": self.limits.kernel_parameters() if self.limits is not None else (0.0,),
-        }
+        return D.LoopParameters(
+            plant=self.model.theta, reference=self.trajectory.kernel_parameters(),
+            measure=self.sensor.kernel_parameters() if self.sensor is not None else (0.0,),
+            control=D.ControlParameters(self.controller.model.theta, self.controller.kernel_parameters()),
+            effectiveness=self.effectiveness.kernel_parameters(), actuation=self.actuation.kernel_parameters(),
+            limit=self.limits.kernel_parameters() if self.limits is not None else (0.0,),
+        )
+
+    def placeholder_parameters(self) -> D.LoopParameters:
+        """The parameters the Python engine's loop takes: its methods read their own, the plant's
+        kernels (called directly) read the model's ``theta``."""
+        return D.LoopParameters(self.model.theta, *((0.0,),) * 6)
+
+    def schedule(self, opts: Any) -> D.Schedule:
+        """The run's :class:`~.loop_data.Schedule` from its options."""
+        return D.Schedule(period=float(opts.period), substeps=int(opts.substeps), n_bounded=int(self.controller.n_delta),
+                          n_samples=int(opts.n_samples), state_bound=float(opts.state_bound),
+                          record_every=int(opts.record_every),
+                          record_inertia=isinstance(self.controller, AdaptiveController))
+
+    def sizes(self, n_state: int, record_inertia: bool) -> D.Sizes:
+        act = self.actuation
+        return D.Sizes(self.model.n_joints, int(n_state), int(self.controller.n_delta), len(act.output_names),
+                       len(act.stage_names), bool(record_inertia))
 
     def methods(self) -> dict[str, Any]:
         """The loop's names bound to the components' Python methods (the Python engine)."""
@@ -165,33 +183,28 @@ def python_namespace(components: LoopComponents) -> dict[str, Any]:
 
 
 def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, opts: Any,
-                   params: dict[str, Any] | None = None) -> LoopArguments:
+                   params: D.LoopParameters | None = None) -> LoopArguments:
     """The arguments of :func:`adaptarm.simulation.sampled_loop.loop` for one run (``params``: the
-    components' kernel parameters; placeholders for the Python engine, whose methods read their own)."""
+    components' kernel parameters; None: the Python engine's placeholders)."""
     x0, s0, a0 = components.initial_states(q0)
-    # the Python engine's methods read their own parameters; the plant's kernels are called directly
-    p = params or {"plant": components.model.theta, **{name: (0.0,) for name in (
-        "reference", "measure", "control", "effectiveness", "actuation", "limit")}}
-    ctrl, act = components.controller, components.actuation
-    fixed = (p["plant"], p["reference"], p["measure"], p["control"], int(ctrl.n_delta), p["effectiveness"],
-             p["actuation"], p["limit"], int(opts.n_samples), float(opts.period), int(opts.substeps),
-             float(opts.state_bound), isinstance(ctrl, AdaptiveController), int(opts.record_every))
-    state = (np.concatenate((q0, dq0, components.drive_states(q0, dq0))).astype(float), np.asarray(x0, dtype=float).copy(),
-             np.asarray(s0, dtype=float).copy(), np.asarray(a0, dtype=float).copy())
-    return LoopArguments(fixed, state, len(act.output_names), len(act.stage_names), state_names(ctrl),
-                         int(np.shape(q0)[0]))
+    state = D.LoopState(np.concatenate((q0, dq0, components.drive_states(q0, dq0))).astype(float),
+                        np.asarray(x0, dtype=float).copy(), np.asarray(s0, dtype=float).copy(),
+                        np.asarray(a0, dtype=float).copy())
+    schedule = components.schedule(opts)
+    return LoopArguments(params if params is not None else components.placeholder_parameters(), schedule, state,
+                         components.sizes(state.x.shape[0], schedule.record_inertia), state_names(components.controller))
 
 
 @dataclass(frozen=True)
 class LoopArguments:
-    """What :func:`run_loop` passes to the loop: the run's fixed arguments and its initial state."""
+    """What :func:`run_loop` passes to the loop: parameters, schedule and initial state, and the sizes
+    of its records."""
 
-    fixed: tuple[Any, ...]
-    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    n_outputs: int
-    n_flags: int
+    params: D.LoopParameters
+    schedule: D.Schedule
+    state: D.LoopState
+    sizes: D.Sizes
     state_names: tuple[str, ...] = ()
-    n_joints: int = 0  # state[0] = (q, dq, drivetrain states): its length is 2 n only without the latter
 
 
 def state_names(controller: Controller) -> tuple[str, ...]:
@@ -205,57 +218,121 @@ def state_names(controller: Controller) -> tuple[str, ...]:
     return tuple(names)
 
 
-def recorded_samples(n_samples: int, every: int) -> np.ndarray:
-    """The sample indices a run records: every ``every``-th and the last."""
-    ks = np.arange(0, n_samples + 1, every)
-    return ks if ks[-1] == n_samples else np.append(ks, n_samples)
-
-
-def record_bytes(n_joints: int, n_state: int, n_bounded: int, n_outputs: int, n_flags: int, rows: int,
-                 record_inertia: bool) -> int:
-    """Bytes the loop's records take for ``rows`` recorded samples."""
-    n = n_joints
-    per_row = 2 * n + n_state + 2 * n + 4 * n + (n * n if record_inertia else 0) + (n_outputs + n_flags + 1) * n + n_bounded + 5 * n + (n_flags + 1) * n + n_bounded
-    return 8 * per_row * rows
+recorded_samples = D.recorded_samples
 
 
 CHUNK_SAMPLES = 8192  # samples per call of the loop: Ctrl-C and SIGTERM are handled between calls
 
 
-def run_loop(loop: Any, args: LoopArguments, opts: Any) -> tuple[Any, ...]:
+def run_loop(loop: Any, args: LoopArguments, opts: Any) -> D.LoopOutput:
     """Run ``loop`` over the whole run in chunks of :data:`CHUNK_SAMPLES` samples (a signal handler runs
     between them, so an interrupt stops even a compiled run within a chunk); raise
-    :class:`SimulationDiverged` if it stopped early.  Returns ``t``, the records and the tallies."""
-    z0, x0, _, _ = args.state
-    n, n_samples, every = args.n_joints or z0.shape[0] // 2, int(opts.n_samples), int(opts.record_every)
-    n_bounded, record_inertia = args.fixed[4], args.fixed[12]
-    ks = recorded_samples(n_samples, every)
-    rows = ks.shape[0]
-    records = (np.zeros((rows, 2 * n)), np.zeros((rows, x0.shape[0])), np.zeros((rows, 2, n)), np.zeros((rows, n)),
-               np.zeros((rows, n)), np.zeros((rows, n)), np.zeros((rows, n)),
-               np.zeros((rows if record_inertia else 0, n, n)), np.zeros((rows, args.n_outputs, n)),
-               np.zeros((rows, args.n_flags, n)), np.zeros((rows, n)), np.zeros((rows, n_bounded)), np.zeros((rows, 5, n)),
-               np.zeros((rows, args.n_flags + 1, n)), np.zeros((rows, n_bounded)))
-    tallies = (np.zeros((7, n)), np.zeros((args.n_flags + 1, n)), np.zeros(n_bounded))
-    state = tuple(a.copy() for a in args.state)
+    :class:`SimulationDiverged` if it stopped early."""
+    schedule = args.schedule
+    n_samples = schedule.n_samples
+    ks = D.recorded_samples(n_samples, schedule.record_every)
+    records = D.allocate_records(args.sizes, ks.shape[0])
+    tallies = D.allocate_tallies(args.sizes)
+    state = D.LoopState(*(a.copy() for a in args.state))
     for first in range(0, n_samples + 1, CHUNK_SAMPLES):
         last = min(first + CHUNK_SAMPLES - 1, n_samples)
-        bad_k, code, index, value = loop(*args.fixed, first, last, state, records, tallies)
+        bad_k, signal, index, value = loop(args.params, schedule, state, records, tallies, first, last)
         if bad_k >= 0:  # the torque has no bound, only finiteness
-            name = args.state_names[index] if code == 3 else f"{SIGNALS[code]}{index + 1}"
-            raise SimulationDiverged(bad_k * opts.period, name, float(value), np.inf if code == 0 else opts.state_bound)
-    return (ks * opts.period, *records, LoopTallies(*tallies, n_samples=n_samples, period=float(opts.period)))
+            name = args.state_names[index] if signal == "controller state" else f"{signal}{index + 1}"
+            raise SimulationDiverged(bad_k * schedule.period, name, float(value),
+                                     np.inf if signal == "tau" else schedule.state_bound)
+    return D.LoopOutput(ks * schedule.period, records,
+                        LoopTallies(*tallies, n_samples=n_samples, period=schedule.period))
 
 
 @dataclass(frozen=True)
 class LoopTallies:
-    """What the loop accumulated at every sample (see :func:`~adaptarm.simulation.sampled_loop.loop`)."""
+    """What the loop accumulated at every sample (:class:`~.loop_data.Tallies`), with the run's length."""
 
     sums: np.ndarray
     counts: np.ndarray
     hits: np.ndarray
     n_samples: int
     period: float
+
+
+def loop_functions(components: LoopComponents, engine: str = "auto") -> tuple[Any, D.LoopParameters, str]:
+    """The loop module's functions for ``components`` (``sample_period``, ``integrate_period``,
+    ``measure``, ``limit``, ...), the parameters they take and the engine that runs them: compiled
+    unless ``engine`` is ``"python"`` or a component has no kernel (the hardware runner and the sim
+    backend call the same two halves of a period as the offline loop)."""
+    if engine != "python" and why_not_compiled(components) is None:
+        from . import compiled
+
+        module, _where = compiled.loop_module(components)
+        return module, components.kernel_parameters(), "compiled"
+    return SimpleNamespace(**python_namespace(components)), components.placeholder_parameters(), "python"
+
+
+def first_call(fn_holder: Any, name: str, components: LoopComponents) -> Any:
+    """A context for the first call of ``fn_holder.name`` (from :func:`loop_functions`): on the
+    compiled engine it says when it compiles (:func:`.compiled.first_call`); on Python it is empty."""
+    from contextlib import nullcontext
+
+    if isinstance(fn_holder, SimpleNamespace):
+        return nullcontext()
+    from . import compiled
+
+    return compiled.first_call(fn_holder, name, components)
+
+
+def check_shapes(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, opts: Any) -> None:
+    """Refuse components whose outputs at the first sample have the wrong shape, naming the component,
+    the output and both shapes.
+
+    NumPy (and numba) would broadcast a 1-entry torque onto every joint, or a 1-entry derivative onto
+    every estimate, and run without a word.  Each of the loop's component functions is called once at
+    ``t = 0`` through the Python engine's bindings (the methods that wrap the kernels), so the check
+    holds for both engines; the compiled engine's first-samples guard then holds its kernels to the same
+    values.
+    """
+    ns = python_namespace(components)
+    p = components.placeholder_parameters()
+    ctrl, act = components.controller, components.actuation
+    n, h = components.model.n_joints, float(opts.period)
+    x0, s0, a0 = components.initial_states(q0)
+    w0 = components.drive_states(q0, dq0)
+    names = {"controller": f"{type(ctrl).__name__} ({ctrl.name!r})", "trajectory": type(components.trajectory).__name__,
+             "effectiveness": type(components.effectiveness).__name__, "actuation": type(act).__name__,
+             "sensor": type(components.sensor).__name__, "limits": type(components.limits).__name__}
+
+    def want(role: str, what: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != shape:
+            raise ParameterError(role, f"{names[role]} gives {what} of shape {arr.shape}, expected {shape} "
+                                       f"(the model has {n} joints)")
+        return arr
+
+    q_m, dq_m, s1 = ns["measure"](p.measure, s0.copy(), q0.copy(), dq0.copy(), h)
+    want("sensor", "the measured angle", q_m, (n,))
+    want("sensor", "the measured speed", dq_m, (n,))
+    want("sensor", "the next state", s1, s0.shape)
+    qd, dqd, ddqd = ns["reference"](p.reference, 0.0)
+    for what, value in (("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
+        want("trajectory", what, value, (n,))
+    tau, dx = ns["control"](p.control, x0.copy(), 0.0, q_m, dq_m, qd, dqd, ddqd)
+    tau = want("controller", "the torque (evaluate)", tau, (n,))
+    want("controller", "the state derivative (evaluate)", dx, x0.shape)
+    x1, hits = ns["advance"](p.control, x0.copy(), np.asarray(dx, float), h, int(ctrl.n_delta))
+    want("controller", "the next state (advance)", x1, x0.shape)
+    want("controller", "the bound enforcements (advance)", hits, (int(ctrl.n_delta),))
+    d = want("effectiveness", "delta(t)", ns["effectiveness_delta"](p.effectiveness, 0.0), (n,))
+    held, a1, outputs, flags = ns["actuate"](p.actuation, a0.copy(), 0.0, 1.0 + d, tau, h)
+    held = want("actuation", "the held input", held, (n,))
+    want("actuation", "the next state", a1, a0.shape)
+    want("actuation", "the stage outputs (one row per output name)", outputs, (len(act.output_names), n))
+    want("actuation", "the stage flags (one row per stage name)", flags, (len(act.stage_names), n))
+    torque, dw = ns["drive"](p.actuation, 0.0, 1.0 + d, held, q0.copy(), dq0.copy(), w0.copy())
+    want("actuation", "the delivered torque", torque, (n,))
+    want("actuation", "the drivetrain states' derivative", dw, w0.shape)
+    z, on = ns["limit"](p.limit, np.concatenate((q0, dq0)))
+    want("limits", "the limited (q, dq)", z, (2 * n,))
+    want("limits", "the stop flags", on, (n,))
 
 
 # -- can it be compiled? ---------------------------------------------------------------------------

@@ -17,11 +17,15 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import inspect
+import logging
 import os
 import sys
 import sysconfig
 import tempfile
+import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -29,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_text
-from .._kernel import HAVE_NUMBA
+from .._kernel import HAVE_NUMBA, enable_numba
 from ..actuators import chain as CH
 from ..errors import ParameterError
 from ..laws import kernels as K
@@ -37,19 +41,25 @@ from ..laws.controllers import Controller
 from ..models.base import KernelModel
 from ..trajectories.trajectories import smooth_sine_kernel
 from . import binding as B
+from . import loop_data as D
 from . import plant as PL
+
+
+enable_numba()  # this module exists to compile: the kernels must be callable from numba from here on
 
 
 class NotCompilable(RuntimeError):
     """numba could not compile the loop for these components (the message says which and why)."""
 
 
+log = logging.getLogger("adaptarm.compile")  # the CLI prints its INFO lines on stderr
 _FAILED: dict[Any, str] = {}  # compilation failures, so a process does not retry them run after run
+_ANNOUNCED: set[tuple[str, str]] = set()  # (module, function) whose first call this process has seen
 COMPILED_FROM: dict[Any, str] = {}  # where each loop of this process came from (disk cache or memory)
 
 
 # sources the compiled loop inlines: a change in any of them must not reuse old machine code
-_DEPENDENCIES = (B.TEMPLATE, Path(K.__file__), Path(CH.__file__), Path(PL.__file__), Path(inspect.getfile(KernelModel)),
+_DEPENDENCIES = (B.TEMPLATE, Path(D.__file__), Path(K.__file__), Path(CH.__file__), Path(PL.__file__), Path(inspect.getfile(KernelModel)),
                  Path(__file__).with_name("integrators.py"), Path(smooth_sine_kernel.__code__.co_filename),
                  Path(__file__).parent.parent / "_kernel.py")
 
@@ -113,7 +123,7 @@ def loop_module(components: B.LoopComponents) -> tuple[Any, str]:
 
 @lru_cache(maxsize=32)
 def _compile_cached(named_items: tuple[tuple[str, Any], ...]) -> tuple[Any, str]:
-    """The compiled module (``loop``, ``control_and_actuate``) for one set of kernels.
+    """The compiled module (``loop``, ``sample_period``, ``integrate_period``) for one set of kernels.
 
     Importable kernels get a generated module in :func:`cache_dir` with numba's on-disk cache, so only
     the first process on a machine compiles (about 15-20 s); others load the machine code.  Kernels
@@ -168,6 +178,50 @@ def numba_version() -> str:
     return str(numba.__version__)
 
 
+def describe_components(components: B.LoopComponents) -> str:
+    """The components a compiled loop is specialised for, in a few words."""
+    parts = [f"model {components.model.name}", f"controller {components.controller.name}",
+             type(components.trajectory).__name__, type(components.effectiveness).__name__,
+             type(components.actuation).__name__]
+    parts += [type(c).__name__ for c in (components.sensor, components.limits) if c is not None]
+    return ", ".join(parts)
+
+
+def _on_disk(module: Any, name: str) -> bool:
+    """Whether numba has an on-disk cache index for ``module.name`` (then the first call loads it)."""
+    path = Path(getattr(module, "__file__", "") or "")
+    return path.is_file() and any((path.parent / "__pycache__").glob(f"{path.stem}.{name}-*.nbi"))
+
+
+@contextmanager
+def first_call(module: Any, name: str, components: B.LoopComponents) -> Iterator[None]:
+    """Around a compiled function's first call in this process: say on the ``adaptarm.compile`` logger
+    (INFO; the CLI prints it on stderr) that it is compiling, when no disk cache holds it, and how long
+    it took.  Later calls, and loads from the disk cache, say nothing."""
+    fn = getattr(module, name)
+    key = (getattr(module, "__name__", "?"), name)
+    if key in _ANNOUNCED or not hasattr(fn, "stats"):
+        yield
+        return
+    _ANNOUNCED.add(key)
+    cached = _on_disk(module, name)
+    misses = sum(fn.stats.cache_misses.values())
+    started = time.perf_counter()
+    where = "once; cached on disk" if getattr(module, "CACHE", False) else "once per process: not cacheable"
+    what = _WHAT.get(name, name)
+    if not cached:
+        log.info("compiling %s for %s (%s) ...", what, describe_components(components), where)
+    try:
+        yield
+    finally:
+        if not cached or sum(fn.stats.cache_misses.values()) > misses:
+            log.info("compiled %s in %.1f s", what, time.perf_counter() - started)
+
+
+_WHAT = {"loop": "the sampled-data loop", "sample_period": "the loop's sampling half",
+         "integrate_period": "the loop's plant period", "measure": "the sensor", "continuous_rhs": "the closed loop's derivative"}
+
+
 def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
                  opts: Any) -> tuple[tuple[Any, ...], tuple[Any, ...], str]:
     """The compiled loop's ``t``, records and tallies (as :func:`.binding.run_loop`), the same over the
@@ -187,9 +241,10 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", NumbaWarning)
-            out = B.run_loop(module.loop, args, opts)
+            with first_call(module, "loop", components):
+                out = B.run_loop(module.loop, args, opts)
             first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
-            guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, components.kernel_parameters()), first)
+            guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, args.params), first)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
         names = ", ".join(f"{alias} {getattr(fn, '__qualname__', fn)!s}" for alias, fn in kernels.items())
@@ -203,24 +258,22 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
     return out, guard, where
 
 
-# the records the guard compares, by their index in run_loop's output
-_GUARDED = {0: "time", 1: "plant state", 2: "controller state", 4: "commanded torque", 5: "effectiveness",
-            6: "held input", 7: "delivered torque", 9: "stage outputs"}
-
-
-def first_samples_mismatch(python: tuple[np.ndarray, ...], out: tuple[np.ndarray, ...]) -> str | None:
+def first_samples_mismatch(python: D.LoopOutput, out: D.LoopOutput) -> str | None:
     """Compare the compiled loop's first samples with the Python engine's (``python``: the Python loop
     run over the same first samples).
 
     A cheap guard against compiled code that is not the user's (a stale disk cache, or a kernel whose
-    globals changed after it was compiled): plant and controller state, commanded, held and delivered
-    torque, effectiveness and stage outputs must agree to 1e-8 relative.  It cannot see a kernel whose
-    effect on those first samples is below that (a smooth-start trajectory is almost at rest there).
-    Returns what differs, or None.
+    globals changed after it was compiled): the records that :data:`~.loop_data.RECORDS` marks as
+    guarded (plant and controller state, commanded, held and delivered torque, effectiveness and stage
+    outputs) and the times must agree to 1e-8 relative.  It cannot see a kernel whose effect on those
+    first samples is below that (a smooth-start trajectory is almost at rest there).  Returns what
+    differs, or None.
     """
-    for index, name in _GUARDED.items():
-        want = np.asarray(python[index])
-        got = np.asarray(out[index])[: want.shape[0]]
+    pairs = [("time", python.t, out.t)] + [(r.guarded, getattr(python.records, r.name), getattr(out.records, r.name))
+                                           for r in D.RECORDS if r.guarded]
+    for name, want, got in pairs:
+        want = np.asarray(want)
+        got = np.asarray(got)[: want.shape[0]]
         scale = float(np.max(np.abs(want))) if want.size else 0.0
         if want.size and not np.allclose(got, want, rtol=1e-8, atol=1e-12 * max(scale, 1.0)):
             gap = float(np.max(np.abs(got - want)))
@@ -232,7 +285,7 @@ def first_samples_mismatch(python: tuple[np.ndarray, ...], out: tuple[np.ndarray
 
 def controller_step_function(controller: Controller, actuation: Any = None) -> Any:
     """The controller's sample and the actuation's, compiled, as a Python callable: the loop's own
-    :func:`~adaptarm.simulation.sampled_loop.control_and_actuate` through the same kernels.
+    :func:`~adaptarm.simulation.sampled_loop.sample_period` through the same kernels.
 
     Without ``actuation`` it is ``step(x, q, dq, qd, dqd, ddqd, h) -> (tau, x_next, bound_hits)``.
     With one (the ideal one, the QArm's PWM chain with the linear torque-to-PWM law, or any actuation
@@ -266,22 +319,32 @@ def controller_step_function(controller: Controller, actuation: Any = None) -> A
             raise ParameterError("actuation", f"cannot compile its step: {reason}")
     components = B.LoopComponents(controller.model, controller, SmoothSine([0.0] * n, 1.0, 1.0), act)
     module, _where = loop_module(components)
-    step = module.control_and_actuate
-    ctrl_params = components.kernel_parameters()["control"]
-    act_params, n_bounded, lam_of = act.kernel_parameters(), int(controller.n_delta), act.effectiveness.diagonal
+    sample = module.sample_period
+    params = components.kernel_parameters()
+    with first_call(module, "sample_period", components):  # compile (or load) it now, not in the first real call
+        z = np.zeros(n)
+        sample(params, D.Schedule.of_period(1e-3, 1, controller.n_delta), 0.0, controller.init(), act.init(), z, z, z,
+               z, z)
+    schedules: dict[float, D.Schedule] = {}
+
+    def schedule_of(h: float) -> D.Schedule:
+        if h not in schedules:
+            schedules[h] = D.Schedule.of_period(h, 1, controller.n_delta)
+        return schedules[h]
+
     if actuation is None:
-        lam0, a0 = np.ones(n), act.init()
+        a0 = act.init()
 
         def run(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
                 h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            tau, x_next, hits, _held, _a, _out, _flags = step(ctrl_params, x, 0.0, q, dq, qd, dqd, ddqd, float(h),
-                                                               n_bounded, lam0, act_params, a0)
-            return tau, x_next, hits
+            out = sample(params, schedule_of(float(h)), 0.0, x, a0, q, dq, qd, dqd, ddqd)
+            return out.tau, out.x, out.hits
 
         return run
 
     def run_with_actuation(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                            ddqd: np.ndarray, h: float, t: float, state: np.ndarray) -> tuple[np.ndarray, ...]:
-        return step(ctrl_params, x, float(t), q, dq, qd, dqd, ddqd, float(h), n_bounded, lam_of(t), act_params, state)
+        out = sample(params, schedule_of(float(h)), float(t), x, state, q, dq, qd, dqd, ddqd)
+        return out.tau, out.x, out.hits, out.held, out.a, out.outputs, out.flags
 
     return run_with_actuation

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -12,6 +13,11 @@ from ..errors import ParameterError
 SolverMethod = Literal["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK23"]
 
 
+class DurationWarning(UserWarning):
+    """A sampled run's ``t_final`` is not a whole number of controller periods: it ends at the nearest
+    sample (the warning says when)."""
+
+
 class SimulationOptions(BaseModel):
     """How to simulate.
 
@@ -19,8 +25,9 @@ class SimulationOptions(BaseModel):
     is held (zero-order hold), its adaptation state advances by one forward-Euler step per sample with
     bounds enforced, and the plant is integrated by ``substeps`` RK4 steps per sample.
 
-    ``engine``: ``"python"`` (reference), ``"compiled"`` (numba, same kernels; an error if
-    unsupported) or ``"auto"`` (compiled where supported, else Python, saying why).  In continuous
+    ``engine``: ``"auto"`` (default: compiled where every component has kernels and numba is
+    installed, else Python, saying why in ``result.meta["engine_reason"]``), ``"python"`` (the
+    reference) or ``"compiled"`` (numba, same kernels; an error if unsupported).  In continuous
     mode it is the closed loop's state derivative that runs compiled; ``solve_ivp`` integrates it.
 
     ``mode="continuous"``: controller and adaptation inside the ODE, integrated by
@@ -48,7 +55,7 @@ class SimulationOptions(BaseModel):
                               "integrals, peaks and counts still accumulate at every sample")
     state_bound: float = Field(1e4, gt=0.0, description="|q|, |dq| and |controller state| beyond this = diverged")
     engine: Literal["python", "compiled", "auto"] = Field(
-        "python",
+        "auto",
         description="'compiled' runs the numba loop (continuous mode: the state derivative), 'auto' uses it where supported",
     )
 
@@ -66,6 +73,13 @@ class SimulationOptions(BaseModel):
             raise ValueError(f"t_final * rate_hz must be >= 1 (one controller sample), got {n:g}")
         if n > 5e7:
             raise ValueError(f"t_final * rate_hz = {n:g} samples is too many (at most 5e7)")
+        if self.mode == "sampled" and abs(n - round(n)) > 1e-9 * max(1.0, n):
+            # a sampled run ends on a sample: say which, rather than refuse (a sweep may draw rate_hz at random)
+            period = 1.0 / self.rate_hz
+            warnings.warn(f"t_final = {self.t_final:g} s is not a whole number of controller periods (1/rate_hz = "
+                          f"{period:g} s): the sampled run ends at the nearest sample, {round(n) * period:g} s "
+                          f"(give {math.floor(n) * period:g} s or {math.ceil(n) * period:g} s to choose)",
+                          DurationWarning, stacklevel=2)
         if self.record_dt is not None and self.record_dt > self.t_final:
             raise ValueError(f"record_dt = {self.record_dt:g} s is longer than t_final = {self.t_final:g} s")
         if self.record_dt is not None and self.mode == "sampled":

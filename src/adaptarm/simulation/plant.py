@@ -2,19 +2,39 @@
 
 Both are loop components (see :mod:`adaptarm.simulation.sampled_loop`): a sensor provides
 ``measure_kernel(params, state, q, dq, h) -> (q_m, dq_m, state_next)``, joint limits provide
-``limits_kernel(params, z) -> (z, on_stop)``; their methods only call these kernels.
+``limits_kernel(params, z) -> (z, on_stop)``; their methods only call these kernels, which read their
+parameters by name (:class:`SensorParameters`, :class:`JointLimitParameters`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .._kernel import kernel
 from .._validation import FloatArray, as_positive_scalar, as_vector, check_bounds
+
+
+class SensorParameters(NamedTuple):
+    """:class:`Sensor` as its kernels read it: the angle's quantisation ``step`` [rad] (0: exact),
+    ``difference`` (1.0: velocity by backward difference of the quantised angle, 0.0: the speed
+    channel), the difference's low-pass ``cutoff_hz`` and the speed channel's ``speed_step`` [rad/s]
+    (0: exact)."""
+
+    step: float
+    difference: float
+    cutoff_hz: float
+    speed_step: float
+
+
+class JointLimitParameters(NamedTuple):
+    """:class:`JointLimits`: the stops per joint [rad]."""
+
+    lower: FloatArray
+    upper: FloatArray
 
 
 @kernel
@@ -50,28 +70,27 @@ def exact_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: f
 
 
 @kernel
-def encoder_velocity(params, state: FloatArray, q_m: FloatArray, dq: FloatArray, h: float):
+def encoder_velocity(params: SensorParameters, state: FloatArray, q_m: FloatArray, dq: FloatArray, h: float):
     """The velocity channel of :class:`Sensor` for the quantised angle ``q_m``: ``(dq_m, next state)``.
 
-    ``params = (step, difference, cutoff_hz, speed_step)``; state = previous quantised angle and
-    filtered velocity.  ``difference`` 0: the speed channel, rounded to ``speed_step`` (0: exact);
-    1: backward difference of the quantised angle through a first-order low-pass of ``cutoff_hz``."""
-    difference, cutoff_hz = params[1], params[2]
+    ``params`` a :class:`SensorParameters`; state = previous quantised angle and filtered velocity.
+    ``params.difference`` 0: the speed channel, rounded to ``params.speed_step`` (0: exact); 1: backward
+    difference of the quantised angle through a first-order low-pass of ``params.cutoff_hz``."""
     n = q_m.shape[0]
     out = np.empty(2 * n)
     out[:n] = q_m
-    if difference == 0.0:
-        out[n:] = quantise(dq, params[3])
+    if params.difference == 0.0:
+        out[n:] = quantise(dq, params.speed_step)
     else:
-        alpha = np.exp(-2.0 * np.pi * cutoff_hz * h)
+        alpha = np.exp(-2.0 * np.pi * params.cutoff_hz * h)
         out[n:] = alpha * state[n:] + (1.0 - alpha) * (q_m - state[:n]) / h
     return out[n:].copy(), out
 
 
 @kernel
-def encoder_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
-    """:class:`Sensor`: the angle quantised to ``params[0]``, then :func:`encoder_velocity`."""
-    q_m = quantise(q, params[0])
+def encoder_measure(params: SensorParameters, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
+    """:class:`Sensor`: the angle quantised to ``params.step``, then :func:`encoder_velocity`."""
+    q_m = quantise(q, params.step)
     dq_m, out = encoder_velocity(params, state, q_m, dq, h)
     return q_m, dq_m, out
 
@@ -83,9 +102,9 @@ def free_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 @kernel
-def limit_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """:class:`JointLimits`: ``params = (lower, upper)``."""
-    return joint_stops(z, params[0], params[1])
+def limit_joints(params: JointLimitParameters, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:class:`JointLimits`: the stops ``params.lower``, ``params.upper``."""
+    return joint_stops(z, params.lower, params.upper)
 
 
 DYNAMIXEL_SPEED_UNIT = 0.229 * 2.0 * np.pi / 60.0  # [rad/s]: one unit of a Dynamixel's Present Velocity
@@ -131,9 +150,10 @@ class Sensor:
         """State: previous quantised angle and filtered velocity."""
         return np.concatenate((self.quantise(q0), np.zeros_like(q0)))
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.step, 1.0 if self.velocity == "difference" else 0.0, float(self.cutoff_hz),
-                0.0 if self.speed_unit is None else float(self.speed_unit))
+    def kernel_parameters(self) -> SensorParameters:
+        return SensorParameters(step=float(self.step), difference=1.0 if self.velocity == "difference" else 0.0,
+                                cutoff_hz=float(self.cutoff_hz),
+                                speed_step=0.0 if self.speed_unit is None else float(self.speed_unit))
 
     @property
     def step(self) -> float:
@@ -164,8 +184,9 @@ class JointLimits:
 
     limits_kernel = staticmethod(limit_joints)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.lower, self.upper)
+    def kernel_parameters(self) -> JointLimitParameters:
+        return JointLimitParameters(lower=np.ascontiguousarray(self.lower, dtype=np.float64),
+                                    upper=np.ascontiguousarray(self.upper, dtype=np.float64))
 
     def apply(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(state with stops enforced, 1 per joint that is on a stop)."""

@@ -21,7 +21,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.metrics import Metrics
 
 # The loop's running sums at each recorded sample (sampled mode), in its order: see sampled_loop.loop.
-RUNNING_SUMS = ("ise", "ist", "ist_applied", "max_abs_error", "error_norm_integral")
+from .loop_data import RECORDED_SUMS, SUM_ROWS
+
+RUNNING_SUMS = SUM_ROWS[:RECORDED_SUMS]  # ("ise", "ist", "ist_applied", "max_abs_error", "error_norm_integral")
 
 # Signals stored per sample, with their column prefix in the trace table.
 MATRIX_SIGNALS = ("q", "dq", "qd", "dqd", "e", "r", "tau", "tau_applied", "delta", "phi_hat", "delta_hat", "bound_hits")

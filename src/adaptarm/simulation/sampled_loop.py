@@ -21,15 +21,18 @@ loop name                     call                                              
 ``limit``                     ``(params, z) -> (z, on_stop)``                            joint limits
 ============================  =========================================================  ==========
 
-At each sample ``t_k = k h`` it records the plant and controller states, measures, evaluates the
-reference and the control law, evaluates ``Lambda(t_k) = I + delta(t_k)`` and passes the torque
-through the actuation, whose held input stays constant until ``t_{k+1}`` (zero-order hold); the
-controller state then advances by one sample and the plant is integrated over the period by RK4
-sub-steps (the actuation's ``deliver`` gives the joint torque at each stage), with the joint limits
-enforced after each sub-step.  An actuation may own continuous states of its own, ``w`` (a drivetrain:
-the motor's angle and speed behind a gear's backlash): its ``drive`` kernel gives the joint torque and
-``dw``, and the loop integrates ``(q, dq, w)`` together; ``state[0]`` then holds ``w`` after ``(q, dq)``
-(without one, ``drive`` is ``deliver`` and ``w`` is empty, which changes no arithmetic).  Nothing stateful is called from inside an integrator stage.
+At each sample ``t_k = k h`` the loop records the plant and controller states, measures and
+evaluates the reference; then come the two halves of the period, which the hardware runner and the
+sim backend call too: :func:`sample_period` (the control law, ``Lambda(t_k) = I + delta(t_k)``, the
+actuation, whose held input stays constant until ``t_{k+1}``: a zero-order hold, and the controller's
+update by one sample) and :func:`integrate_period` (the plant over the period by RK4 sub-steps, the
+actuation's ``drive`` giving the joint torque at each stage, with the joint limits enforced after
+each sub-step).  An actuation may own continuous states of its own, ``w`` (a drivetrain: the motor's
+angle and speed behind a gear's backlash): its ``drive`` kernel gives the joint torque and ``dw``, and
+the loop integrates ``(q, dq, w)`` together in ``state.z`` (without one, ``drive`` is ``deliver`` and
+``w`` is empty, which changes no arithmetic).  Nothing stateful is called from inside an integrator
+stage.  The loop's arguments (parameters, schedule, state, records, tallies) are the named structures
+of :mod:`adaptarm.simulation.loop_data`.
 
 How the engines run this file:
 
@@ -47,12 +50,17 @@ import numpy as np
 from adaptarm._kernel import matvec
 from adaptarm.models.base import spd_solve
 from adaptarm.simulation.integrators import rk4_into, rk4_into_for
+from adaptarm.simulation.loop_data import Sample
 
 COMPILE = False  # the compiled engine's copy says True
 CACHE = False
 
 if COMPILE:
     import numba
+
+    from adaptarm._kernel import enable_numba
+
+    enable_numba()  # the components' kernels, callable from the code compiled below
 
     def _jit(fn):
         return numba.njit(cache=CACHE)(fn)
@@ -67,14 +75,13 @@ inertia = coriolis = gravity = friction = bias = forward_dynamics_into = referen
 
 @_jit
 def control_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd):
-    """A kernel controller's law: ``ctrl_params = (theta of the controller's model, gains)``."""
-    theta, gains = ctrl_params
-    return controller_law(gains, x, qd - q, dqd - dq, regressor(theta, qd, dqd, ddqd))
+    """A kernel controller's law (``ctrl_params``: :class:`~.loop_data.ControlParameters`)."""
+    return controller_law(ctrl_params.gains, x, qd - q, dqd - dq, regressor(ctrl_params.theta, qd, dqd, ddqd))
 
 
 @_jit
 def advance_by_kernels(ctrl_params, x, dx, h, n_bounded):
-    return controller_advance(ctrl_params[1], x, dx, h, n_bounded)
+    return controller_advance(ctrl_params.gains, x, dx, h, n_bounded)
 
 
 if COMPILE:
@@ -132,16 +139,16 @@ def plant_rhs_into(t, z, out, held, plant_params, eff_params, act_params):
 
 
 @_jit
-def continuous_rhs(t, y, n, plant_params, ref_params, ctrl_params, eff_params, act_params):
+def continuous_rhs(t, y, n, params):
     """Continuous mode's closed loop ``y' = f(t, y)``, ``y = (q, dq, x)``, for scipy's ``solve_ivp``:
     the law at the exact state, its torque delivered by the (ideal) actuation as it stands."""
     q, dq, x = y[:n], y[n:2 * n], y[2 * n:]
-    qd, dqd, ddqd = reference(ref_params, t)
-    tau, dx = control(ctrl_params, x, t, q, dq, qd, dqd, ddqd)
-    torque = deliver(act_params, t, 1.0 + effectiveness_delta(eff_params, t), tau, dq)
+    qd, dqd, ddqd = reference(params.reference, t)
+    tau, dx = control(params.control, x, t, q, dq, qd, dqd, ddqd)
+    torque = deliver(params.actuation, t, 1.0 + effectiveness_delta(params.effectiveness, t), tau, dq)
     out = np.empty(y.shape[0])
     out[:n] = dq
-    out[n:2 * n] = spd_solve(inertia(plant_params, q), torque - bias(plant_params, q, dq))
+    out[n:2 * n] = spd_solve(inertia(params.plant, q), torque - bias(params.plant, q, dq))
     out[2 * n:] = dx
     return out
 
@@ -152,11 +159,33 @@ plant_step_into = rk4_into_for(plant_rhs_into) if COMPILE else rk4_into(plant_rh
 
 
 @_jit
-def plant_step(t, z, h, held, plant_params, eff_params, act_params):
-    """One RK4 step of the plant as a new state (for a caller outside the loop: the sim backend)."""
-    out = z.copy()
-    plant_step_into(t, out, h, np.empty((5, z.shape[0])), held, plant_params, eff_params, act_params)
-    return out
+def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
+    """The sampling half of a period, at ``t = t_k``: the law at the measured ``(q, dq)`` and the
+    reference, ``delta(t_k)``, the actuation (whose held input stays until ``t_{k+1}``) and the
+    controller's update.  The offline loop, the hardware runner and the sim backend's caller all call
+    this; it returns a :class:`~.loop_data.Sample` (the new states in it: nothing is changed in place)."""
+    h = schedule.period
+    tau, dx = control(params.control, x, t, q, dq, qd, dqd, ddqd)
+    d = effectiveness_delta(params.effectiveness, t)
+    held, a_next, outputs, flags = actuate(params.actuation, a, t, 1.0 + d, tau, h)
+    x_next, hits = advance(params.control, x, dx, h, schedule.n_bounded)
+    return Sample(tau, d, held, a_next, outputs, flags, x_next, hits)
+
+
+@_jit
+def integrate_period(params, schedule, t, z, held, work):
+    """The integrating half, from ``t = t_k``: the plant ``z = (q, dq, w)`` over one period under the
+    held input, by ``schedule.substeps`` RK4 steps with the joint limits enforced after each, in place
+    (``work``: the integrator's ``(5, len(z))`` stages).  Returns, per joint, 1 where it was on a stop."""
+    n = held.shape[0]
+    hs = schedule.period / schedule.substeps
+    on_stop = np.zeros(n)
+    for j in range(schedule.substeps):
+        plant_step_into(t + j * hs, z, hs, work, held, params.plant, params.effectiveness, params.actuation)
+        joints, on = limit(params.limit, z[:2 * n])
+        z[:2 * n] = joints
+        on_stop = np.maximum(on_stop, on)
+    return on_stop
 
 
 @_jit
@@ -170,51 +199,43 @@ def record_row(k, n_samples, every):
 
 
 @_jit
-def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_params, act_params, lim_params,
-         n_samples, h, substeps, bound, record_inertia, every, k_first, k_last, state, records, tallies):
-    """Run samples ``k_first`` to ``k_last`` (inclusive) of a run of ``n_samples`` periods of ``h``.
+def loop(params, schedule, state, records, tallies, k_first, k_last):
+    """Run samples ``k_first`` to ``k_last`` (inclusive) of a run of ``schedule.n_samples`` periods.
 
-    ``state = (z, x, s, a)``: plant, controller, sensor and actuation states at ``k_first``, updated
-    in place.  ``records = (z, x, reference (qd, dqd), tau, delta, held, delivered, M(q), stage
-    outputs, stage flags, joint stops, bound hits, running sums, running counts, running bound
-    enforcements)`` get one row per recorded sample (every
-    ``every``-th and the last, :func:`record_row`; ``M(q)`` only when ``record_inertia``, for the
-    Lyapunov function of an adaptive controller).  ``tallies = (sums, counts, hits)`` accumulate at
-    every sample, whatever is recorded: ``sums`` rows 0 int e^2 dt (trapezoid), 1 int tau^2 dt and
-    2 int (delivered)^2 dt (held), 3 max |e|, 4 int ||e|| dt (column 0), 5 and 6 e^2 and ||e|| at the
-    previous sample; ``counts`` how many samples each stage flag (and, last row, a joint stop) was set;
-    ``hits`` the bound enforcements; each recorded row also keeps ``sums[:5]``, ``counts`` and
-    ``hits`` as they stand at that sample (over samples 0 to k).  Errors are ``e = qd - q`` of the true plant state.
+    ``params``, ``schedule``, ``state``, ``records`` and ``tallies`` are the named structures of
+    :mod:`~adaptarm.simulation.loop_data`; ``state`` is updated in place.  ``records`` get one row per
+    recorded sample (every ``record_every``-th and the last, :func:`record_row`; ``inertia`` only when
+    ``record_inertia``); ``tallies`` accumulate at every sample, whatever is recorded (the integrals
+    by the trapezoid rule, the torques' held over each period), and each recorded row keeps the
+    running sums and counts as they stand at that sample (over samples 0 to k).  Errors are
+    ``e = qd - q`` of the true plant state.
 
-    Returns ``(k, code, index, value)``: ``k = -1`` when the samples completed, else the first sample
-    where a signal (``code`` 0: the commanded torque, not finite; 1: q, 2: dq, 3: the controller
-    state, not finite or beyond ``bound``) failed, with the entry's index and value.
+    Returns ``(k, signal, index, value)``: ``k = -1`` when the samples completed, else the first sample
+    where ``signal`` (``"tau"``, the commanded torque, not finite; ``"q"``, ``"dq"`` or
+    ``"controller state"``, not finite or beyond ``state_bound``) failed, with the entry's index and value.
     """
-    (z_rec, x_rec, ref_rec, tau_rec, delta_rec, held_rec, applied_rec, m_rec, out_rec, flag_rec, stop_rec, hit_rec, run_rec,
-     count_rec, hit_count_rec) = records
     sums, counts, hit_count = tallies
-    z, x, s, a = state[0].copy(), state[1].copy(), state[2].copy(), state[3].copy()
+    z, x, s, a = state.z.copy(), state.x.copy(), state.s.copy(), state.a.copy()
     work = np.empty((5, z.shape[0]))  # the integrator's stages, once per call: the plant allocates nothing
-    n = z_rec.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
+    n = records.z.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
     n_flags = counts.shape[0] - 1
-    hs = h / substeps
+    h, n_samples, every, bound = schedule.period, schedule.n_samples, schedule.record_every, schedule.state_bound
     for k in range(k_first, k_last + 1):
         tk = k * h
         row = record_row(k, n_samples, every)
         if row >= 0:
-            z_rec[row] = z[:2 * n]
-            x_rec[row] = x
-            if record_inertia:
-                m_rec[row] = inertia(plant_params, z[:n])  # the plant's M(q_k), for the Lyapunov function
-        q_m, dq_m, s = measure(sense_params, s, z[:n], z[n:2 * n], h)
-        qd, dqd, ddqd = reference(ref_params, tk)
-        tau, dx = control(ctrl_params, x, tk, q_m, dq_m, qd, dqd, ddqd)
+            records.z[row] = z[:2 * n]
+            records.x[row] = x
+            if schedule.record_inertia:
+                records.inertia[row] = inertia(params.plant, z[:n])  # the plant's M(q_k), for the Lyapunov function
+        q_m, dq_m, s = measure(params.measure, s, z[:n], z[n:2 * n], h)
+        qd, dqd, ddqd = reference(params.reference, tk)
+        out = sample_period(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd)
         for i in range(n):
-            if not np.isfinite(tau[i]):
-                return k, 0, i, tau[i]
-        d = effectiveness_delta(eff_params, tk)
-        held, a, outputs, flags = actuate(act_params, a, tk, 1.0 + d, tau, h)
-        applied, _dw = drive(act_params, tk, 1.0 + d, held, z[:n], z[n:2 * n], z[2 * n:])  # the plant's torque at t_k
+            if not np.isfinite(out.tau[i]):
+                return k, "tau", i, out.tau[i]
+        a = out.a
+        applied, _dw = drive(params.actuation, tk, 1.0 + out.delta, out.held, z[:n], z[n:2 * n], z[2 * n:])  # at t_k
         e = qd - z[:n]
         e2 = e * e
         norm = np.sqrt(np.sum(e2))
@@ -224,54 +245,42 @@ def loop(plant_params, ref_params, sense_params, ctrl_params, n_bounded, eff_par
         sums[5] = e2
         sums[6, 0] = norm
         sums[3] = np.maximum(sums[3], np.abs(e))
-        counts[:n_flags] += flags
+        counts[:n_flags] += out.flags
         if row >= 0:
-            ref_rec[row, 0] = qd
-            ref_rec[row, 1] = dqd
-            tau_rec[row] = tau
-            delta_rec[row] = d
-            held_rec[row] = held
-            applied_rec[row] = applied
-            out_rec[row] = outputs
-            flag_rec[row] = flags
-            run_rec[row] = sums[:5]  # the integrals, peaks and counts over [0, t_k]: a truncation stays exact
-        if row >= 0:
-            count_rec[row] = counts
-            hit_count_rec[row] = hit_count
+            records.reference[row, 0] = qd
+            records.reference[row, 1] = dqd
+            records.tau[row] = out.tau
+            records.delta[row] = out.delta
+            records.held[row] = out.held
+            records.delivered[row] = applied
+            records.outputs[row] = out.outputs
+            records.flags[row] = out.flags
+            records.running[row] = sums[:5]  # the integrals, peaks and counts over [0, t_k]: a truncation stays exact
+            records.running_counts[row] = counts
+            records.running_hits[row] = hit_count
         if k == n_samples:
             break
-        sums[1] += h * tau * tau
+        sums[1] += h * out.tau * out.tau
         sums[2] += h * applied * applied
-        x, hits = advance(ctrl_params, x, dx, h, n_bounded)
-        hit_count += hits
-        on_stop = np.zeros(n)
-        for j in range(substeps):
-            plant_step_into(tk + j * hs, z, hs, work, held, plant_params, eff_params, act_params)
-            joints, on = limit(lim_params, z[:2 * n])
-            z[:2 * n] = joints
-            on_stop = np.maximum(on_stop, on)
+        x = out.x
+        hit_count += out.hits
+        on_stop = integrate_period(params, schedule, tk, z, out.held, work)
         counts[n_flags] += on_stop
         following = record_row(k + 1, n_samples, every)
         if following >= 0:
-            hit_rec[following] = hits
-            stop_rec[following] = on_stop
-        for code, part in ((1, z[:n]), (2, z[n:2 * n]), (3, x)):
-            for i in range(part.shape[0]):
-                if not abs(part[i]) <= bound:  # NaN fails too
-                    return k + 1, code, i, part[i]
-    state[0][:] = z
-    state[1][:] = x
-    state[2][:] = s
-    state[3][:] = a
-    return -1, -1, -1, 0.0
-
-
-@_jit
-def control_and_actuate(ctrl_params, x, t, q, dq, qd, dqd, ddqd, h, n_bounded, lam, act_params, a):
-    """One sample of the controller and the actuation, as the loop computes it (for a real-time loop
-    that calls it from Python): ``tau, x_next, bound hits, held input, actuation state, stage outputs,
-    stage flags``."""
-    tau, dx = control(ctrl_params, x, t, q, dq, qd, dqd, ddqd)
-    x_next, hits = advance(ctrl_params, x, dx, h, n_bounded)
-    held, a_next, outputs, flags = actuate(act_params, a, t, lam, tau, h)
-    return tau, x_next, hits, held, a_next, outputs, flags
+            records.bound_hits[following] = out.hits
+            records.joint_stops[following] = on_stop
+        for i in range(n):
+            if not abs(z[i]) <= bound:  # NaN fails too
+                return k + 1, "q", i, z[i]
+        for i in range(n):
+            if not abs(z[n + i]) <= bound:
+                return k + 1, "dq", i, z[n + i]
+        for i in range(x.shape[0]):
+            if not abs(x[i]) <= bound:
+                return k + 1, "controller state", i, x[i]
+    state.z[:] = z
+    state.x[:] = x
+    state.s[:] = s
+    state.a[:] = a
+    return -1, "", -1, 0.0

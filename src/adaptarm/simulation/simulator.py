@@ -32,6 +32,7 @@ from ..models.identifiable import parameters_in
 from ..trajectories.trajectories import Trajectory
 from .binding import (
     LoopComponents,
+    check_shapes,
     loop_arguments,
     python_namespace,
     run_loop,
@@ -113,11 +114,11 @@ def simulate(
     check_memory(n, controller, act, opts)
     if opts.mode == "sampled":
         parts = LoopComponents(model, controller, trajectory, act, sensor, limits)
+        check_shapes(parts, q_init, dq_init, opts)  # before either engine: nothing broadcast without a word
         records, engine, reason, compiled_from = _run_sampled(parts, q_init, dq_init, opts)
-        t, z, x = records[0], records[1], records[2]
-        dense = None
     else:
         parts = LoopComponents(model, controller, trajectory, act)
+        check_shapes(parts, q_init, dq_init, opts)
         rhs, engine, reason, compiled_from = _continuous_rhs(parts, q_init, dq_init, opts)
         t, z, x, dense = _run_continuous(rhs, model, controller, act.effectiveness, q_init, dq_init, opts)
     wall = _time.perf_counter() - started
@@ -162,15 +163,15 @@ def available_memory() -> int | None:
 
 def estimate_bytes(n_joints: int, controller: Controller, act: Actuation, opts: SimulationOptions) -> tuple[int, int]:
     """``(recorded samples, bytes)`` a run's trace will take in memory, records and result together."""
-    from .binding import record_bytes
+    from .loop_data import Sizes, record_bytes, recorded_rows
 
     if opts.mode == "sampled":
-        rows = opts.n_samples // opts.record_every + 1 + (1 if opts.n_samples % opts.record_every else 0)
+        rows = recorded_rows(opts.n_samples, opts.record_every)
     else:
         rows = int(round(opts.t_final / opts.recording_interval)) + 1
-    n_state = len(controller.init())
-    per = record_bytes(n_joints, n_state, controller.n_delta, len(act.output_names), len(act.stage_names), rows,
-                       isinstance(controller, AdaptiveController))
+    sizes = Sizes(n_joints, len(controller.init()), int(controller.n_delta), len(act.output_names),
+                  len(act.stage_names), isinstance(controller, AdaptiveController))
+    per = record_bytes(sizes, rows)
     return rows, RESULT_COPIES * per
 
 
@@ -291,10 +292,10 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
     n = parts.model.n_joints
     python = python_namespace(parts)["continuous_rhs"]
     y0 = np.concatenate((q0, dq0, np.asarray(parts.controller.init(), dtype=float)))
-    placeholders = (0.0,)
+    placeholders = parts.placeholder_parameters()
 
     def on_python(t: float, y: FloatArray) -> FloatArray:
-        return python(t, y, n, parts.model.theta, placeholders, placeholders, placeholders, placeholders)
+        return python(t, y, n, placeholders)
 
     def on_compiled() -> tuple[Any, str, str | None]:
         from numba.core.errors import NumbaError
@@ -302,15 +303,15 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
         from . import compiled
 
         module, where = compiled.loop_module(parts)
-        p = parts.kernel_parameters()
-        fn, args = module.continuous_rhs, (n, p["plant"], p["reference"], p["control"], p["effectiveness"],
-                                           p["actuation"])
+        fn, args = module.continuous_rhs, (n, parts.kernel_parameters())
 
         def rhs(t: float, y: FloatArray) -> FloatArray:
             return fn(t, y, *args)
 
         try:
-            ours, theirs = rhs(0.0, y0), on_python(0.0, y0)
+            with compiled.first_call(module, "continuous_rhs", parts):
+                ours = rhs(0.0, y0)
+            theirs = on_python(0.0, y0)
         except NumbaError as exc:
             raise compiled.NotCompilable(str(exc).strip().splitlines()[0][:300]) from None
         scale = max(1.0, float(np.max(np.abs(theirs))))
@@ -420,22 +421,23 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
     )
 
 
-def _assemble_sampled(model, controller, trajectory, act, records, info) -> SimulationResult:
-    """Everything as the loop recorded it, sample by sample: nothing is re-evaluated afterwards."""
-    t, z, x, ref, tau, delta, held, applied, inertia, outputs, flags, stops, hits, running, counts, hit_counts, tallies = records
-    n = model.n_joints
-    res = _result(model, controller, trajectory, act, info, t, z[:, :n], z[:, n:], ref[:, 0], ref[:, 1], tau, applied,
-                  delta, x, hits, inertia)
-    res.totals = _totals(tallies, act.stage_names, controller)
-    res.running = {name: running[:, i, :] for i, name in enumerate(RUNNING_SUMS)}
-    res.running.update({f"count_{name}": counts[:, i, :] for i, name in enumerate((*act.stage_names, "joint_limit"))})
+def _assemble_sampled(model, controller, trajectory, act, out, info) -> SimulationResult:
+    """Everything as the loop recorded it, sample by sample (``out``: a :class:`~.loop_data.LoopOutput`):
+    nothing is re-evaluated afterwards."""
+    rec, n = out.records, model.n_joints
+    res = _result(model, controller, trajectory, act, info, out.t, rec.z[:, :n], rec.z[:, n:], rec.reference[:, 0],
+                  rec.reference[:, 1], rec.tau, rec.delivered, rec.delta, rec.x, rec.bound_hits, rec.inertia)
+    res.totals = _totals(out.tallies, act.stage_names, controller)
+    res.running = {name: rec.running[:, i, :] for i, name in enumerate(RUNNING_SUMS)}
+    res.running.update({f"count_{name}": rec.running_counts[:, i, :]
+                        for i, name in enumerate((*act.stage_names, "joint_limit"))})
     if controller.n_delta:
-        res.running["bound_enforcements"] = hit_counts
-    res.stage_outputs = {name: outputs[:, i, :] for i, name in enumerate(act.output_names)}
-    res.stage_flags = {name: flags[:, i, :] for i, name in enumerate(act.stage_names)}
-    res.stage_flags["joint_limit"] = stops
+        res.running["bound_enforcements"] = rec.running_hits
+    res.stage_outputs = {name: rec.outputs[:, i, :] for i, name in enumerate(act.output_names)}
+    res.stage_flags = {name: rec.flags[:, i, :] for i, name in enumerate(act.stage_names)}
+    res.stage_flags["joint_limit"] = rec.joint_stops
     if not isinstance(act, IdealActuation):
-        res.duty = held  # what the chain held over each sample (for the PWM chain: the duty after its limiters)
+        res.duty = rec.held  # what the chain held over each sample (for the PWM chain: the duty after its limiters)
     return res
 
 

@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ import pandas as pd
 
 from ..errors import ParameterError
 from ..reports.render import save_figure, table_md, write_report
-from .execute import load_runs
+from .execute import load_runs, read_sweep_json
 
 
 def metric_column(df: pd.DataFrame, metric: str, option: str = "--metric") -> pd.Series:
@@ -68,12 +67,26 @@ def write_sweep_report(folder: str | Path, *, metric: str | None = None, x: str 
     import matplotlib.pyplot as plt
 
     out = Path(folder)
+    if not out.is_dir():
+        raise ParameterError("DIR", f"{out} is not a folder (a sweep's --out folder)")
+    info = read_sweep_json(out, "DIR")  # a damaged sweep.json or runs.parquet: one line naming the file
     df = load_runs(out)
-    try:
-        info = json.loads((out / "sweep.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise ParameterError("DIR", f"{out / 'sweep.json'} cannot be read ({exc}); is {out} a sweep folder?") from None
-    spec = info["spec"]
+    spec = info["spec"].model_dump(mode="json")
+    if len(df) != info["n_runs"]:
+        raise ParameterError("DIR", f"{out / 'runs.parquet'} holds {len(df)} runs, {out / 'sweep.json'} says "
+                                    f"{info['n_runs']}; run 'adaptarm sweep' again to rebuild it")
+    varied_here = [g["key"] for g in spec.get("grid", [])] + [r["key"] for r in spec.get("random", [])] + \
+        (sorted(spec["points"][0]) if spec.get("points") else [])
+    absent = [key for key in varied_here if key not in df.columns]
+    if absent:
+        raise ParameterError("DIR", f"{out / 'runs.parquet'} has no column {absent[0]!r}, a varied setting of its "
+                                    "sweep.json; run 'adaptarm sweep' again to rebuild it")
+    if metric is None:
+        try:
+            metric_column(df, spec.get("metric", "ise"))
+        except ParameterError:
+            raise ParameterError("DIR", f"{out / 'runs.parquet'} has no column for the sweep's metric "
+                                        f"{spec.get('metric', 'ise')!r}; run 'adaptarm sweep' again to rebuild it") from None
     metric = metric or spec.get("metric", "ise")
     requirement = requirement if requirement is not None else dict(spec.get("requirement") or {})
     values = metric_column(df, metric)

@@ -204,10 +204,41 @@ def parse_spec(data: dict[str, Any]) -> SweepSpec:
     return parse_model(SweepSpec, data, "SPEC", {"grid": Grid, "random": RandomDimension, "model_error": ModelError})
 
 
-def spec_hash(spec: SweepSpec) -> str:
-    """Hash of everything that decides the table (not the chunk size's effect on files: it is included,
-    since chunk files are numbered by it)."""
-    blob = json.dumps(spec.model_dump(mode="json"), sort_keys=True).encode()
+def _setting_values(spec: SweepSpec, name: str) -> list[dict[str, Any]]:
+    """Every value setting ``name`` takes in the sweep, each as ``{name: value}`` (none: its default)."""
+    values: list[Any] = []
+    if name in spec.settings:
+        values.append(spec.settings[name])
+    for g in spec.grid:
+        if g.key == name:
+            values += g.points()
+    values += [p[name] for p in spec.points if name in p]
+    return [{name: v} for v in values] or [{}]
+
+
+def spec_inputs(spec: SweepSpec) -> dict[str, dict[str, str]]:
+    """The input files whose content decides the table (``{role: {"file", "sha256", "path"}}``): the
+    URDF of a ``urdf:`` or URDF scenario, the QArm's fitted hardware effects where the sweep uses the
+    ``hardware`` fidelity (:func:`adaptarm.reports.store.input_files`)."""
+    from ..reports.store import input_digests, input_files
+
+    scenario = get_scenario(spec.scenario)
+    files = input_files(scenario, _setting_values(spec, "fidelity"))
+    digests = input_digests(files)
+    return {role: {**d, "path": str(files[role])} for role, d in digests.items()}
+
+
+def spec_hash(spec: SweepSpec, inputs: dict[str, dict[str, str]] | None = None) -> str:
+    """Hash of everything that decides the table: the spec (the chunk size included, since chunk files
+    are numbered by it) and the content of its input files (:func:`spec_inputs`), not their paths, so
+    that a moved checkout resumes and an edited URDF does not."""
+    dump = spec.model_dump(mode="json")
+    inputs = spec_inputs(spec) if inputs is None else inputs
+    if inputs:
+        if dump["scenario"].startswith("urdf:"):
+            dump["scenario"] = "urdf:"  # where the file is is not what it holds
+        dump["input_sha256"] = {role: d["sha256"] for role, d in sorted(inputs.items())}
+    blob = json.dumps(dump, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -393,4 +424,4 @@ class Expansion:
 
 
 __all__ = ["Expansion", "Grid", "ModelError", "PlannedRun", "RandomDimension", "SweepSpec", "load_spec", "parse_spec",
-           "spec_hash"]
+           "spec_hash", "spec_inputs"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -22,6 +22,29 @@ from .._validation import as_positive_scalar, FloatArray, as_vector
 from ..errors import ParameterError
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
+
+
+class SmoothSineParameters(NamedTuple):
+    """:class:`SmoothSine` per joint: ``offset + amplitude sin(omega t) (1 - exp(-c t^3))``."""
+
+    amplitude: FloatArray
+    omega: FloatArray
+    c: FloatArray
+    offset: FloatArray
+
+
+class SampledTrajectoryParameters(NamedTuple):
+    """:class:`SampledTrajectory`: the table's first instant ``t0`` and step ``h`` [s], and its rows."""
+
+    t0: float
+    h: float
+    qd: FloatArray
+    dqd: FloatArray
+    ddqd: FloatArray
+
+
+def _array(value: Any) -> FloatArray:
+    return np.ascontiguousarray(value, dtype=np.float64)
 
 
 @kernel
@@ -42,24 +65,25 @@ def smooth_sine_kernel(
 
 
 @kernel
-def smooth_sine(params, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:class:`SmoothSine` as a trajectory kernel; ``params = (amplitude, omega, c, offset)``."""
-    amplitude, omega, c, offset = params
-    return smooth_sine_kernel(t, amplitude, omega, c, offset)
+def smooth_sine(params: SmoothSineParameters, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:class:`SmoothSine` as a trajectory kernel; ``params`` a :class:`SmoothSineParameters`."""
+    return smooth_sine_kernel(t, params.amplitude, params.omega, params.c, params.offset)
 
 
 class Trajectory(ABC):
     """A desired joint trajectory.
 
     A kind with a compiled kernel sets ``trajectory_kernel(params, t) -> (qd, dqd, ddqd)`` (module
-    level, ``@kernel``) and :meth:`kernel_parameters`; ``evaluate`` then only calls it, and the compiled
-    engine calls the same function.  A kind without one overrides :meth:`evaluate`.
+    level, ``@kernel``) and :meth:`kernel_parameters` (a :class:`typing.NamedTuple` its kernel reads by
+    name, or a plain tuple; floats as Python floats, arrays float64 C-contiguous); ``evaluate`` then
+    only calls it, and the compiled engine calls the same function.  A kind without one overrides
+    :meth:`evaluate`.
     """
 
     n_joints: int
     trajectory_kernel: Any = None
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
+    def kernel_parameters(self) -> Any:
         """The values ``trajectory_kernel`` takes."""
         raise NotImplementedError(f"{type(self).__name__} has no kernel parameters")
 
@@ -101,8 +125,9 @@ class SmoothSine(Trajectory):
 
     trajectory_kernel = staticmethod(smooth_sine)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.amplitude, self.omega, self.c, self.offset)
+    def kernel_parameters(self) -> SmoothSineParameters:
+        return SmoothSineParameters(amplitude=_array(self.amplitude), omega=_array(self.omega), c=_array(self.c),
+                                    offset=_array(self.offset))
 
     def evaluate_many(self, t: ArrayLike) -> Reference:
         # the kernel broadcasts: a column of times gives one row per time
@@ -196,12 +221,13 @@ class SoftStart(Trajectory):
 
 
 @kernel
-def sampled_reference(params, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:class:`SampledTrajectory`: linear interpolation in a table; ``params = (t0, h, qd, dqd, ddqd)``.
-    At a table's own instant (to 1e-9 of a step) it returns that row exactly; beyond the ends, the end rows."""
-    t0, h, qd, dqd, ddqd = params
+def sampled_reference(params: SampledTrajectoryParameters, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:class:`SampledTrajectory`: linear interpolation in a table; ``params`` a
+    :class:`SampledTrajectoryParameters`.  At a table's own instant (to 1e-9 of a step) it returns that
+    row exactly; beyond the ends, the end rows."""
+    qd, dqd, ddqd = params.qd, params.dqd, params.ddqd
     last = qd.shape[0] - 1
-    u = (t - t0) / h
+    u = (t - params.t0) / params.h
     k = np.floor(u + 0.5)
     if abs(u - k) < 1e-9:
         i = int(min(max(k, 0.0), last))
@@ -242,8 +268,9 @@ class SampledTrajectory(Trajectory):
 
     trajectory_kernel = staticmethod(sampled_reference)
 
-    def kernel_parameters(self) -> tuple[Any, ...]:
-        return (self.t0, self.h, self.qd, self.dqd, self.ddqd)
+    def kernel_parameters(self) -> SampledTrajectoryParameters:
+        return SampledTrajectoryParameters(t0=float(self.t0), h=float(self.h), qd=_array(self.qd), dqd=_array(self.dqd),
+                                           ddqd=_array(self.ddqd))
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "sampled", "t0": self.t0, "h": self.h, "samples": int(self.qd.shape[0])}

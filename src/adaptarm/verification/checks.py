@@ -6,6 +6,7 @@ properties (and more) directly.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -16,7 +17,7 @@ from ..actuators.chain import Actuation
 from scipy.integrate import solve_ivp
 
 from ..analysis.lyapunov import auxiliary_term, lyapunov_rate_closed_form, residual_terms
-from ..errors import SimulationDiverged
+from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
 from ..laws.kernels import projection
 from ..models.base import KernelModel
@@ -111,6 +112,7 @@ class _LyapunovSamples:
     """dV/dt by central differences and the analysis's closed forms at instants of a tight run."""
 
     t: FloatArray
+    v: FloatArray  # V itself
     v_num: FloatArray
     closed: FloatArray
     terms: dict[str, FloatArray]
@@ -132,7 +134,8 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
 
     def tight(t_end: float) -> Any:
         opts = SimulationOptions(t_final=t_end, mode="continuous", method="DOP853", rtol=1e-11, atol=1e-12,
-                                 record_dt=t_end / 100, rate_hz=max(1000.0, 10.0 / t_end))  # (rate: unused here)
+                                 record_dt=t_end / 100, rate_hz=max(1000.0, 10.0 / t_end),  # (rate: unused here)
+                                 engine=setup.options.engine)  # the engine the settings ask for
         return simulate(model, ctrl, traj, lam, setup.q0, setup.dq0, opts)
 
     try:
@@ -162,13 +165,14 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         return ctrl.lyapunov(x, model.inertia(q), e, ctrl.filtered_error(e, dqd - dq), phi, lam.delta(t))
 
     h = 2e-5  # V' is continuous but not smooth where the projection switches: keep the difference step short
-    rows: list[tuple[float, float, float, dict[str, float], float, float, float, float]] = []
+    rows: list[tuple[float, float, float, dict[str, float], float, float, float, float, float]] = []
     for t in np.linspace(0.05 * horizon, 0.95 * horizon, points):
         y = res.dense(t)
         q, dq, x = y[:n], y[n : 2 * n], y[2 * n :]
         qd, dqd, ddqd = traj.evaluate(t)
         v_num = (lyap(t + h) - lyap(t - h)) / (2 * h)
-        if not np.isfinite(v_num):
+        v_here = lyap(t)
+        if not (np.isfinite(v_num) and np.isfinite(v_here)):
             continue
         closed = lyapunov_rate_closed_form(model, ctrl, q, dq, qd, dqd, ddqd)
         tau, _ = ctrl.evaluate(x, t, q, dq, qd, dqd, ddqd)
@@ -181,17 +185,34 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         e = qd - q
         x_aux = auxiliary_term(model, q, dq, qd, dqd, ddqd, ctrl.mu)
         rows.append((float(t), float(v_num), closed, residual_terms(ctrl, r, tau, dh, lam.delta(t)), active,
-                     float(np.linalg.norm(x_aux)), float(np.sqrt(e @ e + r @ r)), float(ctrl.rho(e))))
+                     float(np.linalg.norm(x_aux)), float(np.sqrt(e @ e + r @ r)), float(ctrl.rho(e)), float(v_here)))
     names = list(rows[0][3]) if rows else []
     return _LyapunovSamples(
-        t=np.array([r[0] for r in rows]), v_num=np.array([r[1] for r in rows]), closed=np.array([r[2] for r in rows]),
+        t=np.array([r[0] for r in rows]), v=np.array([r[8] for r in rows]), v_num=np.array([r[1] for r in rows]),
+        closed=np.array([r[2] for r in rows]),
         terms={k: np.array([r[3][k] for r in rows]) for k in names}, active=np.array([r[4] for r in rows]),
         x_norm=np.array([r[5] for r in rows]), z_norm=np.array([r[6] for r in rows]), rho=np.array([r[7] for r in rows]),
         horizon=horizon, diverged=diverged, points=points, left_bounds_at=left_at, excursion=excursion,
     )
 
 
-LYAPUNOV_TOLERANCE = 1e-5  # relative to max |dV/dt|: central differences of a 1e-11-tolerance run
+LYAPUNOV_TOLERANCE = 1e-5  # relative to the rate scale below: central differences of a 1e-11-tolerance run
+# The rate scale's floor, per unit of V: the central difference (step 2e-5 s) of a V computed to about
+# 1e-11 relative carries about 2.5e-7 |V| per second of noise, so a run whose dV/dt stays far below
+# |V| per second (a start on the trajectory: nothing moves) is judged against |V| / 1 s, not against
+# its own near-zero rate, on which a relative tolerance means nothing
+RATE_FLOOR_PER_SECOND = 1.0
+# and an absolute floor, in V's units per second (W for a V in J), for a run that stays at V = 0 (on
+# the trajectory with exact estimates: V and dV/dt are round-off, 1e-22 and below): with the tolerance,
+# dV/dt errors below 1e-12 W pass whatever the run's own scale
+RATE_FLOOR_ABSOLUTE = 1e-12 / LYAPUNOV_TOLERANCE
+
+
+def rate_scale(data: _LyapunovSamples) -> float:
+    """What dV/dt errors are measured against: ``max(max |dV/dt|, max |closed form|, max |V| x 1/s,
+    1e-7)``, so that the tolerance is relative above the floors and absolute (1e-12) below them."""
+    return max(float(np.max(np.abs(data.closed))), float(np.max(np.abs(data.v_num))),
+               RATE_FLOOR_PER_SECOND * float(np.max(np.abs(data.v))), RATE_FLOOR_ABSOLUTE)
 MIN_INSTANTS = 10
 
 
@@ -231,12 +252,13 @@ def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Che
     if used < MIN_INSTANTS:
         msg = f"vacuous: only {span} usable (need {MIN_INSTANTS})"
         return [Check(n, False, float("nan"), LYAPUNOV_TOLERANCE, msg) for n in names]
-    scale = max(float(np.max(np.abs(data.closed))), float(np.max(np.abs(data.v_num))), 1e-300)
+    scale = rate_scale(data)
     predicted = sum(data.terms.values()) if data.terms else np.zeros(used)
     identity = float(np.max(np.abs(data.v_num - data.closed - predicted))) / scale
     checks = [Check(
         names[0], identity <= LYAPUNOV_TOLERANCE, identity, LYAPUNOV_TOLERANCE,
-        f"simulation vs analysis: max |dV/dt - closed form {law} - predicted residual| / max |dV/dt|, {span}",
+        f"simulation vs analysis: max |dV/dt - closed form {law} - predicted residual| / rate scale "
+        f"{scale:.3g} (max of |dV/dt|, V / 1 s and 1e-7), {span}",
     )]
     gap = (data.v_num - data.closed) / scale
     worst_up = float(np.max(gap))
@@ -245,7 +267,7 @@ def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Che
         ok = worst <= LYAPUNOV_TOLERANCE
         remainder = np.abs(predicted) / scale
         n_active = int(np.sum((data.active > 0) & (remainder > LYAPUNOV_TOLERANCE)))
-        detail = (f"proof: max (dV/dt - closed form {law}) / max |dV/dt| (<= 0), projection remainder above "
+        detail = (f"proof: max (dV/dt - closed form {law}) / rate scale (<= 0), projection remainder above "
                   f"tolerance at {n_active} instants, {span}")
         if data.left_bounds_at is None and not data.diverged and n_active == 0:
             ok = False
@@ -254,7 +276,7 @@ def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Che
     else:
         worst = float(np.max(np.abs(gap)))
         ok = worst <= LYAPUNOV_TOLERANCE
-        detail = f"proof: max |dV/dt - closed form {law}| / max |dV/dt| (= 0), {span}"
+        detail = f"proof: max |dV/dt - closed form {law}| / rate scale (= 0), {span}"
     if data.left_bounds_at is not None:
         ok = False
         worst = data.excursion
@@ -300,7 +322,7 @@ def lyapunov_checks(setup: Setup, horizon: float, points: int = 150) -> list[Che
     positive = int(np.sum(data.v_num > LYAPUNOV_TOLERANCE * scale))
     worst_excess = float(excess[k])
     ok = worst_excess <= LYAPUNOV_TOLERANCE and kappa > 0
-    detail = (f"max (dV/dt + kappa ||z||^2) / max |dV/dt| (<= 0), kappa = {kappa:.3g}: worst at t = {data.t[k]:.3g} s; "
+    detail = (f"max (dV/dt + kappa ||z||^2) / rate scale (<= 0), kappa = {kappa:.3g}: worst at t = {data.t[k]:.3g} s; "
               f"dV/dt > 0 at {positive} of {used} instants")
     if not ok:
         blame = [f"(3.37) (kappa = {kappa:.3g} <= 0)"] if kappa <= 0 else []
@@ -495,6 +517,10 @@ def run_verification(
     # the run-based checks compare sample by sample: they record every sample whatever the settings say
     setup = replace(setup, options=setup.options.model_copy(update={"record_every": 1, "record_dt": None}))
     horizon = min(horizon, setup.options.t_final)
+    period = setup.options.period
+    if horizon < 2.0 * period * (1.0 - 1e-9):  # the update-path check compares one recorded step with the next
+        raise ParameterError("horizon", f"must span at least two controller periods (2 / rate_hz = {2.0 * period:g} s), "
+                                        f"got {horizon:g} s")
     checks = model_checks(setup.model, rng)
     checks.append(trajectory_check(setup.trajectory, setup.options.t_final, rng))
     ctrl = setup.controller
@@ -506,7 +532,8 @@ def run_verification(
             checks.append(projection_check(ctrl, rng))
         if isinstance(ctrl, _EffectivenessEstimating):
             run_based.append((("estimate_within_bounds",), lambda: [bounds_check(setup, horizon)]))
-        run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, min(horizon, 2.0))]))
+        short = min(horizon, max(2.0 * period, period * math.floor(2.0 / period + 1e-9)))  # at most 2 s, whole periods
+        run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, short)]))
         run_based.append(((f"lyapunov_identity_{ctrl.name}", f"lyapunov_proof_{ctrl.name}", "bounding_function_3_29",
                            "lyapunov_decrease_3_44"), lambda: lyapunov_checks(ideal_plant(setup), horizon)))
     run_based.append((("sampled_converges_to_continuous",), lambda: [sampled_continuous_check(setup, horizon)]))

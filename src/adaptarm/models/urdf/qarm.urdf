@@ -4,12 +4,15 @@
      frame is the previous DH frame turned by the joint's DH offset (0, beta - pi/2, -beta, 0), beta =
      atan2(0.05, 0.35); each link's centre of mass and principal inertias [DP] sit in its DH frame.
      Friction [SL] as <dynamics>: damping = viscous [N m s/rad], friction = Coulomb [N m].  Limits [UM].
-     Generated from the figures of adaptarm.models.qarm; tests/test_urdf.py checks the two agree. -->
+     Generated from the figures of adaptarm.models.qarm; tests/test_urdf.py checks the two agree.
+     Link 1 turns only about its own axis, so [DP] gives only that moment (iyy); its other two are set
+     to iyy / 2 (a flat disc), the least that satisfies the triangle inequality every body's principal
+     moments obey, and they play no part in the dynamics (the test above shows it). -->
 <robot name="qarm">
   <link name="base_link"/>
   <link name="link1">
     <inertial><origin xyz="0 0 0.10010000000000002" rpy="-1.5707963267948966 0 0"/><mass value="0.79059999999999997"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0.0014890000000000001" iyz="0" izz="0"/></inertial>
+      <inertia ixx="0.00074450000000000005" ixy="0" ixz="0" iyy="0.0014890000000000001" iyz="0" izz="0.00074450000000000005"/></inertial>
   </link>
   <link name="link2">
     <inertial><origin xyz="0.24645339059327373 0 0" rpy="0 0 0"/><mass value="0.45910000000000001"/>

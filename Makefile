@@ -23,6 +23,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q -m "not slow"
 
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+
 test-slow: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest tests -q -m slow
 

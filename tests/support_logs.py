@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 SIM_HW_CONFIG = """
 scenario = "qarm-deficiency60"
 controller = "{controller}"

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from adaptarm.actuators import (
-    ConstantEffectiveness, LinearTorqueToPWM, Motor, PolynomialTorqueToPWM, PWMActuation, RateLimiter, Saturation,
+    ConstantEffectiveness,
+    LinearTorqueToPWM,
+    Motor,
+    PolynomialTorqueToPWM,
+    PWMActuation,
+    RateLimiter,
+    Saturation,
     TableTorqueToPWM,
 )
 from adaptarm.actuators.chain import BACK_EMF, KT, RESISTANCE

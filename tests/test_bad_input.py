@@ -20,9 +20,10 @@ import os
 import signal
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -30,8 +31,6 @@ from rich.console import Console
 
 import adaptarm
 import adaptarm.cli as cli
-from adaptarm.cli import main
-from adaptarm.errors import ParameterError
 
 # heavy imports up front, so that no case pays for them inside its timing
 import adaptarm.hardware  # noqa: F401
@@ -42,6 +41,8 @@ import adaptarm.sweeps  # noqa: F401
 import adaptarm.verification  # noqa: F401
 from adaptarm.actuators.chain import LinearTorqueToPWM, Motor, PWMActuation, RateLimiter, Saturation
 from adaptarm.actuators.effectiveness import ConstantEffectiveness, StepFault
+from adaptarm.cli import main
+from adaptarm.errors import ParameterError
 from adaptarm.laws.controllers import BAC, PAC, PD, SAC, ComputedTorque
 from adaptarm.models import two_link_imi
 from adaptarm.models.qarm import qarm_shoulder_elbow
@@ -610,9 +611,12 @@ CLI_CASES = [
     PF(hw_run("--duration", "inf"), "--duration", "hw-run-inf-duration"),
     PF(hw_run("--duration", "abc"), "--duration", "hw-run-string-duration"),
     PF(hw_run("--backend", "nope"), "--backend", "hw-run-unknown-backend"),
-    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "nope:1:0", "--duration", "0.1"], "--fault", "hw-emulate-unknown-fault", {"hw.toml": HW_OK}),
-    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "no_reply", "--duration", "0.1"], ("--fault", "KIND:ID:T"), "hw-emulate-malformed-fault", {"hw.toml": HW_OK}),
-    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "no_reply:1:nan", "--duration", "0.1"], "--fault", "hw-emulate-nan-fault-time", {"hw.toml": HW_OK}),
+    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "nope:1:0", "--duration", "0.1"], "--fault",
+      "hw-emulate-unknown-fault", {"hw.toml": HW_OK}),
+    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "no_reply", "--duration", "0.1"], ("--fault", "KIND:ID:T"),
+      "hw-emulate-malformed-fault", {"hw.toml": HW_OK}),
+    P(["hw", "emulate", "{tmp}/hw.toml", "--fault", "no_reply:1:nan", "--duration", "0.1"], "--fault",
+      "hw-emulate-nan-fault-time", {"hw.toml": HW_OK}),
     P(["hw", "emulate", "{tmp}/hw.toml", "--duration", "-1"], "--duration", "hw-emulate-negative-duration",
       {"hw.toml": HW_OK}),
     P(["hw", "emulate", "{tmp}/hw.toml", "--duration", "nan"], "--duration", "hw-emulate-nan-duration",

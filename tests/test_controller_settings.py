@@ -12,7 +12,6 @@ import sys
 import textwrap
 import warnings
 
-import numpy as np
 import pytest
 from pydantic import BaseModel, Field
 

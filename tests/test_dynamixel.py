@@ -11,8 +11,8 @@ sdk = pytest.importorskip("dynamixel_sdk")
 
 from adaptarm.hardware import build_setup, load_log, parse_config, run  # noqa: E402
 from adaptarm.hardware import dxl_protocol as P  # noqa: E402
-from adaptarm.hardware.log import read_log_table  # noqa: E402
 from adaptarm.hardware.emulator import BusEmulator  # noqa: E402
+from adaptarm.hardware.log import read_log_table  # noqa: E402
 from adaptarm.hardware.runner import make_backend  # noqa: E402
 from adaptarm.scenarios import get_scenario  # noqa: E402
 

@@ -12,7 +12,6 @@ from adaptarm.scenarios import get_scenario
 from adaptarm.simulation.plant import DYNAMIXEL_SPEED_UNIT, Sensor
 
 
-
 def _refused(capsys, setting: list[str], named: str, *, short: bool = False) -> None:
     """``adaptarm run qarm-deficiency60 --set ...`` exits 2 naming ``named``, without a traceback."""
     argv = ["run", "qarm-deficiency60", *(["--set", "t_final=0.1"] if short else [])]

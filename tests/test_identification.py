@@ -361,7 +361,7 @@ def test_identify_fits_a_log_with_skipped_cycles_as_the_same_log_without(pd_logs
     edge, step = fit.settings["edge_samples"], fit.settings["decimation"]
     bounds = [0, *(np.flatnonzero(np.diff(np.rint(log.t / 0.002)) > 1) + 1), log.t.shape[0]]
     assert len(bounds) == len(GAPS) + 2
-    expected = sum(len(range(edge, stop - start - edge, step)) for start, stop in zip(bounds[:-1], bounds[1:]))
+    expected = sum(len(range(edge, stop - start - edge, step)) for start, stop in zip(bounds[:-1], bounds[1:], strict=True))
     assert fit.rows == 2 * expected
 
 

@@ -4,6 +4,7 @@ shared by the offline loop, the hardware runner and the sim backend, and stage s
 from __future__ import annotations
 
 import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest

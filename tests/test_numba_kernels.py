@@ -8,9 +8,9 @@ import pytest
 
 numba = pytest.importorskip("numba")
 
+from adaptarm._kernel import enable_numba  # noqa: E402
 from adaptarm.laws import kernels as K  # noqa: E402
 from adaptarm.models import two_link as TL  # noqa: E402
-from adaptarm._kernel import enable_numba  # noqa: E402
 from adaptarm.trajectories.trajectories import smooth_sine_kernel  # noqa: E402
 
 enable_numba()  # the kernels register with numba when it is first needed; here it is

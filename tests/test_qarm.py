@@ -5,7 +5,8 @@ import pytest
 
 from adaptarm.errors import ParameterError
 from adaptarm.models import qarm, qarm_shoulder_elbow
-from adaptarm.models.qarm import BETA, RIGID_BODY_VALUES as RB
+from adaptarm.models.qarm import BETA
+from adaptarm.models.qarm import RIGID_BODY_VALUES as RB
 
 pin = pytest.importorskip("pinocchio")
 
@@ -109,7 +110,8 @@ def test_friction_and_rotor_inertia():
     smooth = qarm_shoulder_elbow(friction_width=0.01)
     assert abs(smooth.friction([1e-4, 0.0])[0] - (0.0457e-4 + 0.6701 * np.tanh(0.01))) < 1e-15
     heavy = qarm_shoulder_elbow(rotor_inertia=True, friction=False)
-    np.testing.assert_allclose(heavy.inertia([0, 0]) - qarm_shoulder_elbow(friction=False).inertia([0, 0]), np.diag([0.56, 0.14]), atol=1e-15)
+    np.testing.assert_allclose(heavy.inertia([0, 0]) - qarm_shoulder_elbow(friction=False).inertia([0, 0]), np.diag([0.56, 0.14]),
+                               atol=1e-15)
 
 
 def test_printed_regressor_differs_from_derived(rng):

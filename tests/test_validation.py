@@ -21,6 +21,7 @@ from adaptarm.trajectories import SampledTrajectory, SmoothSine
 
 from .support_logs import GAPS, exciting_pd_logs, sim_hw_log
 
+
 @pytest.fixture(scope="module")
 def hw_log(tmp_path_factory):
     return sim_hw_log(tmp_path_factory.mktemp("hw"), "bac")

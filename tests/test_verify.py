@@ -134,3 +134,19 @@ def test_verify_reports_vacuous_projection_check():
     proof = checks["lyapunov_proof_pac"]
     assert not proof.passed and "vacuous" in proof.detail
     assert np.isfinite(proof.value)
+
+
+def test_verify_says_what_it_is_doing_step_by_step(caplog):
+    """A long verification (an arm of many joints) shows where it is: one line as each step starts and
+    one with its time, on the ``adaptarm.verify`` logger (the CLI prints them on stderr)."""
+    import logging
+
+    caplog.set_level(logging.INFO, logger="adaptarm.verify")
+    checks_for("pac", horizon=0.5)
+    lines = [r.getMessage() for r in caplog.records if r.name == "adaptarm.verify"]
+    assert lines[0].startswith("verify thesis-ch4 / pac: 2 joints, horizon 0.5 s (Ctrl-C stops it")
+    steps = ["model identities", "estimate bounds", "update paths", "Lyapunov analysis (a tight continuous run)",
+             "sampled against continuous"]
+    assert [line.removeprefix("verify: ").removesuffix(" ...") for line in lines[1::2]] == steps
+    assert all(line.startswith(f"verify: {step}: ") and line.endswith(" s") for line, step in zip(lines[2::2], steps,
+                                                                                                     strict=True))

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import logging
+import math
 import os
 import signal
 import sys
@@ -38,7 +38,7 @@ err_console = Console(stderr=True, emoji=False, highlight=False)  # user text is
 
 
 class _StderrLines(logging.Handler):
-    """adaptarm's INFO messages (``compiling the loop ...``) as plain lines on stderr."""
+    """adaptarm's INFO messages (``compiling the loop ...``, verify's steps) as plain lines on stderr."""
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
@@ -318,9 +318,7 @@ def _reproduce(args: argparse.Namespace, out: Console) -> int:
 
 def _campaign(args: argparse.Namespace, out: Console) -> int:
     from .reports.ch5 import campaign_report, campaign_summary
-    from .scenarios import parse_assignments
-
-    from .scenarios import FIDELITY_LEVELS
+    from .scenarios import FIDELITY_LEVELS, parse_assignments
 
     if args.campaign != "thesis-ch5":
         raise ParameterError("campaign", f"unknown campaign {args.campaign[:60]!r}; available: thesis-ch5")
@@ -565,10 +563,8 @@ def _identification_model(name: str | None, log: Any) -> tuple[Any, Any]:
 
 
 def _identify(args: argparse.Namespace, out: Console) -> int:
-    from .identification import identify
+    from .identification import electrical_damping, identify
     from .logs import read_log
-
-    from .identification import electrical_damping
 
     log = read_log(args.log, args.map)
     model, actuation = _identification_model(args.model, log)
@@ -713,7 +709,7 @@ def main(argv: list[str] | None = None) -> int:
     if handle_term:
         signal.signal(signal.SIGTERM, _terminate)
     lines = _StderrLines(logging.INFO)
-    announcer = logging.getLogger("adaptarm.compile")
+    announcer = logging.getLogger("adaptarm")  # its INFO lines: compiling (adaptarm.compile), verify's steps
     announcer.addHandler(lines)
     level, announcer.level = announcer.level, logging.INFO
     with warnings.catch_warnings():

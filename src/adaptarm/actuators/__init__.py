@@ -1,8 +1,17 @@
 """Actuator stages: control effectiveness Lambda = I + delta and the QArm PWM chain."""
 
 from .chain import (
-    Actuation, BacklashPWMActuation, IdealActuation, LinearTorqueToPWM, Motor, PolynomialTorqueToPWM, PWMActuation, RateLimiter,
-    Saturation, TableTorqueToPWM, TorqueToPWM,
+    Actuation,
+    BacklashPWMActuation,
+    IdealActuation,
+    LinearTorqueToPWM,
+    Motor,
+    PolynomialTorqueToPWM,
+    PWMActuation,
+    RateLimiter,
+    Saturation,
+    TableTorqueToPWM,
+    TorqueToPWM,
 )
 from .effectiveness import ConstantEffectiveness, Effectiveness, StepFault, TimeVaryingEffectiveness
 

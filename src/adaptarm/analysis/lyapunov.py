@@ -8,7 +8,8 @@ Along any closed-loop trajectory the proofs of Theorems 1 and 2 give::
 with ``residual = 0`` for BAC with the proof-consistent update (V1 of (3.38)), ``residual <= 0`` for PAC
 (V2 of (3.45), by the projection property (3.35); :func:`residual_terms` gives it exactly),
 ``residual = -2 sum dtilde_i r_i tau_i`` for BAC with the printed sign of (3.33), and ``residual =
--sum delta_i r_i tau_i`` for SAC (which ignores Lambda).  These closed forms use the true model and are independent of the simulator's code path
+-sum delta_i r_i tau_i`` for SAC (which ignores Lambda).  These closed forms use the true model and are
+independent of the simulator's code path
 (they never call the controller's update law).
 """
 

@@ -61,7 +61,7 @@ class Backend(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
-    def skipped(self, cycles: int) -> None:
+    def skipped(self, cycles: int) -> None:  # noqa: B027 - a no-op by default: a real arm moves on by itself
         """The runner skipped ``cycles`` cycles (it woke too late): an arm in the real world moved on
         meanwhile by itself; a simulated one must be told (:class:`SimBackend`)."""
 
@@ -135,10 +135,12 @@ class SimBackend(Backend):
         from ..simulation.binding import first_call
 
         p = self._params
-        with first_call(self._fn, "integrate_period", self._parts):
-            self._fn.integrate_period(p, self._schedule, 0.0, self.z.copy(), self.held, self._work)
-        with first_call(self._fn, "measure", self._parts):
-            self._fn.measure(p.measure, self.sensor_state.copy(), self.z[:n].copy(), self.z[n:2 * n].copy(), self.h)
+        period = (p, self._schedule, 0.0, self.z.copy(), self.held, self._work)
+        first_call(self._fn, "integrate_period", self._parts, *period)
+        self._fn.integrate_period(*period)
+        sensed = (p.measure, self.sensor_state.copy(), self.z[:n].copy(), self.z[n:2 * n].copy(), self.h)
+        first_call(self._fn, "measure", self._parts, *sensed)
+        self._fn.measure(*sensed)
 
     def _advance(self) -> None:
         """One period of the plant with the held duty: the loop's integrating half (RK4 sub-steps, then

@@ -18,9 +18,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from ..errors import ParameterError
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ..errors import ParameterError
 from ..scenarios.base import parse_model, read_toml
 
 

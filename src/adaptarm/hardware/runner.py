@@ -4,7 +4,8 @@ Each cycle ``k`` (scheduled at ``t0 + k h`` on an absolute clock, so lateness ne
 if the loop wakes after cycle ``k + 1``'s deadline too, the cycles whose deadlines have passed are
 skipped (counted as missed, and by the supervisor's missed-in-a-row rule) and the loop runs the
 latest one, so the reference and the log's time stay on the wall clock (the plant's) rather than
-falling behind it; the law still advances one period per cycle it runs.  Then: read the backend, check the reading, evaluate the (soft-started) reference, run the controller and
+falling behind it; the law still advances one period per cycle it runs.  Then: read the backend, check the
+reading, evaluate the (soft-started) reference, run the controller and
 the scenario's actuator chain (effectiveness injection, torque-to-PWM, saturation, rate limiter:
 the objects the simulator uses, or their compiled step), check the command, write it, log the
 sample, advance the controller.  On a supervisor trip the zero PWM goes out in the same cycle; on a
@@ -217,8 +218,7 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
     stop_errors: list[str] = []
     with _signals_as_flag() as requested, _collector_paused():
         try:
-            with first_call(functions, "sample_period", parts):  # compile or load it before the arm is taken
-                _warm_up(sample_period, params, schedule, ctrl, act, traj, n)
+            _warm_up(functions, parts, params, schedule, ctrl, act, traj, n)  # compile or load it before the arm is taken
             if requested:
                 raise StopRequested(requested[0])
             backend.open()
@@ -336,11 +336,13 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                       log_incomplete=log is not None and log.info_error is not None)
 
 
-def _warm_up(sample_period: Any, params: Any, schedule: Any, ctrl: Any, act: Any, traj: Any, n: int) -> None:
-    """One throw-away sample of the law and the chain (numba loads or compiles on first call)."""
+def _warm_up(functions: Any, parts: Any, params: Any, schedule: Any, ctrl: Any, act: Any, traj: Any, n: int) -> None:
+    """One throw-away sample of the law and the chain, compiled (or loaded) first, interruptibly."""
     z = np.zeros(n)
     qd, dqd, ddqd = traj.evaluate(0.0)
-    sample_period(params, schedule, 0.0, ctrl.init(), act.init(), z, z, qd, dqd, ddqd)
+    args = (params, schedule, 0.0, np.asarray(ctrl.init(), float), np.asarray(act.init(), float), z, z, qd, dqd, ddqd)
+    first_call(functions, "sample_period", parts, *args)
+    functions.sample_period(*args)
 
 
 class CycleStats:
@@ -388,7 +390,8 @@ class CycleStats:
             return 0.0
         rank = round(q / 100.0 * (self.ran - 1))  # the sample's index in sorted order
         seen = 0
-        for i, count in enumerate(hist):
+        i = 0
+        for i, count in enumerate(hist):  # noqa: B007 - the bin where the loop stops is the answer
             seen += count
             if seen > rank:
                 break

@@ -29,7 +29,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_diagonal, as_positive_scalar, as_vector, check_bounds, check_within, check_model
+from .._validation import FloatArray, as_diagonal, as_positive_scalar, as_vector, check_bounds, check_model, check_within
 from ..errors import GainConditionWarning, ParameterError
 from ..models.base import KernelModel, inverse_dynamics_kernel
 from . import kernels as K

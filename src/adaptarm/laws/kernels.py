@@ -39,7 +39,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._kernel import kernel, matvec, rmatvec
-
 from .._validation import FloatArray
 
 if TYPE_CHECKING:  # the parameter structures live beside their controllers (which import this module)

@@ -8,7 +8,8 @@ derivation are ``theta = phi + [0, beta - pi/2, -beta, 0]`` and are formed insid
 Figures (``../shared/reference/qarm.md``): geometry [UM, PY], masses, COM distances and inertias [DP],
 friction ``tau_f = Bv dphi + Bc sign(dphi)`` [SL].  ``friction_width > 0`` replaces ``sign`` by
 ``tanh(dphi / friction_width)`` (smooth, for simulation).  ``bs*`` > 0 adds a Stribeck peak, so the
-torque at breakaway is ``Bc + bs`` (see :func:`adaptarm.models.friction.stribeck_joint`; zero by default).  ``jr*`` are reflected rotor inertias added
+torque at breakaway is ``Bc + bs`` (see :func:`adaptarm.models.friction.stribeck_joint`; zero by default).
+``jr*`` are reflected rotor inertias added
 to the diagonal of M (zero unless the motor fidelity layer is on).  The wrist inertia I4A is 6.528e-4
 [DP] (5.528e-4 in [SL]); only the 4-joint model uses it.
 """

@@ -21,9 +21,8 @@ from pathlib import Path
 
 import sympy as sp
 
-from .symbolic import christoffel_coriolis, forward_dynamics_into_source, generated_header
-
 from .qarm_parameters import PARAM_NAMES_4, PHI_NAMES_2, PHI_NAMES_4
+from .symbolic import christoffel_coriolis, forward_dynamics_into_source, generated_header
 
 
 @dataclass(frozen=True)
@@ -158,7 +157,7 @@ def printed_torques() -> tuple[sp.Expr, sp.Expr, QArmSymbolic]:
     return tau2, tau3, s
 
 
-def printed_regressor(theta1: sp.Expr = sp.Integer(0)) -> tuple[sp.Matrix, QArmSymbolic]:
+def printed_regressor(theta1: sp.Expr = sp.Integer(0)) -> tuple[sp.Matrix, QArmSymbolic]:  # noqa: B008 - immutable
     """The regressor (3.7)-(3.11) as printed (2 x 6, columns m2, I2L, m3, I3L, m4, I4L).
 
     ``theta1`` is the base angle that the printed ``cos(theta1)`` and ``sin(theta1 + theta3)`` refer to.

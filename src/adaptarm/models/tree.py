@@ -521,7 +521,8 @@ def tree_regressor(theta, q, dq, ddq):  # type: ignore[no-untyped-def]
             zx, zy, zz = z[j, 0], z[j, 1], z[j, 2]
             ux, uy, uz = _cross(zx, zy, zz, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2])
             for col in range(10):
-                y[j, 10 * i + col] = zx * base[col, 3] + zy * base[col, 4] + zz * base[col, 5] + ux * base[col, 0] + uy * base[col, 1] + uz * base[col, 2]
+                y[j, 10 * i + col] = (zx * base[col, 3] + zy * base[col, 4] + zz * base[col, 5]
+                                      + ux * base[col, 0] + uy * base[col, 1] + uz * base[col, 2])
             j = int(theta[o_par + j])
     width = theta[1]
     for i in range(n):

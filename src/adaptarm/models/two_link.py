@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 
 from .._kernel import kernel
-
 from .._validation import FloatArray, as_positive_scalar
 from ..errors import ParameterError
 from ._two_link_generated import two_link_forward_dynamics_into

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
-from .base import KernelModel, ModelKernels
 from . import tree as T
+from .base import KernelModel, ModelKernels
 
 TREE_KERNELS = ModelKernels(
     inertia=T.tree_inertia, coriolis=T.tree_coriolis, gravity=T.tree_gravity, friction=T.tree_friction,
@@ -211,14 +211,14 @@ def check_link_inertias(path: Path) -> None:
         if inertial is None:
             continue
 
-        def number(element: Any, attr: str, what: str, default: str | None = None) -> float:
+        def number(element: Any, attr: str, what: str, default: str | None = None, link: str = name) -> float:
             text = element.get(attr, default) if element is not None else default
             try:
                 value = float(text) if text is not None else float("nan")
             except ValueError:
                 value = float("nan")
             if not np.isfinite(value):
-                raise ParameterError("path", f"{path.name}: link {name!r} has {what} = {text!r}: a finite number is needed")
+                raise ParameterError("path", f"{path.name}: link {link!r} has {what} = {text!r}: a finite number is needed")
             return value
 
         mass = number(inertial.find("mass"), "value", "mass")

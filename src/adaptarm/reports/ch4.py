@@ -142,7 +142,8 @@ def chapter4_report(
     defaults = {c: outcomes[f"default-{c}"].result for c in CONTROLLERS}
     for c, res in defaults.items():
         if res is None:
-            raise SimulationDiverged(0.0, f"default chapter 4 {c.upper()} run ({outcomes[f'default-{c}'].diverged})", float("nan"), float("nan"))
+            raise SimulationDiverged(0.0, f"default chapter 4 {c.upper()} run ({outcomes[f'default-{c}'].diverged})",
+                                     float("nan"), float("nan"))
     results: dict[str, SimulationResult] = {c: r for c, r in defaults.items() if r is not None}
 
     figures: list[tuple[str, str]] = []

@@ -60,7 +60,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 

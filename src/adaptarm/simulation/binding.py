@@ -269,16 +269,15 @@ def loop_functions(components: LoopComponents, engine: str = "auto") -> tuple[An
     return SimpleNamespace(**python_namespace(components)), components.placeholder_parameters(), "python"
 
 
-def first_call(fn_holder: Any, name: str, components: LoopComponents) -> Any:
-    """A context for the first call of ``fn_holder.name`` (from :func:`loop_functions`): on the
-    compiled engine it says when it compiles (:func:`.compiled.first_call`); on Python it is empty."""
-    from contextlib import nullcontext
-
+def first_call(fn_holder: Any, name: str, components: LoopComponents, *args: Any) -> None:
+    """Before the first call of ``fn_holder.name`` (from :func:`loop_functions`) with ``args``: on the
+    compiled engine, compile it, interruptibly, and say so (:func:`.compiled.first_call`); on Python,
+    nothing."""
     if isinstance(fn_holder, SimpleNamespace):
-        return nullcontext()
+        return
     from . import compiled
 
-    return compiled.first_call(fn_holder, name, components)
+    compiled.first_call(fn_holder, name, components, *args)
 
 
 def check_shapes(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, opts: Any) -> None:

@@ -24,8 +24,6 @@ import sysconfig
 import tempfile
 import time
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -43,7 +41,6 @@ from ..trajectories.trajectories import smooth_sine_kernel
 from . import binding as B
 from . import loop_data as D
 from . import plant as PL
-
 
 enable_numba()  # this module exists to compile: the kernels must be callable from numba from here on
 
@@ -193,29 +190,52 @@ def _on_disk(module: Any, name: str) -> bool:
     return path.is_file() and any((path.parent / "__pycache__").glob(f"{path.stem}.{name}-*.nbi"))
 
 
-@contextmanager
-def first_call(module: Any, name: str, components: B.LoopComponents) -> Iterator[None]:
-    """Around a compiled function's first call in this process: say on the ``adaptarm.compile`` logger
-    (INFO; the CLI prints it on stderr) that it is compiling, when no disk cache holds it, and how long
-    it took.  Later calls, and loads from the disk cache, say nothing."""
+def first_call(module: Any, name: str, components: B.LoopComponents, *args: Any) -> None:
+    """Compile (or load from the disk cache) ``module.name`` for ``args`` before its first call, and say
+    so: on the ``adaptarm.compile`` logger (INFO; the CLI prints it on stderr), that it is compiling,
+    when no disk cache holds it, and how long it took.  Later calls and loads from the cache say nothing.
+
+    numba compiles in a worker thread while this thread waits in short joins: a Ctrl-C or SIGTERM
+    during a compile of 15 s then stops the command at once.  (In the compiling thread itself, the
+    ``KeyboardInterrupt`` can land in one of LLVM's ctypes callbacks, which swallow it: the run went on
+    and exited 0.)  numba writes its cache files atomically, so an interrupted compile leaves none
+    half-written.
+    """
+    import threading
+
+    import numba
+
     fn = getattr(module, name)
-    key = (getattr(module, "__name__", "?"), name)
-    if key in _ANNOUNCED or not hasattr(fn, "stats"):
-        yield
+    if not hasattr(fn, "compile") or not hasattr(fn, "overloads"):
         return
+    signature = tuple(numba.typeof(a) for a in args)
+    if signature in fn.overloads:
+        return
+    key = (getattr(module, "__name__", "?"), name)
+    announce = key not in _ANNOUNCED and not _on_disk(module, name)
     _ANNOUNCED.add(key)
-    cached = _on_disk(module, name)
     misses = sum(fn.stats.cache_misses.values())
-    started = time.perf_counter()
     where = "once; cached on disk" if getattr(module, "CACHE", False) else "once per process: not cacheable"
     what = _WHAT.get(name, name)
-    if not cached:
+    if announce:
         log.info("compiling %s for %s (%s) ...", what, describe_components(components), where)
-    try:
-        yield
-    finally:
-        if not cached or sum(fn.stats.cache_misses.values()) > misses:
-            log.info("compiled %s in %.1f s", what, time.perf_counter() - started)
+    started = time.perf_counter()
+    failure: list[BaseException] = []
+
+    def work() -> None:
+        try:
+            fn.compile(signature)
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread, which raises it
+            failure.append(exc)
+
+    worker = threading.Thread(target=work, name=f"adaptarm-compile-{name}", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.05)  # a signal handler runs here, between joins
+    if failure:
+        raise failure[0]
+    if announce or sum(fn.stats.cache_misses.values()) > misses:
+        log.info("compiled %s in %.1f s", what, time.perf_counter() - started)
 
 
 _WHAT = {"loop": "the sampled-data loop", "sample_period": "the loop's sampling half",
@@ -241,8 +261,9 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", NumbaWarning)
-            with first_call(module, "loop", components):
-                out = B.run_loop(module.loop, args, opts)
+            first_call(module, "loop", components, args.params, args.schedule, args.state,
+                       D.allocate_records(args.sizes, 1), D.allocate_tallies(args.sizes), 0, 0)
+            out = B.run_loop(module.loop, args, opts)
             first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
             guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, args.params), first)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
@@ -321,10 +342,9 @@ def controller_step_function(controller: Controller, actuation: Any = None) -> A
     module, _where = loop_module(components)
     sample = module.sample_period
     params = components.kernel_parameters()
-    with first_call(module, "sample_period", components):  # compile (or load) it now, not in the first real call
-        z = np.zeros(n)
-        sample(params, D.Schedule.of_period(1e-3, 1, controller.n_delta), 0.0, controller.init(), act.init(), z, z, z,
-               z, z)
+    z = np.zeros(n)  # compile (or load) it now, not in the first real call
+    first_call(module, "sample_period", components, params, D.Schedule.of_period(1e-3, 1, controller.n_delta), 0.0,
+               np.asarray(controller.init(), float), np.asarray(act.init(), float), z, z, z, z, z)
     schedules: dict[float, D.Schedule] = {}
 
     def schedule_of(h: float) -> D.Schedule:

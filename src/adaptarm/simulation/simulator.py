@@ -309,8 +309,8 @@ def _continuous_rhs(parts: LoopComponents, q0: FloatArray, dq0: FloatArray, opts
             return fn(t, y, *args)
 
         try:
-            with compiled.first_call(module, "continuous_rhs", parts):
-                ours = rhs(0.0, y0)
+            compiled.first_call(module, "continuous_rhs", parts, 0.0, y0, *args)
+            ours = rhs(0.0, y0)
             theirs = on_python(0.0, y0)
         except NumbaError as exc:
             raise compiled.NotCompilable(str(exc).strip().splitlines()[0][:300]) from None

@@ -454,7 +454,7 @@ def probe_scheduler(address: str, timeout: float | None = None) -> None:
     def left() -> float:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
-            raise socket.timeout
+            raise TimeoutError
         return remaining
 
     try:
@@ -482,7 +482,7 @@ def probe_scheduler(address: str, timeout: float | None = None) -> None:
             if sum(lengths) != total - 8 * (1 + count):
                 raise ParameterError("--dask", f"{prefix}: its first message is not a Dask message (frame lengths "
                                                "do not add up)")
-    except socket.timeout:
+    except TimeoutError:
         raise ParameterError("--dask", f"{prefix}: no Dask handshake within {timeout:g} s") from None
     except OSError as exc:
         raise ParameterError("--dask", f"cannot reach a scheduler at {address!r} ('local' or tcp://host:port): "

@@ -14,11 +14,10 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
-
-from .._kernel import kernel
 from numpy.typing import ArrayLike
 
-from .._validation import as_positive_scalar, FloatArray, as_vector
+from .._kernel import kernel
+from .._validation import FloatArray, as_positive_scalar, as_vector
 from ..errors import ParameterError
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]

@@ -6,16 +6,19 @@ properties (and more) directly.
 
 from __future__ import annotations
 
+import logging
 import math
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from .._validation import FloatArray
 from ..actuators.chain import Actuation
-from scipy.integrate import solve_ivp
-
 from ..analysis.lyapunov import auxiliary_term, lyapunov_rate_closed_form, residual_terms
 from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
@@ -403,7 +406,8 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
         except SimulationDiverged as exc:
             return Check(name, False, float("nan"), 0.0, f"the update-path run (gamma_delta x{factor:g}) diverged: {exc}")
         h = float(res.t[1] - res.t[0])
-        yd = np.array([ctrl.model.regressor(a, b, c) for a, b, c in zip(res.qd, res.dqd, *[setup.trajectory.evaluate_many(res.t)[2]], strict=True)])
+        ddqd = setup.trajectory.evaluate_many(res.t)[2]
+        yd = np.array([ctrl.model.regressor(a, b, c) for a, b, c in zip(res.qd, res.dqd, ddqd, strict=True)])
         phi_step = np.diff(res.phi_hat, axis=0) - h * ctrl.gamma_phi * np.einsum("kij,ki->kj", yd[:-1], res.r[:-1])
         errors = {"phi_hat": float(np.max(np.abs(phi_step))) / max(1.0, float(np.max(np.abs(res.phi_hat))))}
         counts: dict[str, int] = {}
@@ -417,7 +421,7 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
             pick = inside[np.linspace(0, inside.size - 1, min(40, inside.size)).astype(int)] if inside.size else inside
             worst = 0.0
             for k in pick:  # (3.33) in delta_hat coordinates, r tau held over the sample
-                sol = solve_ivp(lambda _t, d, k=k: bac_rate(d, ctrl.lower, ctrl.upper, ctrl.gamma_delta, res.r[k], res.tau[k], ctrl.sign),
+                sol = solve_ivp(lambda _t, d, k=k: bac_rate(d, ctrl.lower, ctrl.upper, ctrl.gamma_delta, res.r[k], res.tau[k], ctrl.sign),  # noqa: B023 - solved at once
                                 (0.0, h), res.delta_hat[k], method="DOP853", rtol=1e-12, atol=1e-14)
                 worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - res.delta_hat[k + 1]) / width)))
             far = np.nonzero(near[:-1].any(axis=1))[0]
@@ -489,7 +493,8 @@ def sampled_continuous_check(setup: Setup, horizon: float, factors: tuple[int, i
     base = setup.options.model_copy(update={"t_final": horizon})
     args = (setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0)
     grid = 1.0 / (base.rate_hz * factors[0])
-    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "engine": "auto", "rtol": 1e-10, "atol": 1e-12, "record_dt": grid}))
+    cont = simulate(*args, base.model_copy(update={"mode": "continuous", "engine": "auto", "rtol": 1e-10, "atol": 1e-12,
+                                                   "record_dt": grid}))
     errs = []
     for factor in factors:
         samp = simulate(*args, base.model_copy(update={"mode": "sampled", "rate_hz": base.rate_hz * factor}))
@@ -498,7 +503,8 @@ def sampled_continuous_check(setup: Setup, horizon: float, factors: tuple[int, i
     ratio = errs[0] / max(errs[1], 1e-300)
     want = 0.5 * factors[1] / factors[0]  # first order in the period: ideally factors[1] / factors[0]
     return Check("sampled_converges_to_continuous", ratio > want, ratio, want,
-                 f"max |q_sampled - q_continuous| at {factors[0]}x / {factors[1]}x the rate = {errs[0]:.3g} / {errs[1]:.3g}, ideal actuator")
+                 f"max |q_sampled - q_continuous| at {factors[0]}x / {factors[1]}x the rate = {errs[0]:.3g} / "
+                 f"{errs[1]:.3g}, ideal actuator")
 
 
 def run_verification(
@@ -521,25 +527,46 @@ def run_verification(
     if horizon < 2.0 * period * (1.0 - 1e-9):  # the update-path check compares one recorded step with the next
         raise ParameterError("horizon", f"must span at least two controller periods (2 / rate_hz = {2.0 * period:g} s), "
                                         f"got {horizon:g} s")
-    checks = model_checks(setup.model, rng)
-    checks.append(trajectory_check(setup.trajectory, setup.options.t_final, rng))
+    n = setup.model.n_joints
+    log.info("verify %s / %s: %d joints, horizon %g s (Ctrl-C stops it; the run-based checks grow with the "
+             "joints cubed)", scenario.name, controller, n, horizon)
+    with _step("model identities"):
+        checks = model_checks(setup.model, rng)
+        checks.append(trajectory_check(setup.trajectory, setup.options.t_final, rng))
     ctrl = setup.controller
-    run_based: list[tuple[tuple[str, ...], Any]] = []
+    run_based: list[tuple[tuple[str, ...], Any, str]] = []
     if isinstance(ctrl, AdaptiveController):
         checks.append(gain_check(ctrl))
         checks.append(proof_assumption_check(setup, horizon))
         if isinstance(ctrl, PAC):  # BAC does not use the projection
             checks.append(projection_check(ctrl, rng))
         if isinstance(ctrl, _EffectivenessEstimating):
-            run_based.append((("estimate_within_bounds",), lambda: [bounds_check(setup, horizon)]))
+            run_based.append((("estimate_within_bounds",), lambda: [bounds_check(setup, horizon)], "estimate bounds"))
         short = min(horizon, max(2.0 * period, period * math.floor(2.0 / period + 1e-9)))  # at most 2 s, whole periods
-        run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, short)]))
+        run_based.append((("update_paths",), lambda: [update_path_check(scenario, settings, controller, short)],
+                          "update paths"))
         run_based.append(((f"lyapunov_identity_{ctrl.name}", f"lyapunov_proof_{ctrl.name}", "bounding_function_3_29",
-                           "lyapunov_decrease_3_44"), lambda: lyapunov_checks(ideal_plant(setup), horizon)))
-    run_based.append((("sampled_converges_to_continuous",), lambda: [sampled_continuous_check(setup, horizon)]))
-    for names, make in run_based:
+                           "lyapunov_decrease_3_44"), lambda: lyapunov_checks(ideal_plant(setup), horizon),
+                          "Lyapunov analysis (a tight continuous run)"))
+    run_based.append((("sampled_converges_to_continuous",), lambda: [sampled_continuous_check(setup, horizon)],
+                      "sampled against continuous"))
+    for names, make, label in run_based:
         try:
-            checks.extend(make())
+            with _step(label):
+                checks.extend(make())
         except SimulationDiverged as exc:  # a diverging law fails its checks; the others still run
             checks.extend(Check(name, False, float("nan"), float("nan"), str(exc)) for name in names)
     return checks
+
+
+log = logging.getLogger("adaptarm.verify")  # progress, one line a step (the CLI prints it on stderr)
+
+
+@contextmanager
+def _step(what: str) -> Iterator[None]:
+    """Say on the ``adaptarm.verify`` logger what verify is doing, and how long it took: a long
+    verification (a many-joint arm) shows where it is, and Ctrl-C stops it (exit 130)."""
+    started = time.perf_counter()
+    log.info("verify: %s ...", what)
+    yield
+    log.info("verify: %s: %.1f s", what, time.perf_counter() - started)

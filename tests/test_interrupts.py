@@ -85,3 +85,21 @@ def test_a_sweep_stops_its_workers_and_resumes(tmp_path):
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert '"runs": 12' in done.stdout and '"computed": 12' not in done.stdout  # resumed, not redone
+
+
+def test_an_interrupted_command_leaves_without_the_interpreters_shutdown(tmp_path):
+    """After the interrupt has unwound (files whole, workers stopped, one line said), the console script
+    leaves by ``os._exit``: the interpreter's shutdown took 1.3-1.8 s at a load of 6-8 (issue 22), which
+    an atexit hook registered before the command stands for here: it must not run."""
+    code = ("import atexit, sys\n"
+            "atexit.register(lambda: print('shutdown ran', flush=True))\n"
+            "from adaptarm import cli\n"
+            f"sys.argv = ['adaptarm', 'run', 'thesis-ch4', '--set', 't_final=20000', '--set', 'record_every=1000', "
+            f"'--out', {str(tmp_path / 'run')!r}]\n"
+            "cli.entry()\n")
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, preexec_fn=_default_sigint)
+    rc, _, out, err = _interrupt(proc, signal.SIGINT, 6.0)
+    assert rc == 130 and "interrupted" in err and "Traceback" not in err
+    assert "shutdown ran" not in out

@@ -741,13 +741,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 err_console.print(f"interrupted: {args.command} stopped; finished runs are kept, nothing is "
                                   "half-written", markup=False)
-            if args.command == "sweep" and threading.current_thread() is threading.main_thread() and _from_entry:
-                # the workers are stopped and every chunk on disk is whole; leave without the process
-                # pool's exit hooks, which can wait for a feeder thread that writes to dead workers
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os._exit(EXIT_INTERRUPTED)
-            return EXIT_INTERRUPTED
+            return EXIT_INTERRUPTED  # the console script then leaves at once (entry)
         finally:
             announcer.removeHandler(lines)
             announcer.setLevel(level)
@@ -760,13 +754,17 @@ def _terminate(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-_from_entry = False  # set by the console script: only then may an interrupted sweep leave by os._exit
-
-
 def entry() -> None:  # pragma: no cover - console script
-    global _from_entry
-    _from_entry = True
-    sys.exit(main())
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        # Everything is stopped and on disk: temporary files were removed as the interrupt unwound,
+        # sweep workers stopped, an arm brought to zero PWM and its log closed.  Leave without the
+        # interpreter's shutdown: at a load of 6-8 it takes 1.3-1.8 s (modules, finalizers), and a
+        # process pool's exit hooks can wait for a feeder thread that writes to dead workers.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -358,6 +358,7 @@ CLI_CASES = [
     P(run_case(CH4, "rate_hz=1e9"), "rate_hz", "range-rate_hz-1e9"),
     P(run_case(CH4, "substeps=100000"), "substeps", "range-substeps-1e5"),
     P(run_case(CH4, "rate_hz=0.01", "t_final=1"), "rate_hz", "range-period-longer-than-t_final"),
+    P(run_case(CH4, "tfinal=1"), ("tfinal", "did you mean t_final or t_fault?"), "unknown-key-did-you-mean"),
     P(verify_case("--horizon", "1", sets=("rate_hz=0.5", "t_final=4")), ("horizon", "two controller periods"),
       "verify-horizon-shorter-than-two-periods"),
     P(run_case(CH4, "t_final=1e6"), "t_final", "range-too-many-samples"),

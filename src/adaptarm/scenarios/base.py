@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 from abc import ABC, abstractmethod
@@ -223,8 +224,10 @@ class Scenario(ABC):
         if unknown:
             key = str(unknown[0])
             shown = key if len(key) <= 60 else key[:57] + "..."
+            close = difflib.get_close_matches(key, valid, n=3, cutoff=0.6)
+            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
             raise ParameterError(
-                shown, f"unknown setting for scenario {self.name!r}; valid keys: {', '.join(valid)}"
+                shown, f"unknown setting for scenario {self.name!r}{hint}; valid keys: {', '.join(valid)}"
             )
         defaults = self.default_settings()
         if "gamma_phi" in overrides:  # a Gamma the user gives applies to every law, unless one's own is given too

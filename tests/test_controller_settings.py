@@ -97,8 +97,9 @@ def test_a_bad_value_of_the_gain_exits_2_naming_it(readme, capsys, value, why):
 
 def test_an_unknown_key_lists_the_controllers_setting_and_other_controllers_ignore_it(readme, capsys):
     assert main(["run", "thesis-ch4", "--set", "kii=2"]) == 2
-    err = capsys.readouterr().err
-    assert "kii" in err and "valid keys" in err and re.search(r"\bki\b", err.split("valid keys")[1])
+    err = " ".join(capsys.readouterr().err.split())  # the console wraps at 80 columns
+    assert "kii" in err and "did you mean ki" in err and "valid keys" in err
+    assert re.search(r"\bki\b", err.split("valid keys")[1])
     pac = _run_json(capsys, "--controller", "pac", *SHORT)
     pac_ki = _run_json(capsys, "--controller", "pac", "--set", "ki=5", *SHORT)
     assert pac_ki["metrics"] == pac["metrics"] and pac_ki["settings"]["ki"] == 5.0

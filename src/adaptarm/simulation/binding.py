@@ -123,13 +123,10 @@ class LoopComponents:
         """The run's :class:`~.loop_data.Schedule` from its options."""
         return D.Schedule(period=float(opts.period), substeps=int(opts.substeps), n_bounded=int(self.controller.n_delta),
                           n_samples=int(opts.n_samples), state_bound=float(opts.state_bound),
-                          record_every=int(opts.record_every),
-                          record_inertia=isinstance(self.controller, AdaptiveController))
+                          record_every=int(opts.record_every), record_inertia=records_inertia(self.controller))
 
-    def sizes(self, n_state: int, record_inertia: bool) -> D.Sizes:
-        act = self.actuation
-        return D.Sizes(self.model.n_joints, int(n_state), int(self.controller.n_delta), len(act.output_names),
-                       len(act.stage_names), bool(record_inertia))
+    def sizes(self, n_state: int) -> D.Sizes:
+        return record_sizes(self.model.n_joints, self.controller, self.actuation, n_state)
 
     def methods(self) -> dict[str, Any]:
         """The loop's names bound to the components' Python methods (the Python engine)."""
@@ -149,6 +146,17 @@ class LoopComponents:
                "measure": PL.exact_measure if sensor is None else (lambda params, state, q, dq, h: sensor.measure(state, q, dq, h)),
                "limit": PL.free_joints if limits is None else (lambda params, z: limits.apply(z))}
         return out
+
+
+def records_inertia(controller: Controller) -> bool:
+    """Whether the loop records ``M(q_k)``: for an adaptive controller's Lyapunov function."""
+    return isinstance(controller, AdaptiveController)
+
+
+def record_sizes(n_joints: int, controller: Controller, actuation: Actuation, n_state: int) -> D.Sizes:
+    """What the records' shapes depend on, for these components (a controller state of ``n_state``)."""
+    return D.Sizes(int(n_joints), int(n_state), int(controller.n_delta), len(actuation.output_names),
+                   len(actuation.stage_names), records_inertia(controller))
 
 
 def _actuation_step(act: Actuation) -> Any:
@@ -192,7 +200,7 @@ def loop_arguments(components: LoopComponents, q0: np.ndarray, dq0: np.ndarray, 
                         np.asarray(a0, dtype=float).copy())
     schedule = components.schedule(opts)
     return LoopArguments(params if params is not None else components.placeholder_parameters(), schedule, state,
-                         components.sizes(state.x.shape[0], schedule.record_inertia), state_names(components.controller))
+                         components.sizes(state.x.shape[0]), state_names(components.controller))
 
 
 @dataclass(frozen=True)

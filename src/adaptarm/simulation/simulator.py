@@ -163,14 +163,14 @@ def available_memory() -> int | None:
 
 def estimate_bytes(n_joints: int, controller: Controller, act: Actuation, opts: SimulationOptions) -> tuple[int, int]:
     """``(recorded samples, bytes)`` a run's trace will take in memory, records and result together."""
-    from .loop_data import Sizes, record_bytes, recorded_rows
+    from .binding import record_sizes
+    from .loop_data import record_bytes, recorded_rows
 
     if opts.mode == "sampled":
         rows = recorded_rows(opts.n_samples, opts.record_every)
     else:
         rows = int(round(opts.t_final / opts.recording_interval)) + 1
-    sizes = Sizes(n_joints, len(controller.init()), int(controller.n_delta), len(act.output_names),
-                  len(act.stage_names), isinstance(controller, AdaptiveController))
+    sizes = record_sizes(n_joints, controller, act, len(controller.init()))
     per = record_bytes(sizes, rows)
     return rows, RESULT_COPIES * per
 

@@ -33,8 +33,9 @@ def test_records_allocation_and_memory_estimate_follow_the_one_table():
 
 
 def _counting(calls: list[str], namespace: dict) -> dict:
-    """The Python loop namespace with its two halves counted (the loop reads them as globals)."""
-    for name in ("sample_period", "integrate_period"):
+    """The Python loop namespace with its two halves counted (the loop, and the allocating forms the
+    runner and the backend call, read them as globals)."""
+    for name in ("sample_period_into", "integrate_period_into"):
         real = namespace[name]
 
         def counted(*args, _real=real, _name=name):
@@ -57,7 +58,7 @@ def test_the_offline_loop_the_runner_and_the_sim_backend_call_the_same_two_halve
     simulate(setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts,
              sensor=setup.sensor, limits=setup.limits)
     # every sample is sampled; every period but the last is integrated
-    assert calls.count("sample_period") == n_samples + 1 and calls.count("integrate_period") == n_samples
+    assert calls.count("sample_period_into") == n_samples + 1 and calls.count("integrate_period_into") == n_samples
     calls.clear()
     backend = SimBackend(setup, engine="python", record=False)
     outcome = run(cfg, backend, None, setup=setup, paced=False)
@@ -65,7 +66,7 @@ def test_the_offline_loop_the_runner_and_the_sim_backend_call_the_same_two_halve
     cycles = int(round(cfg.duration / setup.options.period)) + 1
     # the runner samples once a cycle (and once to warm up); the backend integrates before each read but
     # the first (and once at open, on a copy, to load its code)
-    assert calls.count("sample_period") == cycles + 1 and calls.count("integrate_period") == cycles
+    assert calls.count("sample_period_into") == cycles + 1 and calls.count("integrate_period_into") == cycles
 
 
 @dataclasses.dataclass

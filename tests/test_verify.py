@@ -73,7 +73,7 @@ def test_sac_under_a_deficiency_is_outside_its_proof():
     assert failed(checks_for("sac", delta=0.0)) == set()
 
 
-ORIGINAL = {name: getattr(K, name) for name in ("desired_compensation", "clipped_euler_step", "projection")}
+ORIGINAL = {name: getattr(K, name) for name in ("desired_compensation_into", "clipped_euler_step_into", "projection_entry")}
 
 
 def _flip(fn, index=None):
@@ -88,28 +88,27 @@ def _flip(fn, index=None):
 
 
 def _flip_phi_update(*args):
-    u, dphi, r = ORIGINAL["desired_compensation"](*args)
-    return u, -dphi, r
+    ORIGINAL["desired_compensation_into"](*args)
+    dphi = args[-2]
+    dphi[:] = -dphi
 
 
-def _euler_backwards(x, dx, h, start, lower, upper):
-    return ORIGINAL["clipped_euler_step"](x, -dx, h, start, lower, upper)
+def _euler_backwards(x, dx, h, start, lower, upper, out, hits):
+    ORIGINAL["clipped_euler_step_into"](x, -dx, h, start, lower, upper, out, hits)
 
 
 def _flip_projection_layer(theta, y, lower, upper, eps):
-    out = ORIGINAL["projection"](theta, y, lower, upper, eps)
-    active = out != y
-    out[active] = -out[active]
-    return out
+    out = ORIGINAL["projection_entry"](theta, y, lower, upper, eps)
+    return -out if out != y else out
 
 
 MUTATIONS = {
     # (kernel, replacement factory, controller, checks that must fail)
     "bac log-odds step sign": ("bac_log_odds_rate", lambda f: _flip(f), "bac", {"update_paths", "lyapunov_identity_bac"}),
-    "pac update sign": ("pac_rate", lambda f: _flip(f), "pac", {"update_paths", "lyapunov_identity_pac"}),
-    "pac clipped step direction": ("clipped_euler_step", lambda f: _euler_backwards, "pac", {"update_paths"}),
-    "projection inside its layer": ("projection", lambda f: _flip_projection_layer, "pac", {"update_paths"}),
-    "phi_hat update sign": ("desired_compensation", lambda f: _flip_phi_update, "bac", {"update_paths", "lyapunov_identity_bac"}),
+    "pac update sign": ("pac_rate_entry", lambda f: _flip(f), "pac", {"update_paths", "lyapunov_identity_pac"}),
+    "pac clipped step direction": ("clipped_euler_step_into", lambda f: _euler_backwards, "pac", {"update_paths"}),
+    "projection inside its layer": ("projection_entry", lambda f: _flip_projection_layer, "pac", {"update_paths"}),
+    "phi_hat update sign": ("desired_compensation_into", lambda f: _flip_phi_update, "bac", {"update_paths", "lyapunov_identity_bac"}),
 }
 
 

@@ -68,10 +68,50 @@ def rmatvec(a, x):  # type: ignore[no-untyped-def]
     return a.T @ x
 
 
+def borrow(value):  # type: ignore[no-untyped-def]
+    """``value`` itself; in compiled code, the same arrays (any nesting of tuples and named tuples of
+    them) as borrowed references, which numba does not reference-count.
+
+    Every array that compiled code passes to a function or binds to a variable costs it two atomic
+    reference-count updates (about 5 ns each); in the sampled-data loop, whose kernels pass their
+    parameters down several calls per sample, they were more than half of its time.  A borrowed array
+    costs nothing, and is valid only while its owner lives: the loop borrows the arguments its caller
+    holds for the whole call (its parameters), never an array it allocates or returns.
+    """
+    return value
+
+
 def _define_overloads() -> None:
-    """The compiled forms of :func:`matvec` and :func:`rmatvec`."""
+    """The compiled forms of :func:`matvec`, :func:`rmatvec` and :func:`borrow`."""
     import numpy as _np
+    from numba.core import cgutils as _cgutils
+    from numba.core import types as _types
+    from numba.extending import intrinsic as _intrinsic
     from numba.extending import overload as _overload
+
+    def borrowed_value(context, builder, ty, value):  # type: ignore[no-untyped-def]
+        if isinstance(ty, _types.Array):  # the same array struct with no meminfo (and no parent object)
+            array = context.make_array(ty)(context, builder, value=value)
+            array.meminfo = _cgutils.get_null_value(array.meminfo.type)
+            array.parent = _cgutils.get_null_value(array.parent.type)
+            return array._getvalue()
+        if isinstance(ty, _types.BaseTuple):
+            out = value
+            for i, member in enumerate(ty):
+                out = builder.insert_value(out, borrowed_value(context, builder, member, builder.extract_value(value, i)), i)
+            return out
+        return value
+
+    @_intrinsic
+    def _borrow(typingctx, value):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return borrowed_value(context, builder, signature.args[0], args[0])
+
+        return value(value), codegen
+
+    @_overload(borrow)
+    def _borrow_compiled(value):  # type: ignore[no-untyped-def]
+        return lambda value: _borrow(value)
 
     @_overload(matvec)
     def _matvec_compiled(a, x):  # type: ignore[no-untyped-def]

@@ -149,9 +149,18 @@ def ideal_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: Floa
 
 
 @kernel
+def ideal_torque_into(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray, out: FloatArray) -> None:
+    """:class:`IdealActuation` into ``out``: ``Lambda(t) tau``."""
+    for i in range(out.shape[0]):
+        out[i] = lam[i] * held[i]
+
+
+@kernel
 def ideal_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
-    """:class:`IdealActuation`: ``Lambda(t) tau``."""
-    return lam * held
+    """:func:`ideal_torque_into`, returned."""
+    out = np.empty(held.shape[0])
+    ideal_torque_into(params, t, lam, held, dq, out)
+    return out
 
 
 @kernel
@@ -179,6 +188,16 @@ def pwm_torque(params: PWMParameters, t: float, lam: FloatArray, held: FloatArra
     motor = params.motor
     return motor_torque(held, dq, params.motor_servos, motor.kt, motor.resistance, motor.supply, motor.ke,
                         motor.current_limit)
+
+
+@kernel
+def pwm_torque_into(params: PWMParameters, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray,
+                    out: FloatArray) -> None:
+    """:func:`pwm_torque` into ``out``: the same :func:`motor_torque`, called joint by joint with floats."""
+    motor = params.motor
+    for i in range(out.shape[0]):
+        out[i] = motor_torque(held[i], dq[i], params.motor_servos[i], motor.kt, motor.resistance, motor.supply, motor.ke,
+                              motor.current_limit)
 
 
 @kernel
@@ -475,6 +494,9 @@ class Actuation(ABC):
     output_names: tuple[str, ...] = ()  # stage outputs recorded per sample, one row each
     sample_kernel: Any = None
     torque_kernel: Any = None
+    # optional: ``(params, t, lam, held, dq, out)`` writing the torque into ``out`` (the compiled loop calls it
+    # at every integrator stage, so as to allocate nothing); used only where it matches ``torque_kernel``'s class
+    torque_into_kernel: Any = None
 
     @property
     def n_joints(self) -> int:
@@ -521,6 +543,7 @@ class IdealActuation(Actuation):
     stage_names: tuple[str, ...] = ()
     sample_kernel = staticmethod(ideal_sample)
     torque_kernel = staticmethod(ideal_torque)
+    torque_into_kernel = staticmethod(ideal_torque_into)
 
     def kernel_parameters(self) -> tuple[Any, ...]:
         return ()  # its kernels read nothing
@@ -554,6 +577,7 @@ class PWMActuation(Actuation):
     output_names: tuple[str, ...] = ("lambda_tau", "duty_command", "duty_saturated")
     sample_kernel = staticmethod(pwm_sample)
     torque_kernel = staticmethod(pwm_torque)
+    torque_into_kernel = staticmethod(pwm_torque_into)
 
     def __post_init__(self) -> None:
         for name, kind in (("effectiveness", Effectiveness), ("conversion", TorqueToPWM), ("saturation", Saturation),

@@ -42,15 +42,35 @@ class StepFaultParameters(NamedTuple):
 
 
 @kernel
+def constant_delta_into(params: ConstantEffectivenessParameters, t: float, out: FloatArray) -> None:
+    """delta(t) of :class:`ConstantEffectiveness` into ``out``: ``params.delta``."""
+    for i in range(out.shape[0]):
+        out[i] = params.delta[i]
+
+
+@kernel
 def constant_delta(params: ConstantEffectivenessParameters, t: float) -> FloatArray:
-    """delta(t) of :class:`ConstantEffectiveness`: ``params.delta``."""
-    return params.delta.copy()
+    """:func:`constant_delta_into`, returned."""
+    out = np.empty(params.delta.shape[0])
+    constant_delta_into(params, t, out)
+    return out
+
+
+@kernel
+def step_delta_into(params: StepFaultParameters, t: float, out: FloatArray) -> None:
+    """delta(t) of :class:`StepFault` into ``out``: ``params.after`` from ``params.t_fault``, ``params.before``
+    until then."""
+    values = params.after if t >= params.t_fault else params.before
+    for i in range(out.shape[0]):
+        out[i] = values[i]
 
 
 @kernel
 def step_delta(params: StepFaultParameters, t: float) -> FloatArray:
-    """delta(t) of :class:`StepFault`: ``params.after`` from ``params.t_fault``, ``params.before`` until then."""
-    return (params.after if t >= params.t_fault else params.before).copy()
+    """:func:`step_delta_into`, returned."""
+    out = np.empty(params.before.shape[0])
+    step_delta_into(params, t, out)
+    return out
 
 
 class Effectiveness(ABC):
@@ -66,6 +86,9 @@ class Effectiveness(ABC):
     n_joints: int
     allow_dead: bool = False
     delta_kernel: Any = None
+    # optional: ``(params, t, out)`` writing delta(t) into ``out``, which the compiled loop calls so as to
+    # allocate nothing; used only where it matches ``delta_kernel``'s class
+    delta_into_kernel: Any = None
 
     def kernel_parameters(self) -> Any:
         """The values ``delta_kernel`` takes."""
@@ -107,6 +130,7 @@ class ConstantEffectiveness(Effectiveness):
     """
 
     delta_kernel = staticmethod(constant_delta)
+    delta_into_kernel = staticmethod(constant_delta_into)
 
     def __init__(self, delta: ArrayLike, *, allow_dead: bool = False) -> None:
         d = as_vector("delta", delta)
@@ -125,6 +149,7 @@ class StepFault(Effectiveness):
     """delta jumps from ``before`` to ``after`` at ``t_fault`` (a sudden actuator fault)."""
 
     delta_kernel = staticmethod(step_delta)
+    delta_into_kernel = staticmethod(step_delta_into)
 
     def __init__(self, before: ArrayLike, after: ArrayLike, t_fault: float, *, allow_dead: bool = False) -> None:
         b = as_vector("before", before)

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._kernel import kernel, matvec, rmatvec
+from .._kernel import kernel
 from .._validation import FloatArray
 
 if TYPE_CHECKING:  # the parameter structures live beside their controllers (which import this module)
@@ -49,26 +49,36 @@ SIGN_AS_PRINTED = -1.0
 
 
 @kernel
-def projection(theta: FloatArray, y: FloatArray, lower: FloatArray, upper: FloatArray, eps: float) -> FloatArray:
-    """Component-wise projection operator with boundary layer ``eps`` (thesis section 3.2).
+def projection_entry(theta: float, y: float, lower: float, upper: float, eps: float) -> float:
+    """One entry of the projection operator with boundary layer ``eps`` (thesis section 3.2).
 
-    ``Proj(theta_i, y_i) = (upper_i - theta_i) y_i / eps`` if ``theta_i > upper_i - eps`` and ``y_i > 0``,
-    ``(theta_i - lower_i) y_i / eps`` if ``theta_i < lower_i + eps`` and ``y_i < 0``, and ``y_i`` otherwise.
-    It satisfies ``(theta - theta*)^T (Proj(theta, y) - y) <= 0`` for ``theta*`` in the shrunk box (3.35).
+    ``Proj(theta, y) = (upper - theta) y / eps`` if ``theta > upper - eps`` and ``y > 0``,
+    ``(theta - lower) y / eps`` if ``theta < lower + eps`` and ``y < 0``, and ``y`` otherwise.
     """
-    out = y.copy()
+    if theta > upper - eps and y > 0.0:
+        return (upper - theta) * y / eps
+    if theta < lower + eps and y < 0.0:
+        return (theta - lower) * y / eps
+    return y
+
+
+@kernel
+def projection(theta: FloatArray, y: FloatArray, lower: FloatArray, upper: FloatArray, eps: float) -> FloatArray:
+    """The component-wise projection operator, :func:`projection_entry` per entry.  It satisfies
+    ``(theta - theta*)^T (Proj(theta, y) - y) <= 0`` for ``theta*`` in the shrunk box (3.35)."""
+    out = np.empty(y.shape[0])
     for i in range(theta.shape[0]):
-        if theta[i] > upper[i] - eps and y[i] > 0.0:
-            out[i] = (upper[i] - theta[i]) * y[i] / eps
-        elif theta[i] < lower[i] + eps and y[i] < 0.0:
-            out[i] = (theta[i] - lower[i]) * y[i] / eps
+        out[i] = projection_entry(theta[i], y[i], lower[i], upper[i], eps)
     return out
 
 
 @kernel
 def rho_value(rho0: float, rho1: float, e: FloatArray) -> float:
     """Bounding function (3.16): ``rho = max(z1, z3) + max(z2, z4) ||e||``; constant when ``rho1 = 0``."""
-    return rho0 + rho1 * np.sqrt(np.sum(e * e))
+    squares = 0.0
+    for i in range(e.shape[0]):  # not np.linalg.norm: compiled, that is a BLAS call (and its threads)
+        squares += e[i] * e[i]
+    return rho0 + rho1 * np.sqrt(squares)
 
 
 @kernel
@@ -111,12 +121,46 @@ def bac_log_odds_rate(
 
 
 @kernel
+def pac_rate_entry(delta_hat: float, lower: float, upper: float, eps: float, gamma: float, r: float, tau: float,
+                   sign: float) -> float:
+    """Projection-based effectiveness update (3.34) of one joint, sign ``s`` as in the module docstring."""
+    return sign * gamma * projection_entry(delta_hat, -sign * tau * r, lower, upper, eps)
+
+
+@kernel
 def pac_rate(
     delta_hat: FloatArray, lower: FloatArray, upper: FloatArray, eps: float, gamma: FloatArray,
     r: FloatArray, tau: FloatArray, sign: float,
 ) -> FloatArray:
-    """Projection-based effectiveness update (3.34), sign ``s`` as in the module docstring."""
-    return sign * gamma * projection(delta_hat, -sign * tau * r, lower, upper, eps)
+    """(3.34) for every joint (:func:`pac_rate_entry`)."""
+    out = np.empty(delta_hat.shape[0])
+    for i in range(delta_hat.shape[0]):
+        out[i] = pac_rate_entry(delta_hat[i], lower[i], upper[i], eps, gamma[i], r[i], tau[i], sign)
+    return out
+
+
+@kernel
+def desired_compensation_into(
+    phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray, mu: FloatArray, kr: FloatArray,
+    kn: float, rho0: float, rho1: float, gamma_phi: FloatArray, u: FloatArray, dphi: FloatArray, r: FloatArray,
+) -> None:
+    """The part every desired-compensation law shares, written into ``u`` (3.17), ``dphi`` (3.18) and
+    ``r`` (3.3): entry by entry, so that the compiled loop allocates nothing for it."""
+    n, p = yd.shape
+    rho = rho_value(rho0, rho1, e)
+    damping = kn * rho * rho
+    for i in range(n):
+        r[i] = filtered_error(e[i], de[i], mu[i])
+    for i in range(n):
+        yphi = 0.0
+        for j in range(p):
+            yphi += yd[i, j] * phi_hat[j]
+        u[i] = yphi + kr[i] * r[i] + damping * r[i] + e[i]
+    for j in range(p):
+        ytr = 0.0
+        for i in range(n):
+            ytr += yd[i, j] * r[i]
+        dphi[j] = gamma_phi[j] * ytr
 
 
 @kernel
@@ -124,11 +168,11 @@ def desired_compensation(
     phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray, mu: FloatArray, kr: FloatArray,
     kn: float, rho0: float, rho1: float, gamma_phi: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The part every desired-compensation law shares: ``u`` (3.17), ``dphi_hat`` (3.18) and ``r``."""
-    r = filtered_error(e, de, mu)
-    rho = rho_value(rho0, rho1, e)
-    u = matvec(yd, phi_hat) + kr * r + kn * rho * rho * r + e
-    return u, gamma_phi * rmatvec(yd, r), r
+    """:func:`desired_compensation_into`, returning ``(u, dphi_hat, r)``."""
+    n, p = yd.shape
+    u, dphi, r = np.empty(n), np.empty(p), np.empty(n)
+    desired_compensation_into(phi_hat, e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi, u, dphi, r)
+    return u, dphi, r
 
 
 @kernel
@@ -140,48 +184,84 @@ def sac_compensation(
                                 gains.gamma_phi)
 
 
+@kernel
+def sac_compensation_into(gains: SACGains, phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray,
+                          u: FloatArray, dphi: FloatArray, r: FloatArray) -> None:
+    """:func:`desired_compensation_into` with the gains of a :class:`~adaptarm.laws.controllers.SACGains`."""
+    desired_compensation_into(phi_hat, e, de, yd, gains.mu, gains.kr, gains.kn, gains.rho0, gains.rho1,
+                              gains.gamma_phi, u, dphi, r)
+
+
 # -- control laws --------------------------------------------------------------------------------
 # One kernel per law, ``law(params, x, e, de, yd) -> (tau, dx)``, with ``params`` the controller's
 # gains, a NamedTuple read by name (:meth:`~adaptarm.laws.controllers.Controller.kernel_parameters`:
 # :class:`~adaptarm.laws.controllers.SACGains`, ``BACGains``, ``PACGains``, ...), ``x`` its state,
 # ``e = qd - q``, ``de = dqd - dq`` and ``yd`` the regressor of the controller's model at the desired
 # trajectory; and one update per law, ``advance(params, x, dx, h, n_bounded) -> (x_next, hits)``.
+# A law may also give the same computation writing into arrays the caller allocated once,
+# ``law_into(params, x, e, de, yd, tau, dx)`` and ``advance_into(params, x, dx, h, n_bounded, x_next,
+# hits)``, which the compiled loop calls so that a sample allocates nothing; the built-in laws are
+# written that way, and their pure forms allocate the outputs and call it (each equation once).
+
+
+@kernel
+def sac_law_into(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray,
+                 tau: FloatArray, dx: FloatArray) -> None:
+    """SAC (3.17)-(3.18) into ``tau``, ``dx``; ``params`` a :class:`~adaptarm.laws.controllers.SACGains`,
+    ``x = phi_hat``."""
+    sac_compensation_into(params, x, e, de, yd, tau, dx, np.empty(e.shape[0]))
 
 
 @kernel
 def sac_law(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """SAC (3.17)-(3.18); ``params`` a :class:`~adaptarm.laws.controllers.SACGains`, ``x = phi_hat``."""
-    u, dphi, _ = sac_compensation(params, x, e, de, yd)
-    return u, dphi
-
-
-@kernel
-def bac_law(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """BAC (3.31)-(3.33) with its estimate in log-odds; ``params`` a
-    :class:`~adaptarm.laws.controllers.BACGains`, ``x = [phi_hat, l]``."""
-    lower, upper = params.delta_min, params.delta_max
-    p = yd.shape[1]
-    n = e.shape[0]
-    u, dphi, r = sac_compensation(params.sac, x[:p], e, de, yd)
-    tau = u / (1.0 + bounded_from_log_odds(x[p : p + n], lower, upper))
-    dx = np.empty(p + n)
-    dx[:p] = dphi
-    dx[p:] = bac_log_odds_rate(lower, upper, params.gamma_delta, r, tau, params.sign)
+    """SAC (3.17)-(3.18): :func:`sac_law_into`, returning ``(tau, dx)``."""
+    tau, dx = np.empty(e.shape[0]), np.empty(x.shape[0])
+    sac_law_into(params, x, e, de, yd, tau, dx)
     return tau, dx
 
 
 @kernel
-def pac_law(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """PAC (3.31), (3.32), (3.34); ``params`` a :class:`~adaptarm.laws.controllers.PACGains`,
-    ``x = [phi_hat, delta_hat]``."""
+def bac_law_into(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray,
+                 tau: FloatArray, dx: FloatArray) -> None:
+    """BAC (3.31)-(3.33) with its estimate in log-odds, into ``tau``, ``dx``; ``params`` a
+    :class:`~adaptarm.laws.controllers.BACGains`, ``x = [phi_hat, l]``."""
+    lower, upper = params.delta_min, params.delta_max
     p = yd.shape[1]
     n = e.shape[0]
-    u, dphi, r = sac_compensation(params.sac, x[:p], e, de, yd)
-    tau = u / (1.0 + x[p : p + n])
-    dx = np.empty(p + n)
-    dx[:p] = dphi
-    dx[p:] = pac_rate(x[p : p + n], params.delta_min, params.delta_max, params.epsilon, params.gamma_delta, r, tau,
-                      params.sign)
+    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p], dx[p : p + n])  # u in tau, r in dx[p:]
+    delta_hat = bounded_from_log_odds(x[p : p + n], lower, upper)
+    for i in range(n):
+        tau[i] = tau[i] / (1.0 + delta_hat[i])  # (3.31)
+        dx[p + i] = bac_log_odds_rate(lower[i], upper[i], params.gamma_delta[i], dx[p + i], tau[i], params.sign)
+
+
+@kernel
+def bac_law(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """BAC: :func:`bac_law_into`, returning ``(tau, dx)``."""
+    tau, dx = np.empty(e.shape[0]), np.empty(x.shape[0])
+    bac_law_into(params, x, e, de, yd, tau, dx)
+    return tau, dx
+
+
+@kernel
+def pac_law_into(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray,
+                 tau: FloatArray, dx: FloatArray) -> None:
+    """PAC (3.31), (3.32), (3.34) into ``tau``, ``dx``; ``params`` a
+    :class:`~adaptarm.laws.controllers.PACGains`, ``x = [phi_hat, delta_hat]``."""
+    p = yd.shape[1]
+    n = e.shape[0]
+    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p], dx[p : p + n])  # u in tau, r in dx[p:]
+    for i in range(n):
+        tau[i] = tau[i] / (1.0 + x[p + i])  # (3.31)
+        dx[p + i] = pac_rate_entry(x[p + i], params.delta_min[i], params.delta_max[i], params.epsilon,
+                                   params.gamma_delta[i], dx[p + i], tau[i], params.sign)
+
+
+@kernel
+def pac_law(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """PAC: :func:`pac_law_into`, returning ``(tau, dx)``."""
+    tau, dx = np.empty(e.shape[0]), np.empty(x.shape[0])
+    pac_law_into(params, x, e, de, yd, tau, dx)
     return tau, dx
 
 
@@ -212,39 +292,71 @@ def playback_advance(params: PlaybackParameters, x: FloatArray, dx: FloatArray, 
 
 
 @kernel
+def euler_advance_into(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int, x_next: FloatArray,
+                       hits: FloatArray) -> None:
+    """Forward Euler ``x + h dx`` into ``x_next`` (exact for BAC's log-odds with ``r tau`` held); never
+    enforces a bound, so ``hits`` are zeros (and reads no parameter: any controller's, a user's plain tuple
+    included)."""
+    for i in range(x.shape[0]):
+        x_next[i] = x[i] + h * dx[i]
+    for i in range(n_bounded):
+        hits[i] = 0.0
+
+
+@kernel
 def euler_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
-    """Forward Euler ``x + h dx`` (exact for BAC's log-odds with ``r tau`` held); never enforces a bound
-    (and reads no parameter: any controller's, a user's plain tuple included)."""
-    return x + h * dx, np.zeros(n_bounded)
+    """:func:`euler_advance_into`, returning ``(x_next, hits)``."""
+    x_next, hits = np.empty(x.shape[0]), np.empty(n_bounded)
+    euler_advance_into(params, x, dx, h, n_bounded, x_next, hits)
+    return x_next, hits
+
+
+@kernel
+def pac_advance_into(params: PACGains, x: FloatArray, dx: FloatArray, h: float, n_bounded: int, x_next: FloatArray,
+                     hits: FloatArray) -> None:
+    """PAC's update into ``x_next``, ``hits``: forward Euler clipped onto ``[params.delta_min,
+    params.delta_max]`` (:func:`clipped_euler_step_into`)."""
+    clipped_euler_step_into(x, dx, h, x.shape[0] - n_bounded, params.delta_min, params.delta_max, x_next, hits)
 
 
 @kernel
 def pac_advance(params: PACGains, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
-    """PAC's update: forward Euler clipped onto ``[params.delta_min, params.delta_max]``
-    (:func:`clipped_euler_step`)."""
-    return clipped_euler_step(x, dx, h, x.shape[0] - n_bounded, params.delta_min, params.delta_max)
+    """:func:`pac_advance_into`, returning ``(x_next, hits)``."""
+    x_next, hits = np.empty(x.shape[0]), np.empty(n_bounded)
+    pac_advance_into(params, x, dx, h, n_bounded, x_next, hits)
+    return x_next, hits
 
 
 @kernel
-def clipped_euler_step(
-    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Forward-Euler step ``x + h dx`` that keeps ``x[start:start+n]`` inside ``[lower, upper]`` (PAC).
+def clipped_euler_step_into(
+    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray, out: FloatArray,
+    hits: FloatArray,
+) -> None:
+    """Forward-Euler step ``out = x + h dx`` that keeps ``out[start:start+n]`` inside ``[lower, upper]`` (PAC).
 
-    Returns the new state and, per bounded component, 1.0 where the Euler step left the bounds and
-    was clipped (0.0 elsewhere).  The projection guarantees the bounds only for an infinitesimal
-    step; a finite step can jump through the boundary layer.  Clipping onto the closed box is safe
-    for PAC because the projection lets an estimate on a bound move back inside.
+    ``hits``, per bounded component: 1.0 where the Euler step left the bounds and was clipped (0.0
+    elsewhere).  The projection guarantees the bounds only for an infinitesimal step; a finite step can
+    jump through the boundary layer.  Clipping onto the closed box is safe for PAC because the
+    projection lets an estimate on a bound move back inside.
     """
-    out = x + h * dx
-    n = lower.shape[0]
-    hits = np.zeros(n)
-    for i in range(n):
+    for i in range(x.shape[0]):
+        out[i] = x[i] + h * dx[i]
+    for i in range(lower.shape[0]):
         v = out[start + i]
+        hits[i] = 0.0
         if v < lower[i]:
             out[start + i] = lower[i]
             hits[i] = 1.0
         elif v > upper[i]:
             out[start + i] = upper[i]
             hits[i] = 1.0
+
+
+@kernel
+def clipped_euler_step(
+    x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`clipped_euler_step_into`, returning the new state and the hits."""
+    out, hits = np.empty(x.shape[0]), np.empty(lower.shape[0])
+    clipped_euler_step_into(x, dx, h, start, lower, upper, out, hits)
     return out, hits

@@ -31,7 +31,8 @@ from . import plant as PL
 TEMPLATE = Path(__file__).with_name("sampled_loop.py")
 PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = "
                "advance = effectiveness_delta = "
-               "actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: "
+               "actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = "
+               "controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = None  # @components: "
                "bound by the engine")
 
 # Per role: the kernel attributes a kind provides, the methods that wrap one of them (a class may
@@ -98,6 +99,12 @@ class LoopComponents:
             "measure": self.sensor.measure_kernel if self.sensor is not None else PL.exact_measure,
             "regressor": self.controller.model.kernels.regressor, "controller_law": self.controller.law_kernel,
             "controller_advance": self.controller.advance_kernel,
+            # the allocation-free forms, where the component gives one that matches its pure kernel
+            "reference_into": matching_into(self.trajectory, "trajectory_kernel", "trajectory_into_kernel"),
+            "controller_law_into": matching_into(self.controller, "law_kernel", "law_into_kernel"),
+            "controller_advance_into": matching_into(self.controller, "advance_kernel", "advance_into_kernel"),
+            "effectiveness_delta_into": matching_into(self.effectiveness, "delta_kernel", "delta_into_kernel"),
+            "deliver_into": matching_into(self.actuation, "torque_kernel", "torque_into_kernel"),
             "effectiveness_delta": self.effectiveness.delta_kernel,
             "actuate": self.actuation.sample_kernel, "deliver": self.actuation.torque_kernel,
             "drive": getattr(self.actuation, "drive_kernel", None),  # None: the template's (deliver, no states)
@@ -144,7 +151,10 @@ class LoopComponents:
                "drive": (None if getattr(act, "drive_kernel", None) is None else
                          (lambda params, t, lam_t, held, q, dq, w: act.drive(t, held, q, dq, w))),
                "measure": PL.exact_measure if sensor is None else (lambda params, state, q, dq, h: sensor.measure(state, q, dq, h)),
-               "limit": PL.free_joints if limits is None else (lambda params, z: limits.apply(z))}
+               "limit": PL.free_joints if limits is None else (lambda params, z: limits.apply(z)),
+               # the Python engine calls the pure methods: no allocation-free kernel stands in for them
+               "reference_into": None, "controller_law_into": None, "controller_advance_into": None,
+               "effectiveness_delta_into": None, "deliver_into": None}
         return out
 
 
@@ -376,6 +386,25 @@ def replaced_method(obj: Any, role: str) -> str | None:
         if base is not None and getattr(cls, name, None) is not getattr(base, name, None):
             return f"{cls.__name__}.{name}"
     return None
+
+
+def matching_into(obj: Any, pure: str, into: str) -> Any:
+    """``obj``'s allocation-free kernel ``into`` if it computes what its pure kernel ``pure`` does, else None
+    (the loop then calls the pure kernel and copies its result).
+
+    They match where the class that sets ``into`` is the class that sets ``pure`` or a subclass of it: a
+    subclass that replaces ``law_kernel`` and inherits ``law_into_kernel`` gets its own law, never its
+    parent's.  One set on the instance, or one that cannot be imported by name, is not used.
+    """
+    cls = type(obj)
+    fn = getattr(obj, into, None)
+    own = vars(obj) if hasattr(obj, "__dict__") else {}
+    if fn is None or into in own or pure in own:
+        return None
+    into_owner, pure_owner = _owner(cls, into), _owner(cls, pure)
+    if into_owner is None or pure_owner is None or not issubclass(into_owner, pure_owner):
+        return None
+    return fn if import_line(fn, into) is not None else None
 
 
 def import_line(fn: Any, alias: str) -> str | None:

@@ -91,6 +91,28 @@ class Sample(NamedTuple):
     hits: np.ndarray
 
 
+class Workspace(NamedTuple):
+    """The arrays one period's work writes into, allocated once per run (or per call of the loop) by
+    the template's ``workspace``, so that a sample of the compiled loop allocates nothing for them:
+    the commanded torque, the controller's derivative and next state, its bound enforcements, the
+    errors ``(e, de)`` the law reads, ``delta(t_k)`` and ``Lambda(t_k)``, the joint torque at ``t_k``, the
+    reference ``(qd, dqd, ddqd)``, the integrator's five stages, ``Lambda`` and the joint torque at an
+    integrator stage, and the joints' stop flags."""
+
+    tau: np.ndarray
+    dx: np.ndarray
+    x_next: np.ndarray
+    hits: np.ndarray
+    errors: np.ndarray
+    delta: np.ndarray
+    lam: np.ndarray
+    applied: np.ndarray
+    reference: np.ndarray
+    stages: np.ndarray
+    stage: np.ndarray
+    on_stop: np.ndarray
+
+
 class Sizes(NamedTuple):
     """What the records' shapes depend on."""
 

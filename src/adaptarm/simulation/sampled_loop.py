@@ -47,10 +47,10 @@ How the engines run this file:
 
 import numpy as np
 
-from adaptarm._kernel import matvec
+from adaptarm._kernel import borrow, matvec
 from adaptarm.models.base import spd_solve
 from adaptarm.simulation.integrators import rk4_into, rk4_into_for
-from adaptarm.simulation.loop_data import Sample
+from adaptarm.simulation.loop_data import Sample, Workspace
 
 COMPILE = False  # the compiled engine's copy says True
 CACHE = False
@@ -70,7 +70,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = None  # @components: bound by the engine
 
 
 @_jit
@@ -86,6 +86,61 @@ def advance_by_kernels(ctrl_params, x, dx, h, n_bounded):
 
 if COMPILE:
     control, advance = control_by_kernels, advance_by_kernels
+
+
+# The allocation-free forms the loop calls: a component's own ``*_into`` kernel where it gives one
+# (compiled engine), else its pure form with the result copied into the caller's arrays.
+
+
+@_jit
+def control_into_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
+    """The law by its allocation-free kernel, into ``work.tau``, ``work.dx`` (``work.errors``: e, de)."""
+    e, de = work.errors[0], work.errors[1]
+    for i in range(q.shape[0]):
+        e[i] = qd[i] - q[i]
+        de[i] = dqd[i] - dq[i]
+    controller_law_into(ctrl_params.gains, x, e, de, regressor(ctrl_params.theta, qd, dqd, ddqd), work.tau, work.dx)
+
+
+@_jit
+def control_into_by_copy(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
+    """The law by its pure form, copied into ``work.tau``, ``work.dx``."""
+    tau, dx = control(ctrl_params, x, t, q, dq, qd, dqd, ddqd)
+    work.tau[:] = tau
+    work.dx[:] = dx
+
+
+@_jit
+def advance_into_by_kernel(ctrl_params, x, h, n_bounded, work):
+    controller_advance_into(ctrl_params.gains, x, work.dx, h, n_bounded, work.x_next, work.hits)
+
+
+@_jit
+def advance_into_by_copy(ctrl_params, x, h, n_bounded, work):
+    x_next, hits = advance(ctrl_params, x, work.dx, h, n_bounded)
+    work.x_next[:] = x_next
+    work.hits[:] = hits
+
+
+@_jit
+def reference_by_copy(ref_params, t, qd, dqd, ddqd):
+    qd_t, dqd_t, ddqd_t = reference(ref_params, t)
+    qd[:] = qd_t
+    dqd[:] = dqd_t
+    ddqd[:] = ddqd_t
+
+
+control_into = control_into_by_kernels if COMPILE and controller_law_into is not None else control_into_by_copy
+advance_into = advance_into_by_kernel if COMPILE and controller_advance_into is not None else advance_into_by_copy
+reference_write = reference_into if COMPILE and reference_into is not None else reference_by_copy
+
+
+@_jit
+def workspace(n, n_x, n_bounded, n_z):
+    """A :class:`~.loop_data.Workspace` for ``n`` joints, a controller state of ``n_x`` (``n_bounded``
+    of them bounded) and a plant state of ``n_z``."""
+    return Workspace(np.empty(n), np.empty(n_x), np.empty(n_x), np.empty(n_bounded), np.empty((2, n)), np.empty(n),
+                     np.empty(n), np.empty(n), np.empty((3, n)), np.empty((5, n_z)), np.empty((3, n)), np.empty(n))
 
 
 @_jit
@@ -120,17 +175,61 @@ def drive_from_deliver(act_params, t, lam, held, q, dq, w):
     return deliver(act_params, t, lam, held, dq), w
 
 
+HAS_DRIVETRAIN = drive is not None
 if drive is None:
     drive = drive_from_deliver
 
 
 @_jit
-def plant_rhs_into(t, z, out, held, plant_params, eff_params, act_params):
+def delta_by_copy(eff_params, t, out):
+    out[:] = effectiveness_delta(eff_params, t)
+
+
+@_jit
+def deliver_by_copy(act_params, t, lam, held, dq, out):
+    out[:] = deliver(act_params, t, lam, held, dq)
+
+
+delta_write = effectiveness_delta_into if COMPILE and effectiveness_delta_into is not None else delta_by_copy
+deliver_write = deliver_into if COMPILE and deliver_into is not None else deliver_by_copy
+
+
+@_jit
+def drive_by_deliver(act_params, t, lam, held, q, dq, w, torque):
+    """The joint torque into ``torque`` for an actuation without drivetrain states; returns ``dw`` (empty)."""
+    deliver_write(act_params, t, lam, held, dq, torque)
+    return w
+
+
+@_jit
+def drive_by_copy(act_params, t, lam, held, q, dq, w, torque):
+    """An actuation with drivetrain states: ``drive``'s torque copied into ``torque``; returns ``dw``."""
+    joint_torque, dw = drive(act_params, t, lam, held, q, dq, w)
+    torque[:] = joint_torque
+    return dw
+
+
+drive_write = drive_by_copy if HAS_DRIVETRAIN else drive_by_deliver
+
+
+@_jit
+def effectiveness_into(eff_params, t, delta, lam):
+    """``delta(t)`` and ``Lambda(t) = 1 + delta(t)`` (diagonals) into ``delta`` and ``lam``."""
+    delta_write(eff_params, t, delta)
+    for i in range(delta.shape[0]):
+        lam[i] = 1.0 + delta[i]
+
+
+@_jit
+def plant_rhs_into(t, z, out, held, stage, plant_params, eff_params, act_params):
     """``out = z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
-    input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none)."""
+    input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none; ``stage``, ``(3, n)``:
+    where delta, Lambda and the joint torque at ``t`` are written)."""
     n = held.shape[0]
     q, dq, w = z[:n], z[n:2 * n], z[2 * n:]
-    torque, dw = drive(act_params, t, 1.0 + effectiveness_delta(eff_params, t), held, q, dq, w)
+    lam, torque = stage[1], stage[2]
+    effectiveness_into(eff_params, t, stage[0], lam)
+    dw = drive_write(act_params, t, lam, held, q, dq, w, torque)
     for i in range(n):
         out[i] = dq[i]
     forward_dynamics_into(plant_params, q, dq, torque, out[n:2 * n])
@@ -154,37 +253,57 @@ def continuous_rhs(t, y, n, params):
 
 
 # RK4 calling plant_rhs_into directly (a function passed as an argument value numba could not cache):
-# ``plant_step_into(t, z, h, work, held, plant_params, eff_params, act_params)`` advances z in place
+# ``plant_step_into(t, z, h, work, held, stage, plant_params, eff_params, act_params)`` advances z in place
 plant_step_into = rk4_into_for(plant_rhs_into) if COMPILE else rk4_into(plant_rhs_into)
 
 
 @_jit
-def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
+def sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work):
     """The sampling half of a period, at ``t = t_k``: the law at the measured ``(q, dq)`` and the
     reference, ``delta(t_k)``, the actuation (whose held input stays until ``t_{k+1}``) and the
-    controller's update.  The offline loop, the hardware runner and the sim backend's caller all call
-    this; it returns a :class:`~.loop_data.Sample` (the new states in it: nothing is changed in place)."""
+    controller's update.  Returns a :class:`~.loop_data.Sample` whose torque, next controller state and
+    hits are ``work``'s arrays (a :class:`~.loop_data.Workspace`: valid until the next call with it)."""
     h = schedule.period
-    tau, dx = control(params.control, x, t, q, dq, qd, dqd, ddqd)
-    d = effectiveness_delta(params.effectiveness, t)
-    held, a_next, outputs, flags = actuate(params.actuation, a, t, 1.0 + d, tau, h)
-    x_next, hits = advance(params.control, x, dx, h, schedule.n_bounded)
-    return Sample(tau, d, held, a_next, outputs, flags, x_next, hits)
+    control_into(params.control, x, t, q, dq, qd, dqd, ddqd, work)
+    effectiveness_into(params.effectiveness, t, work.delta, work.lam)
+    held, a_next, outputs, flags = actuate(params.actuation, a, t, work.lam, work.tau, h)
+    advance_into(params.control, x, h, schedule.n_bounded, work)
+    return Sample(work.tau, work.delta, held, a_next, outputs, flags, work.x_next, work.hits)
+
+
+@_jit
+def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
+    """:func:`sample_period_into` with arrays of its own: the hardware runner and the sim backend's caller
+    call this; nothing is changed in place."""
+    n = q.shape[0]
+    return sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd,
+                              workspace(n, x.shape[0], schedule.n_bounded, 0))
+
+
+@_jit
+def integrate_period_into(params, schedule, t, z, held, stages, stage, on_stop):
+    """The integrating half, from ``t = t_k``: the plant ``z = (q, dq, w)`` over one period under the
+    held input, by ``schedule.substeps`` RK4 steps with the joint limits enforced after each, in place
+    (``stages``: the integrator's ``(5, len(z))`` work; ``stage``: ``(3, n)``, each stage's delta, Lambda
+    and torque).  ``on_stop``, per joint: 1 where it was on a stop."""
+    n = held.shape[0]
+    hs = schedule.period / schedule.substeps
+    on_stop[:] = 0.0
+    for j in range(schedule.substeps):
+        plant_step_into(t + j * hs, z, hs, stages, held, stage, params.plant, params.effectiveness, params.actuation)
+        joints, on = limit(params.limit, z[:2 * n])
+        for i in range(2 * n):
+            z[i] = joints[i]
+        for i in range(n):
+            on_stop[i] = max(on_stop[i], on[i])
 
 
 @_jit
 def integrate_period(params, schedule, t, z, held, work):
-    """The integrating half, from ``t = t_k``: the plant ``z = (q, dq, w)`` over one period under the
-    held input, by ``schedule.substeps`` RK4 steps with the joint limits enforced after each, in place
-    (``work``: the integrator's ``(5, len(z))`` stages).  Returns, per joint, 1 where it was on a stop."""
+    """:func:`integrate_period_into` (``work``: the ``(5, len(z))`` stages); returns the stop flags."""
     n = held.shape[0]
-    hs = schedule.period / schedule.substeps
-    on_stop = np.zeros(n)
-    for j in range(schedule.substeps):
-        plant_step_into(t + j * hs, z, hs, work, held, params.plant, params.effectiveness, params.actuation)
-        joints, on = limit(params.limit, z[:2 * n])
-        z[:2 * n] = joints
-        on_stop = np.maximum(on_stop, on)
+    on_stop = np.empty(n)
+    integrate_period_into(params, schedule, t, z, held, work, np.empty((3, n)), on_stop)
     return on_stop
 
 
@@ -214,10 +333,16 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
     where ``signal`` (``"tau"``, the commanded torque, not finite; ``"q"``, ``"dq"`` or
     ``"controller state"``, not finite or beyond ``state_bound``) failed, with the entry's index and value.
     """
+    # Borrowed (not reference-counted) views of what outlives every use below: the caller's arguments,
+    # and the plant, controller state and work arrays this call allocates, whose owners are kept to the end.
+    params, records, tallies = borrow(params), borrow(records), borrow(tallies)
     sums, counts, hit_count = tallies
-    z, x, s, a = state.z.copy(), state.x.copy(), state.s.copy(), state.a.copy()
-    work = np.empty((5, z.shape[0]))  # the integrator's stages, once per call: the plant allocates nothing
+    z_owned, x_owned = state.z.copy(), state.x.copy()
+    z, x, s, a = borrow(z_owned), borrow(x_owned), state.s.copy(), state.a.copy()
     n = records.z.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
+    work_owned = workspace(n, x.shape[0], schedule.n_bounded, z.shape[0])  # once per call: no sample allocates it
+    work = borrow(work_owned)
+    qd, dqd, ddqd = work.reference[0], work.reference[1], work.reference[2]
     n_flags = counts.shape[0] - 1
     h, n_samples, every, bound = schedule.period, schedule.n_samples, schedule.record_every, schedule.state_bound
     for k in range(k_first, k_last + 1):
@@ -229,23 +354,30 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
             if schedule.record_inertia:
                 records.inertia[row] = inertia(params.plant, z[:n])  # the plant's M(q_k), for the Lyapunov function
         q_m, dq_m, s = measure(params.measure, s, z[:n], z[n:2 * n], h)
-        qd, dqd, ddqd = reference(params.reference, tk)
-        out = sample_period(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd)
+        reference_write(params.reference, tk, qd, dqd, ddqd)
+        out = sample_period_into(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd, work)
         for i in range(n):
-            if not np.isfinite(out.tau[i]):
-                return k, "tau", i, out.tau[i]
+            value = out.tau[i]  # read before the branch: a return frees the owners of the borrowed arrays
+            if not np.isfinite(value):
+                return k, "tau", i, value
         a = out.a
-        applied, _dw = drive(params.actuation, tk, 1.0 + out.delta, out.held, z[:n], z[n:2 * n], z[2 * n:])  # at t_k
-        e = qd - z[:n]
-        e2 = e * e
-        norm = np.sqrt(np.sum(e2))
+        applied = work.applied
+        drive_write(params.actuation, tk, work.lam, out.held, z[:n], z[n:2 * n], z[2 * n:], applied)  # at t_k
+        e2sum = 0.0
+        for i in range(n):
+            e = qd[i] - z[i]
+            e2sum += e * e
+            if k > 0:
+                sums[0, i] += 0.5 * h * (sums[5, i] + e * e)
+            sums[5, i] = e * e
+            sums[3, i] = max(sums[3, i], abs(e))
+        norm = np.sqrt(e2sum)
         if k > 0:
-            sums[0] += 0.5 * h * (sums[5] + e2)
             sums[4, 0] += 0.5 * h * (sums[6, 0] + norm)
-        sums[5] = e2
         sums[6, 0] = norm
-        sums[3] = np.maximum(sums[3], np.abs(e))
-        counts[:n_flags] += out.flags
+        for j in range(n_flags):
+            for i in range(n):
+                counts[j, i] += out.flags[j, i]
         if row >= 0:
             records.reference[row, 0] = qd
             records.reference[row, 1] = dqd
@@ -260,27 +392,36 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
             records.running_hits[row] = hit_count
         if k == n_samples:
             break
-        sums[1] += h * out.tau * out.tau
-        sums[2] += h * applied * applied
-        x = out.x
-        hit_count += out.hits
-        on_stop = integrate_period(params, schedule, tk, z, out.held, work)
-        counts[n_flags] += on_stop
+        for i in range(n):
+            sums[1, i] += h * out.tau[i] * out.tau[i]
+            sums[2, i] += h * applied[i] * applied[i]
+        for i in range(x.shape[0]):
+            x[i] = out.x[i]  # a copy: out.x is the workspace's, written again at the next sample
+        for i in range(hit_count.shape[0]):
+            hit_count[i] += out.hits[i]
+        on_stop = work.on_stop
+        integrate_period_into(params, schedule, tk, z, out.held, work.stages, work.stage, on_stop)
+        for i in range(n):
+            counts[n_flags, i] += on_stop[i]
         following = record_row(k + 1, n_samples, every)
         if following >= 0:
             records.bound_hits[following] = out.hits
             records.joint_stops[following] = on_stop
         for i in range(n):
-            if not abs(z[i]) <= bound:  # NaN fails too
-                return k + 1, "q", i, z[i]
+            value = z[i]
+            if not abs(value) <= bound:  # NaN fails too
+                return k + 1, "q", i, value
         for i in range(n):
-            if not abs(z[n + i]) <= bound:
-                return k + 1, "dq", i, z[n + i]
+            value = z[n + i]
+            if not abs(value) <= bound:
+                return k + 1, "dq", i, value
         for i in range(x.shape[0]):
-            if not abs(x[i]) <= bound:
-                return k + 1, "controller state", i, x[i]
-    state.z[:] = z
-    state.x[:] = x
+            value = x[i]
+            if not abs(value) <= bound:
+                return k + 1, "controller state", i, value
+    state.z[:] = z_owned  # the owners, used last: alive for as long as their borrowed views
+    state.x[:] = x_owned
     state.s[:] = s
     state.a[:] = a
+    work_owned.stages[0, 0] = 0.0
     return -1, "", -1, 0.0

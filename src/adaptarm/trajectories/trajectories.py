@@ -69,6 +69,14 @@ def smooth_sine(params: SmoothSineParameters, t: float) -> tuple[FloatArray, Flo
     return smooth_sine_kernel(t, params.amplitude, params.omega, params.c, params.offset)
 
 
+@kernel
+def smooth_sine_into(params: SmoothSineParameters, t: float, qd: FloatArray, dqd: FloatArray, ddqd: FloatArray) -> None:
+    """:func:`smooth_sine` written into ``qd``, ``dqd``, ``ddqd``: the same :func:`smooth_sine_kernel`,
+    called joint by joint with floats, so that compiled code evaluates it without temporary arrays."""
+    for i in range(qd.shape[0]):
+        qd[i], dqd[i], ddqd[i] = smooth_sine_kernel(t, params.amplitude[i], params.omega[i], params.c[i], params.offset[i])
+
+
 class Trajectory(ABC):
     """A desired joint trajectory.
 
@@ -81,6 +89,9 @@ class Trajectory(ABC):
 
     n_joints: int
     trajectory_kernel: Any = None
+    # optional: the same reference written into (qd, dqd, ddqd) arrays, ``(params, t, qd, dqd, ddqd)``, that
+    # the compiled loop calls to allocate nothing; used only where it matches ``trajectory_kernel``'s class
+    trajectory_into_kernel: Any = None
 
     def kernel_parameters(self) -> Any:
         """The values ``trajectory_kernel`` takes."""
@@ -123,6 +134,7 @@ class SmoothSine(Trajectory):
         self.n_joints = n
 
     trajectory_kernel = staticmethod(smooth_sine)
+    trajectory_into_kernel = staticmethod(smooth_sine_into)
 
     def kernel_parameters(self) -> SmoothSineParameters:
         return SmoothSineParameters(amplitude=_array(self.amplitude), omega=_array(self.omega), c=_array(self.c),

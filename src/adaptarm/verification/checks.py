@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 
 from .._validation import FloatArray
 from ..actuators.chain import Actuation
-from ..analysis.lyapunov import auxiliary_term, lyapunov_rate_closed_form, residual_terms
+from ..analysis.lyapunov import auxiliary_term, lyapunov_rate_closed_form, projection_reference, residual_terms
 from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import BAC, PAC, AdaptiveController, _EffectivenessEstimating
 from ..laws.kernels import projection
@@ -184,7 +184,7 @@ def _lyapunov_samples(setup: Setup, horizon: float, points: int) -> _LyapunovSam
         active = 0.0
         if isinstance(ctrl, PAC):
             y_dir = -ctrl.sign * tau * r
-            active = float(np.any(projection(dh, y_dir, ctrl.lower, ctrl.upper, ctrl.eps) != y_dir))
+            active = float(np.any(projection_reference(dh, y_dir, ctrl.lower, ctrl.upper, ctrl.eps) != y_dir))
         e = qd - q
         x_aux = auxiliary_term(model, q, dq, qd, dqd, ddqd, ctrl.mu)
         rows.append((float(t), float(v_num), closed, residual_terms(ctrl, r, tau, dh, lam.delta(t)), active,
@@ -432,7 +432,7 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
         elif isinstance(ctrl, PAC):
             dh = res.delta_hat
             y = -ctrl.sign * res.tau * res.r
-            proj = np.array([projection(a, b, ctrl.lower, ctrl.upper, ctrl.eps) for a, b in zip(dh, y, strict=True)])
+            proj = projection_reference(dh, y, ctrl.lower, ctrl.upper, ctrl.eps)  # not the kernel: no shared bug
             want = np.clip(dh[:-1] + h * ctrl.sign * ctrl.gamma_delta * proj[:-1], ctrl.lower, ctrl.upper)
             errors["delta_hat projection step"] = float(np.max(np.abs(want - dh[1:])))
             counts["samples with the projection acting"] = int(np.any(proj[:-1] != y[:-1], axis=1).sum())

@@ -1,0 +1,109 @@
+"""The compiled loop's allocation-free forms: borrowed arrays, and ``*_into`` kernels used only where they
+match the pure kernel a component runs (a subclass that replaces a law never gets its parent's)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adaptarm._kernel import HAVE_NUMBA, borrow, enable_numba
+from adaptarm.actuators.chain import IdealActuation
+from adaptarm.actuators.effectiveness import ConstantEffectiveness, StepFault
+from adaptarm.laws import kernels as K
+from adaptarm.laws.controllers import PAC
+from adaptarm.scenarios import get_scenario
+from adaptarm.simulation.binding import LoopComponents
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+
+
+def _components(controller):
+    sc = get_scenario("thesis-ch4")
+    setup = sc.build(sc.settings({"t_final": 0.01}), "pac")
+    return LoopComponents(setup.model, controller or setup.controller, setup.trajectory, IdealActuation(setup.effectiveness))
+
+
+def _pac():
+    sc = get_scenario("thesis-ch4")
+    return sc.build(sc.settings({"t_final": 0.01}), "pac").controller
+
+
+class OwnLawPAC(PAC):
+    """Replaces PAC's law and inherits PAC's allocation-free law: the two no longer match."""
+
+    law_kernel = staticmethod(K.sac_law)
+
+
+class OwnUpdatePAC(PAC):
+    advance_kernel = staticmethod(K.euler_advance)
+
+
+class BothPAC(PAC):
+    law_kernel = staticmethod(K.bac_law)
+    law_into_kernel = staticmethod(K.bac_law_into)
+
+
+def _rebuilt(cls, ctrl):
+    other = cls.__new__(cls)
+    other.__dict__.update(ctrl.__dict__)
+    return other
+
+
+def test_allocation_free_kernels_are_used_only_where_they_match_the_pure_one():
+    ctrl = _pac()
+    k = _components(ctrl).kernels()
+    assert k["controller_law_into"] is K.pac_law_into and k["controller_advance_into"] is K.pac_advance_into
+    assert k["reference_into"] is not None and k["deliver_into"] is not None and k["effectiveness_delta_into"] is not None
+    own_law = _components(_rebuilt(OwnLawPAC, ctrl)).kernels()
+    assert own_law["controller_law"] is K.sac_law and own_law["controller_law_into"] is None  # its own law, by copy
+    assert own_law["controller_advance_into"] is K.pac_advance_into  # the update it did not touch
+    own_update = _components(_rebuilt(OwnUpdatePAC, ctrl)).kernels()
+    assert own_update["controller_advance_into"] is None and own_update["controller_law_into"] is K.pac_law_into
+    both = _components(_rebuilt(BothPAC, ctrl)).kernels()
+    assert both["controller_law_into"] is K.bac_law_into
+    on_instance = _pac()
+    on_instance.law_kernel = K.sac_law  # set on the instance: never paired with the class's into kernel
+    assert _components(on_instance).kernels()["controller_law_into"] is None
+
+
+@pytest.mark.parametrize("eff", [ConstantEffectiveness([-0.3, 0.2]), StepFault([-0.1, 0.0], [-0.6, -0.5], 1.0)])
+def test_effectiveness_into_equals_its_pure_kernel(eff):
+    params = eff.kernel_parameters()
+    for t in (0.0, 0.999, 1.0, 3.0):
+        out = np.full(2, np.nan)
+        eff.delta_into_kernel(params, t, out)
+        np.testing.assert_array_equal(out, eff.delta(t))
+
+
+def test_borrow_is_the_identity_in_python_and_keeps_values_and_writes_when_compiled():
+    import numba
+
+    enable_numba()
+    nested = (np.arange(3.0), (np.ones((2, 2)), 2.5))
+    assert borrow(nested) is nested
+
+    @numba.njit
+    def through_borrowed(value, out):
+        b = borrow(value)
+        inner = borrow(out)
+        for i in range(out.shape[0]):
+            inner[i] = b[0][i] + b[1][0][0, 0] + b[1][1]  # written through a borrowed view of out
+        return b[0].sum() + b[1][0].sum()
+
+    out = np.zeros(3)
+    assert through_borrowed(nested, out) == pytest.approx(3.0 + 4.0, abs=0)
+    np.testing.assert_array_equal(out, np.arange(3.0) + 1.0 + 2.5)
+
+
+def test_pwm_torque_into_equals_its_pure_kernel(rng):
+    from adaptarm.scenarios import get_scenario as scenario
+
+    sc = scenario("qarm-deficiency60")
+    act = sc.build(sc.settings({}), "pac").effectiveness
+    params = act.kernel_parameters()
+    n = act.n_joints
+    for _ in range(20):
+        held, dq = rng.uniform(-1.2, 1.2, n), rng.uniform(-30.0, 30.0, n)  # past the current limit too
+        out = np.full(n, np.nan)
+        act.torque_into_kernel(params, 0.0, np.ones(n), held, dq, out)
+        np.testing.assert_allclose(out, act.torque_kernel(params, 0.0, np.ones(n), held, dq), rtol=1e-15, atol=0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adaptarm._kernel import HAVE_NUMBA, borrow, enable_numba
+from adaptarm._kernel import HAVE_NUMBA, borrow, enable_numba, into_form_of
 from adaptarm.actuators.chain import IdealActuation
 from adaptarm.actuators.effectiveness import ConstantEffectiveness, StepFault
 from adaptarm.laws import kernels as K
@@ -28,19 +28,19 @@ def _pac():
     return sc.build(sc.settings({"t_final": 0.01}), "pac").controller
 
 
-class OwnLawPAC(PAC):
-    """Replaces PAC's law and inherits PAC's allocation-free law: the two no longer match."""
+def sac_like_law(params, x, e, de, yd):
+    """A law of its own (no into-form declared): SAC's, under another name."""
+    return K.sac_law(params, x, e, de, yd)
 
-    law_kernel = staticmethod(K.sac_law)
+
+class OwnLawPAC(PAC):
+    """Replaces PAC's law: the loop must not pair it with PAC's allocation-free law."""
+
+    law_kernel = staticmethod(sac_like_law)
 
 
 class OwnUpdatePAC(PAC):
     advance_kernel = staticmethod(K.euler_advance)
-
-
-class BothPAC(PAC):
-    law_kernel = staticmethod(K.bac_law)
-    law_into_kernel = staticmethod(K.bac_law_into)
 
 
 def _rebuilt(cls, ctrl):
@@ -49,21 +49,20 @@ def _rebuilt(cls, ctrl):
     return other
 
 
-def test_allocation_free_kernels_are_used_only_where_they_match_the_pure_one():
+def test_the_allocation_free_form_is_the_one_declared_for_the_very_kernel_a_component_runs():
     ctrl = _pac()
     k = _components(ctrl).kernels()
     assert k["controller_law_into"] is K.pac_law_into and k["controller_advance_into"] is K.pac_advance_into
     assert k["reference_into"] is not None and k["deliver_into"] is not None and k["effectiveness_delta_into"] is not None
     own_law = _components(_rebuilt(OwnLawPAC, ctrl)).kernels()
-    assert own_law["controller_law"] is K.sac_law and own_law["controller_law_into"] is None  # its own law, by copy
+    assert own_law["controller_law"] is sac_like_law and own_law["controller_law_into"] is None  # its own law, by copy
     assert own_law["controller_advance_into"] is K.pac_advance_into  # the update it did not touch
     own_update = _components(_rebuilt(OwnUpdatePAC, ctrl)).kernels()
-    assert own_update["controller_advance_into"] is None and own_update["controller_law_into"] is K.pac_law_into
-    both = _components(_rebuilt(BothPAC, ctrl)).kernels()
-    assert both["controller_law_into"] is K.bac_law_into
+    assert own_update["controller_advance_into"] is K.euler_advance_into and own_update["controller_law_into"] is K.pac_law_into
     on_instance = _pac()
-    on_instance.law_kernel = K.sac_law  # set on the instance: never paired with the class's into kernel
-    assert _components(on_instance).kernels()["controller_law_into"] is None
+    on_instance.law_kernel = K.bac_law  # set on the instance: its own into-form, never PAC's
+    assert _components(on_instance).kernels()["controller_law_into"] is K.bac_law_into
+    assert into_form_of(sac_like_law) is None and into_form_of(None) is None
 
 
 @pytest.mark.parametrize("eff", [ConstantEffectiveness([-0.3, 0.2]), StepFault([-0.1, 0.0], [-0.6, -0.5], 1.0)])
@@ -71,7 +70,7 @@ def test_effectiveness_into_equals_its_pure_kernel(eff):
     params = eff.kernel_parameters()
     for t in (0.0, 0.999, 1.0, 3.0):
         out = np.full(2, np.nan)
-        eff.delta_into_kernel(params, t, out)
+        into_form_of(eff.delta_kernel)(params, t, out)
         np.testing.assert_array_equal(out, eff.delta(t))
 
 
@@ -105,5 +104,5 @@ def test_pwm_torque_into_equals_its_pure_kernel(rng):
     for _ in range(20):
         held, dq = rng.uniform(-1.2, 1.2, n), rng.uniform(-30.0, 30.0, n)  # past the current limit too
         out = np.full(n, np.nan)
-        act.torque_into_kernel(params, 0.0, np.ones(n), held, dq, out)
+        into_form_of(act.torque_kernel)(params, 0.0, np.ones(n), held, dq, out)
         np.testing.assert_allclose(out, act.torque_kernel(params, 0.0, np.ones(n), held, dq), rtol=1e-15, atol=0)

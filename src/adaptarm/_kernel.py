@@ -68,6 +68,36 @@ def rmatvec(a, x):  # type: ignore[no-untyped-def]
     return a.T @ x
 
 
+_INTO_FORMS: dict[Callable[..., object], Callable[..., object]] = {}
+
+
+def with_into_form(into: Callable[..., object]) -> Callable[[F], F]:
+    """Declare ``into`` the allocation-free form of the decorated (pure) kernel.
+
+    ``into`` takes the pure kernel's arguments followed by the arrays its results are written into
+    (``pac_law(params, x, e, de, yd) -> (tau, dx)`` and ``pac_law_into(params, x, e, de, yd, tau, dx)``)
+    and must compute exactly what the pure kernel returns: the built-in pure kernels allocate their
+    outputs and call their into-form, so that each equation exists once.  The compiled loop calls the
+    into-form of the very function a component names as its kernel (:func:`into_form_of`), so a
+    component that replaces a kernel never runs its parent's into-form; a kernel without one is called
+    and its result copied.
+    """
+
+    def declare(pure: F) -> F:
+        _INTO_FORMS[pure] = into
+        return pure
+
+    return declare
+
+
+def into_form_of(pure: object) -> Callable[..., object] | None:
+    """The allocation-free form declared for the kernel ``pure`` by :func:`with_into_form`, or None."""
+    try:
+        return _INTO_FORMS.get(pure)  # type: ignore[arg-type]
+    except TypeError:  # an unhashable stand-in for a kernel: none declared
+        return None
+
+
 def borrow(value):  # type: ignore[no-untyped-def]
     """``value`` itself; in compiled code, the same arrays (any nesting of tuples and named tuples of
     them) as borrowed references, which numba does not reference-count.

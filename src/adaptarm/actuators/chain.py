@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray, as_positive_scalar, as_vector, reject_bool
 from ..errors import ParameterError
 from .effectiveness import Effectiveness
@@ -155,6 +155,7 @@ def ideal_torque_into(params, t: float, lam: FloatArray, held: FloatArray, dq: F
         out[i] = lam[i] * held[i]
 
 
+@with_into_form(ideal_torque_into)
 @kernel
 def ideal_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatArray) -> FloatArray:
     """:func:`ideal_torque_into`, returned."""
@@ -198,6 +199,9 @@ def pwm_torque_into(params: PWMParameters, t: float, lam: FloatArray, held: Floa
     for i in range(out.shape[0]):
         out[i] = motor_torque(held[i], dq[i], params.motor_servos[i], motor.kt, motor.resistance, motor.supply, motor.ke,
                               motor.current_limit)
+
+
+with_into_form(pwm_torque_into)(pwm_torque)
 
 
 @kernel
@@ -494,9 +498,6 @@ class Actuation(ABC):
     output_names: tuple[str, ...] = ()  # stage outputs recorded per sample, one row each
     sample_kernel: Any = None
     torque_kernel: Any = None
-    # optional: ``(params, t, lam, held, dq, out)`` writing the torque into ``out`` (the compiled loop calls it
-    # at every integrator stage, so as to allocate nothing); used only where it matches ``torque_kernel``'s class
-    torque_into_kernel: Any = None
 
     @property
     def n_joints(self) -> int:
@@ -543,7 +544,6 @@ class IdealActuation(Actuation):
     stage_names: tuple[str, ...] = ()
     sample_kernel = staticmethod(ideal_sample)
     torque_kernel = staticmethod(ideal_torque)
-    torque_into_kernel = staticmethod(ideal_torque_into)
 
     def kernel_parameters(self) -> tuple[Any, ...]:
         return ()  # its kernels read nothing
@@ -577,7 +577,6 @@ class PWMActuation(Actuation):
     output_names: tuple[str, ...] = ("lambda_tau", "duty_command", "duty_saturated")
     sample_kernel = staticmethod(pwm_sample)
     torque_kernel = staticmethod(pwm_torque)
-    torque_into_kernel = staticmethod(pwm_torque_into)
 
     def __post_init__(self) -> None:
         for name, kind in (("effectiveness", Effectiveness), ("conversion", TorqueToPWM), ("saturation", Saturation),

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray, as_positive_scalar, as_vector
 from ..errors import ParameterError
 
@@ -48,6 +48,7 @@ def constant_delta_into(params: ConstantEffectivenessParameters, t: float, out: 
         out[i] = params.delta[i]
 
 
+@with_into_form(constant_delta_into)
 @kernel
 def constant_delta(params: ConstantEffectivenessParameters, t: float) -> FloatArray:
     """:func:`constant_delta_into`, returned."""
@@ -65,6 +66,7 @@ def step_delta_into(params: StepFaultParameters, t: float, out: FloatArray) -> N
         out[i] = values[i]
 
 
+@with_into_form(step_delta_into)
 @kernel
 def step_delta(params: StepFaultParameters, t: float) -> FloatArray:
     """:func:`step_delta_into`, returned."""
@@ -86,9 +88,6 @@ class Effectiveness(ABC):
     n_joints: int
     allow_dead: bool = False
     delta_kernel: Any = None
-    # optional: ``(params, t, out)`` writing delta(t) into ``out``, which the compiled loop calls so as to
-    # allocate nothing; used only where it matches ``delta_kernel``'s class
-    delta_into_kernel: Any = None
 
     def kernel_parameters(self) -> Any:
         """The values ``delta_kernel`` takes."""
@@ -130,7 +129,6 @@ class ConstantEffectiveness(Effectiveness):
     """
 
     delta_kernel = staticmethod(constant_delta)
-    delta_into_kernel = staticmethod(constant_delta_into)
 
     def __init__(self, delta: ArrayLike, *, allow_dead: bool = False) -> None:
         d = as_vector("delta", delta)
@@ -149,7 +147,6 @@ class StepFault(Effectiveness):
     """delta jumps from ``before`` to ``after`` at ``t_fault`` (a sudden actuator fault)."""
 
     delta_kernel = staticmethod(step_delta)
-    delta_into_kernel = staticmethod(step_delta_into)
 
     def __init__(self, before: ArrayLike, after: ArrayLike, t_fault: float, *, allow_dead: bool = False) -> None:
         b = as_vector("before", before)

@@ -118,11 +118,6 @@ class Controller:
     name: str = "controller"
     law_kernel: Any = None
     advance_kernel: Any = staticmethod(K.euler_advance)
-    # optional: the same computations writing into arrays the compiled loop allocated once
-    # (``law_into(params, x, e, de, yd, tau, dx)``, ``advance_into(..., x_next, hits)``); used only by a
-    # class that also defines (or inherits unchanged) the pure kernel they match
-    law_into_kernel: Any = None
-    advance_into_kernel: Any = staticmethod(K.euler_advance_into)
 
     def __init__(self, model: KernelModel, mu: ArrayLike) -> None:
         check_model("model", model)
@@ -224,7 +219,6 @@ class AdaptiveController(Controller):
     """
 
     law_kernel = staticmethod(K.sac_law)
-    law_into_kernel = staticmethod(K.sac_law_into)
 
     def __init__(
         self,
@@ -394,7 +388,6 @@ class BAC(_EffectivenessEstimating):
 
     name = "bac"
     law_kernel = staticmethod(K.bac_law)
-    law_into_kernel = staticmethod(K.bac_law_into)
 
     def _check_initial_estimate(self, d0: FloatArray) -> None:
         check_within("delta_hat0", d0, self.lower, self.upper, strict=True)
@@ -435,8 +428,6 @@ class PAC(_EffectivenessEstimating):
     name = "pac"
     law_kernel = staticmethod(K.pac_law)
     advance_kernel = staticmethod(K.pac_advance)
-    law_into_kernel = staticmethod(K.pac_law_into)
-    advance_into_kernel = staticmethod(K.pac_advance_into)
 
     def __init__(self, model: KernelModel, *, epsilon: float = 0.01, **kwargs: Any) -> None:
         super().__init__(model, **kwargs)

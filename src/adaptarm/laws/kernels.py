@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray
 
 if TYPE_CHECKING:  # the parameter structures live beside their controllers (which import this module)
@@ -163,6 +163,7 @@ def desired_compensation_into(
         dphi[j] = gamma_phi[j] * ytr
 
 
+@with_into_form(desired_compensation_into)
 @kernel
 def desired_compensation(
     phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray, mu: FloatArray, kr: FloatArray,
@@ -200,8 +201,9 @@ def sac_compensation_into(gains: SACGains, phi_hat: FloatArray, e: FloatArray, d
 # trajectory; and one update per law, ``advance(params, x, dx, h, n_bounded) -> (x_next, hits)``.
 # A law may also give the same computation writing into arrays the caller allocated once,
 # ``law_into(params, x, e, de, yd, tau, dx)`` and ``advance_into(params, x, dx, h, n_bounded, x_next,
-# hits)``, which the compiled loop calls so that a sample allocates nothing; the built-in laws are
-# written that way, and their pure forms allocate the outputs and call it (each equation once).
+# hits)``, declared on the pure kernel by ``@with_into_form(...)``, which the compiled loop calls so
+# that a sample allocates nothing; the built-in pure laws allocate their outputs and call it (each
+# equation once).
 
 
 @kernel
@@ -212,6 +214,7 @@ def sac_law_into(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray,
     sac_compensation_into(params, x, e, de, yd, tau, dx, np.empty(e.shape[0]))
 
 
+@with_into_form(sac_law_into)
 @kernel
 def sac_law(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
     """SAC (3.17)-(3.18): :func:`sac_law_into`, returning ``(tau, dx)``."""
@@ -235,6 +238,7 @@ def bac_law_into(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray,
         dx[p + i] = bac_log_odds_rate(lower[i], upper[i], params.gamma_delta[i], dx[p + i], tau[i], params.sign)
 
 
+@with_into_form(bac_law_into)
 @kernel
 def bac_law(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
     """BAC: :func:`bac_law_into`, returning ``(tau, dx)``."""
@@ -257,6 +261,7 @@ def pac_law_into(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray,
                                    params.gamma_delta[i], dx[p + i], tau[i], params.sign)
 
 
+@with_into_form(pac_law_into)
 @kernel
 def pac_law(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray) -> tuple[FloatArray, FloatArray]:
     """PAC: :func:`pac_law_into`, returning ``(tau, dx)``."""
@@ -303,6 +308,7 @@ def euler_advance_into(params, x: FloatArray, dx: FloatArray, h: float, n_bounde
         hits[i] = 0.0
 
 
+@with_into_form(euler_advance_into)
 @kernel
 def euler_advance(params, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
     """:func:`euler_advance_into`, returning ``(x_next, hits)``."""
@@ -319,6 +325,7 @@ def pac_advance_into(params: PACGains, x: FloatArray, dx: FloatArray, h: float, 
     clipped_euler_step_into(x, dx, h, x.shape[0] - n_bounded, params.delta_min, params.delta_max, x_next, hits)
 
 
+@with_into_form(pac_advance_into)
 @kernel
 def pac_advance(params: PACGains, x: FloatArray, dx: FloatArray, h: float, n_bounded: int) -> tuple[FloatArray, FloatArray]:
     """:func:`pac_advance_into`, returning ``(x_next, hits)``."""
@@ -352,6 +359,7 @@ def clipped_euler_step_into(
             hits[i] = 1.0
 
 
+@with_into_form(clipped_euler_step_into)
 @kernel
 def clipped_euler_step(
     x: FloatArray, dx: FloatArray, h: float, start: int, lower: FloatArray, upper: FloatArray

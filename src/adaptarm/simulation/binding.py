@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .._kernel import HAVE_NUMBA
+from .._kernel import HAVE_NUMBA, into_form_of
 from .._validation import FloatArray
 from ..actuators.chain import Actuation
 from ..actuators.effectiveness import Effectiveness
@@ -100,11 +100,11 @@ class LoopComponents:
             "regressor": self.controller.model.kernels.regressor, "controller_law": self.controller.law_kernel,
             "controller_advance": self.controller.advance_kernel,
             # the allocation-free forms, where the component gives one that matches its pure kernel
-            "reference_into": matching_into(self.trajectory, "trajectory_kernel", "trajectory_into_kernel"),
-            "controller_law_into": matching_into(self.controller, "law_kernel", "law_into_kernel"),
-            "controller_advance_into": matching_into(self.controller, "advance_kernel", "advance_into_kernel"),
-            "effectiveness_delta_into": matching_into(self.effectiveness, "delta_kernel", "delta_into_kernel"),
-            "deliver_into": matching_into(self.actuation, "torque_kernel", "torque_into_kernel"),
+            "reference_into": into_form(self.trajectory.trajectory_kernel),
+            "controller_law_into": into_form(self.controller.law_kernel),
+            "controller_advance_into": into_form(self.controller.advance_kernel),
+            "effectiveness_delta_into": into_form(self.effectiveness.delta_kernel),
+            "deliver_into": into_form(self.actuation.torque_kernel),
             "effectiveness_delta": self.effectiveness.delta_kernel,
             "actuate": self.actuation.sample_kernel, "deliver": self.actuation.torque_kernel,
             "drive": getattr(self.actuation, "drive_kernel", None),  # None: the template's (deliver, no states)
@@ -388,23 +388,12 @@ def replaced_method(obj: Any, role: str) -> str | None:
     return None
 
 
-def matching_into(obj: Any, pure: str, into: str) -> Any:
-    """``obj``'s allocation-free kernel ``into`` if it computes what its pure kernel ``pure`` does, else None
-    (the loop then calls the pure kernel and copies its result).
-
-    They match where the class that sets ``into`` is the class that sets ``pure`` or a subclass of it: a
-    subclass that replaces ``law_kernel`` and inherits ``law_into_kernel`` gets its own law, never its
-    parent's.  One set on the instance, or one that cannot be imported by name, is not used.
-    """
-    cls = type(obj)
-    fn = getattr(obj, into, None)
-    own = vars(obj) if hasattr(obj, "__dict__") else {}
-    if fn is None or into in own or pure in own:
-        return None
-    into_owner, pure_owner = _owner(cls, into), _owner(cls, pure)
-    if into_owner is None or pure_owner is None or not issubclass(into_owner, pure_owner):
-        return None
-    return fn if import_line(fn, into) is not None else None
+def into_form(fn: Any) -> Any:
+    """The allocation-free form declared for the kernel ``fn`` (:func:`adaptarm._kernel.with_into_form`),
+    if it can be imported by name; else None (the loop then calls ``fn`` and copies its result).  Keyed by
+    the very function a component names, so a component that replaces a kernel never gets its parent's."""
+    into = into_form_of(fn)
+    return into if into is not None and import_line(into, "into") is not None else None
 
 
 def import_line(fn: Any, alias: str) -> str | None:

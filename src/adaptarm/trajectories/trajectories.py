@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray, as_positive_scalar, as_vector
 from ..errors import ParameterError
 
@@ -77,6 +77,9 @@ def smooth_sine_into(params: SmoothSineParameters, t: float, qd: FloatArray, dqd
         qd[i], dqd[i], ddqd[i] = smooth_sine_kernel(t, params.amplitude[i], params.omega[i], params.c[i], params.offset[i])
 
 
+with_into_form(smooth_sine_into)(smooth_sine)
+
+
 class Trajectory(ABC):
     """A desired joint trajectory.
 
@@ -89,9 +92,6 @@ class Trajectory(ABC):
 
     n_joints: int
     trajectory_kernel: Any = None
-    # optional: the same reference written into (qd, dqd, ddqd) arrays, ``(params, t, qd, dqd, ddqd)``, that
-    # the compiled loop calls to allocate nothing; used only where it matches ``trajectory_kernel``'s class
-    trajectory_into_kernel: Any = None
 
     def kernel_parameters(self) -> Any:
         """The values ``trajectory_kernel`` takes."""
@@ -134,7 +134,6 @@ class SmoothSine(Trajectory):
         self.n_joints = n
 
     trajectory_kernel = staticmethod(smooth_sine)
-    trajectory_into_kernel = staticmethod(smooth_sine_into)
 
     def kernel_parameters(self) -> SmoothSineParameters:
         return SmoothSineParameters(amplitude=_array(self.amplitude), omega=_array(self.omega), c=_array(self.c),

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray, as_positive_scalar
 from ..errors import ParameterError
 from ._two_link_generated import two_link_forward_dynamics_into
@@ -65,17 +65,28 @@ def two_link_friction(theta: FloatArray, dq: FloatArray) -> FloatArray:
 
 
 @kernel
-def two_link_regressor(theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
+def two_link_regressor_into(theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray, y: FloatArray) -> None:
+    """The regressor ``Y(q, dq, ddq)`` (2 x 5, ``phi = [p1, p2, p3, fd1, fd2]``) into ``y``."""
     s2 = np.sin(q[1])
     c2 = np.cos(q[1])
-    y = np.zeros((2, 5))
     y[0, 0] = ddq[0]
     y[0, 1] = ddq[1]
     y[0, 2] = c2 * (2.0 * ddq[0] + ddq[1]) - s2 * dq[1] * (2.0 * dq[0] + dq[1])
     y[0, 3] = dq[0]
+    y[0, 4] = 0.0
+    y[1, 0] = 0.0
     y[1, 1] = ddq[0] + ddq[1]
     y[1, 2] = c2 * ddq[0] + s2 * dq[0] * dq[0]
+    y[1, 3] = 0.0
     y[1, 4] = dq[1]
+
+
+@with_into_form(two_link_regressor_into)
+@kernel
+def two_link_regressor(theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
+    """:func:`two_link_regressor_into`, returned."""
+    y = np.empty((2, 5))
+    two_link_regressor_into(theta, q, dq, ddq, y)
     return y
 
 

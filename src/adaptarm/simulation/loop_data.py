@@ -96,8 +96,9 @@ class Workspace(NamedTuple):
     the template's ``workspace``, so that a sample of the compiled loop allocates nothing for them:
     the commanded torque, the controller's derivative and next state, its bound enforcements, the
     errors ``(e, de)`` the law reads, ``delta(t_k)`` and ``Lambda(t_k)``, the joint torque at ``t_k``, the
-    reference ``(qd, dqd, ddqd)``, the integrator's five stages, ``Lambda`` and the joint torque at an
-    integrator stage, and the joints' stop flags."""
+    reference ``(qd, dqd, ddqd)``, the measured ``(q, dq)``, the regressor ``Yd``, the integrator's five
+    stages, delta, ``Lambda``, the joint torque and the stop flags at an integrator stage (rows of
+    ``stage``), and the joints' stop flags over the period."""
 
     tau: np.ndarray
     dx: np.ndarray
@@ -108,6 +109,8 @@ class Workspace(NamedTuple):
     lam: np.ndarray
     applied: np.ndarray
     reference: np.ndarray
+    measured: np.ndarray
+    regressor: np.ndarray
     stages: np.ndarray
     stage: np.ndarray
     on_stop: np.ndarray

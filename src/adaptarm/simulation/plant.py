@@ -14,7 +14,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray, as_positive_scalar, as_vector, check_bounds
 
 
@@ -46,27 +46,48 @@ def quantise(q: FloatArray, step: float) -> FloatArray:
 
 
 @kernel
-def joint_stops(z: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Clamp q to ``[lower, upper]`` and drop the outward velocity; 1 per joint on a stop."""
+def joint_stops_into(z: FloatArray, lower: FloatArray, upper: FloatArray, on: FloatArray) -> None:
+    """Clamp q to ``[lower, upper]`` and drop the outward velocity, in place in ``z = (q, dq)``; ``on``: 1
+    per joint on a stop."""
     n = lower.shape[0]
-    out = z.copy()
-    on = np.zeros(n)
     for i in range(n):
-        if out[i] <= lower[i]:
-            out[i] = lower[i]
-            out[n + i] = max(out[n + i], 0.0)
+        on[i] = 0.0
+        if z[i] <= lower[i]:
+            z[i] = lower[i]
+            z[n + i] = max(z[n + i], 0.0)
             on[i] = 1.0
-        elif out[i] >= upper[i]:
-            out[i] = upper[i]
-            out[n + i] = min(out[n + i], 0.0)
+        elif z[i] >= upper[i]:
+            z[i] = upper[i]
+            z[n + i] = min(z[n + i], 0.0)
             on[i] = 1.0
+
+
+@kernel
+def joint_stops(z: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`joint_stops_into` on a copy of ``z``: ``(z limited, on)``."""
+    out = z.copy()
+    on = np.empty(lower.shape[0])
+    joint_stops_into(out, lower, upper, on)
     return out, on
 
 
 @kernel
+def exact_measure_into(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float, q_m: FloatArray,
+                       dq_m: FloatArray) -> FloatArray:
+    """Exact sensing into ``q_m``, ``dq_m``: the plant state itself; returns the (empty) state."""
+    for i in range(q.shape[0]):
+        q_m[i] = q[i]
+        dq_m[i] = dq[i]
+    return state
+
+
+@with_into_form(exact_measure_into)
+@kernel
 def exact_measure(params, state: FloatArray, q: FloatArray, dq: FloatArray, h: float):
     """Exact sensing (the default): the controller reads the plant state itself."""
-    return q.copy(), dq.copy(), state
+    q_m, dq_m = np.empty(q.shape[0]), np.empty(q.shape[0])
+    state = exact_measure_into(params, state, q, dq, h, q_m, dq_m)
+    return q_m, dq_m, state
 
 
 @kernel
@@ -96,11 +117,28 @@ def encoder_measure(params: SensorParameters, state: FloatArray, q: FloatArray, 
 
 
 @kernel
+def free_joints_into(params, z: FloatArray, on: FloatArray) -> None:
+    """No joint limits, in place: ``z`` unchanged, no joint on a stop."""
+    for i in range(on.shape[0]):
+        on[i] = 0.0
+
+
+@with_into_form(free_joints_into)
+@kernel
 def free_joints(params, z: FloatArray) -> tuple[FloatArray, FloatArray]:
     """No joint limits (the default): the state unchanged, no joint on a stop."""
-    return z, np.zeros(z.shape[0] // 2)
+    on = np.empty(z.shape[0] // 2)
+    free_joints_into(params, z, on)
+    return z, on
 
 
+@kernel
+def limit_joints_into(params: JointLimitParameters, z: FloatArray, on: FloatArray) -> None:
+    """:class:`JointLimits` in place: the stops ``params.lower``, ``params.upper``."""
+    joint_stops_into(z, params.lower, params.upper, on)
+
+
+@with_into_form(limit_joints_into)
 @kernel
 def limit_joints(params: JointLimitParameters, z: FloatArray) -> tuple[FloatArray, FloatArray]:
     """:class:`JointLimits`: the stops ``params.lower``, ``params.upper``."""

@@ -70,7 +70,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = measure_into = limit_into = regressor_into = None  # @components: bound by the engine
 
 
 @_jit
@@ -92,6 +92,28 @@ if COMPILE:
 # (compiled engine), else its pure form with the result copied into the caller's arrays.
 
 
+if COMPILE and regressor_into is not None:
+
+    @_jit
+    def regressor_columns(ctrl_params, q):
+        """The columns of the controller model's regressor: the workspace's ``Yd`` is that wide."""
+        return regressor(ctrl_params.theta, q, q, q).shape[1]
+
+    @_jit
+    def regressor_at(theta, qd, dqd, ddqd, y):
+        regressor_into(theta, qd, dqd, ddqd, y)
+        return y
+else:
+
+    @_jit
+    def regressor_columns(ctrl_params, q):
+        return 0  # no buffer: the regressor allocates its own (or the Python engine calls the method)
+
+    @_jit
+    def regressor_at(theta, qd, dqd, ddqd, y):
+        return regressor(theta, qd, dqd, ddqd)
+
+
 @_jit
 def control_into_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
     """The law by its allocation-free kernel, into ``work.tau``, ``work.dx`` (``work.errors``: e, de)."""
@@ -99,7 +121,8 @@ def control_into_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
     for i in range(q.shape[0]):
         e[i] = qd[i] - q[i]
         de[i] = dqd[i] - dq[i]
-    controller_law_into(ctrl_params.gains, x, e, de, regressor(ctrl_params.theta, qd, dqd, ddqd), work.tau, work.dx)
+    yd = regressor_at(ctrl_params.theta, qd, dqd, ddqd, work.regressor)
+    controller_law_into(ctrl_params.gains, x, e, de, yd, work.tau, work.dx)
 
 
 @_jit
@@ -130,17 +153,36 @@ def reference_by_copy(ref_params, t, qd, dqd, ddqd):
     ddqd[:] = ddqd_t
 
 
+@_jit
+def measure_by_copy(sensor_params, state, q, dq, h, q_m, dq_m):
+    q_new, dq_new, state_next = measure(sensor_params, state, q, dq, h)
+    q_m[:] = q_new
+    dq_m[:] = dq_new
+    return state_next
+
+
+@_jit
+def limit_by_copy(limit_params, z, on):
+    joints, on_now = limit(limit_params, z)
+    for i in range(z.shape[0]):
+        z[i] = joints[i]
+    on[:] = on_now
+
+
 control_into = control_into_by_kernels if COMPILE and controller_law_into is not None else control_into_by_copy
+measure_write = measure_into if COMPILE and measure_into is not None else measure_by_copy
+limit_write = limit_into if COMPILE and limit_into is not None else limit_by_copy
 advance_into = advance_into_by_kernel if COMPILE and controller_advance_into is not None else advance_into_by_copy
 reference_write = reference_into if COMPILE and reference_into is not None else reference_by_copy
 
 
 @_jit
-def workspace(n, n_x, n_bounded, n_z):
+def workspace(n, n_x, n_bounded, n_z, n_phi):
     """A :class:`~.loop_data.Workspace` for ``n`` joints, a controller state of ``n_x`` (``n_bounded``
-    of them bounded) and a plant state of ``n_z``."""
+    of them bounded), a plant state of ``n_z`` and a regressor of ``n_phi`` columns."""
     return Workspace(np.empty(n), np.empty(n_x), np.empty(n_x), np.empty(n_bounded), np.empty((2, n)), np.empty(n),
-                     np.empty(n), np.empty(n), np.empty((3, n)), np.empty((5, n_z)), np.empty((3, n)), np.empty(n))
+                     np.empty(n), np.empty(n), np.empty((3, n)), np.empty((2, n)), np.empty((n, n_phi)),
+                     np.empty((5, n_z)), np.empty((4, n)), np.empty(n))
 
 
 @_jit
@@ -223,7 +265,7 @@ def effectiveness_into(eff_params, t, delta, lam):
 @_jit
 def plant_rhs_into(t, z, out, held, stage, plant_params, eff_params, act_params):
     """``out = z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
-    input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none; ``stage``, ``(3, n)``:
+    input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none; ``stage``, ``(4, n)``:
     where delta, Lambda and the joint torque at ``t`` are written)."""
     n = held.shape[0]
     q, dq, w = z[:n], z[n:2 * n], z[2 * n:]
@@ -276,24 +318,23 @@ def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
     """:func:`sample_period_into` with arrays of its own: the hardware runner and the sim backend's caller
     call this; nothing is changed in place."""
     n = q.shape[0]
-    return sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd,
-                              workspace(n, x.shape[0], schedule.n_bounded, 0))
+    work = workspace(n, x.shape[0], schedule.n_bounded, 0, regressor_columns(params.control, q))
+    return sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work)
 
 
 @_jit
 def integrate_period_into(params, schedule, t, z, held, stages, stage, on_stop):
     """The integrating half, from ``t = t_k``: the plant ``z = (q, dq, w)`` over one period under the
     held input, by ``schedule.substeps`` RK4 steps with the joint limits enforced after each, in place
-    (``stages``: the integrator's ``(5, len(z))`` work; ``stage``: ``(3, n)``, each stage's delta, Lambda
-    and torque).  ``on_stop``, per joint: 1 where it was on a stop."""
+    (``stages``: the integrator's ``(5, len(z))`` work; ``stage``: ``(4, n)``, each stage's delta, Lambda,
+    torque and stop flags).  ``on_stop``, per joint: 1 where it was on a stop."""
     n = held.shape[0]
     hs = schedule.period / schedule.substeps
     on_stop[:] = 0.0
     for j in range(schedule.substeps):
         plant_step_into(t + j * hs, z, hs, stages, held, stage, params.plant, params.effectiveness, params.actuation)
-        joints, on = limit(params.limit, z[:2 * n])
-        for i in range(2 * n):
-            z[i] = joints[i]
+        on = stage[3]
+        limit_write(params.limit, z[:2 * n], on)
         for i in range(n):
             on_stop[i] = max(on_stop[i], on[i])
 
@@ -303,7 +344,7 @@ def integrate_period(params, schedule, t, z, held, work):
     """:func:`integrate_period_into` (``work``: the ``(5, len(z))`` stages); returns the stop flags."""
     n = held.shape[0]
     on_stop = np.empty(n)
-    integrate_period_into(params, schedule, t, z, held, work, np.empty((3, n)), on_stop)
+    integrate_period_into(params, schedule, t, z, held, work, np.empty((4, n)), on_stop)
     return on_stop
 
 
@@ -340,7 +381,7 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
     z_owned, x_owned = state.z.copy(), state.x.copy()
     z, x, s, a = borrow(z_owned), borrow(x_owned), state.s.copy(), state.a.copy()
     n = records.z.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
-    work_owned = workspace(n, x.shape[0], schedule.n_bounded, z.shape[0])  # once per call: no sample allocates it
+    work_owned = workspace(n, x.shape[0], schedule.n_bounded, z.shape[0], regressor_columns(params.control, z[:n]))
     work = borrow(work_owned)
     qd, dqd, ddqd = work.reference[0], work.reference[1], work.reference[2]
     n_flags = counts.shape[0] - 1
@@ -353,7 +394,8 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
             records.x[row] = x
             if schedule.record_inertia:
                 records.inertia[row] = inertia(params.plant, z[:n])  # the plant's M(q_k), for the Lyapunov function
-        q_m, dq_m, s = measure(params.measure, s, z[:n], z[n:2 * n], h)
+        q_m, dq_m = work.measured[0], work.measured[1]
+        s = measure_write(params.measure, s, z[:n], z[n:2 * n], h, q_m, dq_m)
         reference_write(params.reference, tk, qd, dqd, ddqd)
         out = sample_period_into(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd, work)
         for i in range(n):

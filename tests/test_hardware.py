@@ -1,6 +1,10 @@
 """The supervised real-time runner against the simulated arm: it reproduces the offline simulation,
 every supervisor rule trips on an injected fault with zero PWM in the same cycle, signals stop it
-cleanly, and the log is written in chunks and loads as a result."""
+cleanly, and the log is written in chunks and loads as a result.
+
+Paced runs go on a simulated clock (tests/support_clock.py): a stall is the fake clock moved on, a
+signal is sent at a given simulated time, so the cycles that are late, skipped or interrupted are
+the same on any machine, however busy."""
 
 import json
 import os
@@ -25,6 +29,8 @@ from adaptarm.hardware import (
 )
 from adaptarm.hardware.log import read_log_table
 from adaptarm.scenarios import get_scenario
+
+from .support_clock import FakeClock
 
 BASE = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100}
 
@@ -56,11 +62,12 @@ def test_unpaced_sim_run_reproduces_the_offline_simulation(tmp_path):
 
 
 class Faulty(SimBackend):
-    """The simulated arm with a fault injected from ``at`` seconds on."""
+    """The simulated arm with a fault injected from ``at`` seconds on; a ``slow`` read takes three
+    periods of ``clock`` (a FakeClock)."""
 
-    def __init__(self, setup, fault, at=0.3):
+    def __init__(self, setup, fault, at=0.3, clock=None):
         super().__init__(setup)
-        self.fault, self.at = fault, at
+        self.fault, self.at, self.clock = fault, at, clock
 
     def read(self):
         r = super().read()
@@ -78,16 +85,16 @@ class Faulty(SimBackend):
             elif self.fault == "hot":
                 r.temperature[1] = 81.0
             elif self.fault == "slow":
-                time.sleep(3 * self.h)
+                self.clock.advance(3 * self.h)
         return r
 
 
 class Stalling(SimBackend):
-    """The simulated arm whose read stalls once, at ``at`` seconds, for ``stall`` seconds."""
+    """The simulated arm whose read stalls once, at ``at`` seconds, for ``stall`` seconds of ``clock``."""
 
-    def __init__(self, setup, at=0.3, stall=0.0125):
+    def __init__(self, setup, clock, at=0.3, stall=0.0125):
         super().__init__(setup)
-        self.at, self.stall, self.told = at, stall, []
+        self.clock, self.at, self.stall, self.told = clock, at, stall, []
 
     def skipped(self, cycles):
         self.told.append((self.k, cycles))
@@ -96,25 +103,31 @@ class Stalling(SimBackend):
     def read(self):
         r = super().read()
         if abs((self.k - 1) * self.h - self.at) < 1e-9:
-            time.sleep(self.stall)
+            self.clock.advance(self.stall)
         return r
+
+
+def _paced(cfg, backend, out, clock, **kw):
+    """A paced run on the simulated clock."""
+    return run(cfg, backend, out, clock=clock, sleep=clock.sleep, **kw)
 
 
 def test_a_stall_skips_the_missed_cycles_and_keeps_plant_reference_and_log_on_the_wall_clock(tmp_path):
     cfg = config(duration=1.0, supervisor={"max_missed_in_row": None})
-    backend = Stalling(build_setup(cfg))
-    out = run(cfg, backend, tmp_path)
-    assert out.status == "completed_late", out.trip  # at least 6 of 501 deadlines missed: above 1 %
+    clock = FakeClock()
+    backend = Stalling(build_setup(cfg), clock)
+    out = _paced(cfg, backend, tmp_path, clock)
+    assert out.status == "completed_late", out.trip  # 6 of 501 deadlines missed: above 1 %
     h = backend.h
     log = load_log(tmp_path)
     k = np.rint(log.t / h).astype(int)
     np.testing.assert_allclose(log.t, k * h, atol=1e-12)
-    # a 12.5 ms stall at 500 Hz: at least the five cycles whose deadlines passed meanwhile are skipped
-    # (more on a loaded machine), the log's time jumps over them, and every cycle is run or skipped
-    assert out.timing["skipped"] >= 5 and np.max(np.diff(k)) >= 6, out.timing
+    # a 12.5 ms stall in cycle 150's read (0.3 s) at 500 Hz: that cycle is late, the five cycles whose
+    # deadlines passed meanwhile are skipped, and the log's time jumps over them to cycle 156 (0.312 s)
+    assert (out.timing["missed"], out.timing["skipped"]) == (6, 5), out.timing
+    assert np.flatnonzero(np.diff(k) > 1).tolist() == [150] and k[151] == 156
     assert len(log.t) + out.timing["skipped"] == int(round(cfg.duration / h)) + 1 == k[-1] + 1
-    assert out.timing["missed"] >= out.timing["skipped"]
-    assert sum(c for _, c in backend.told) == out.timing["skipped"]
+    assert backend.told == [(151, 5)]  # told once, after cycle 150's read: five periods pass for the plant
     # the simulated plant was advanced over the skipped periods: its time is the loop's at the end
     assert (backend.k - 1) == k[-1]
 
@@ -136,10 +149,13 @@ def test_skipped_periods_pass_for_the_sim_backends_sensor_too():
 
 
 def test_a_stall_longer_than_the_missed_deadline_limit_trips_the_supervisor(tmp_path):
+    """Cycle 150 late, the next five skipped: six in a row, above 4, tripped in the cycle after the gap."""
     cfg = config(duration=1.0, supervisor={"max_missed_in_row": 4})
-    out = run(cfg, Stalling(build_setup(cfg)), tmp_path)
-    assert out.status == "tripped" and out.trip.rule == "missed_deadlines" and out.trip.value >= 4, out.trip
-    assert out.trip.time == pytest.approx(0.3, abs=0.05)
+    clock = FakeClock()
+    out = _paced(cfg, Stalling(build_setup(cfg), clock), tmp_path, clock)
+    assert out.status == "tripped" and out.trip.rule == "missed_deadlines" and out.trip.value == 6, out.trip
+    assert out.trip.time == pytest.approx(0.312, abs=1e-9)
+    assert load_log(tmp_path).t[-1] == pytest.approx(0.312, abs=1e-9)  # the cycle that tripped it, logged
 
 
 @pytest.mark.parametrize(("fault", "rule", "paced"), [
@@ -148,10 +164,15 @@ def test_a_stall_longer_than_the_missed_deadline_limit_trips_the_supervisor(tmp_
 ])
 def test_each_supervisor_rule_trips_with_zero_pwm_and_a_loadable_log(tmp_path, fault, rule, paced):
     cfg = config(supervisor={"frozen_cycles": 20, "max_missed_in_row": 3})
-    backend = Faulty(build_setup(cfg), fault)
-    out = run(cfg, backend, tmp_path, paced=paced)
+    clock = FakeClock()
+    backend = Faulty(build_setup(cfg), fault, clock=clock)
+    out = run(cfg, backend, tmp_path, paced=paced, clock=clock, sleep=clock.sleep)
     assert out.status == "tripped" and out.trip.rule == rule, out.trip
-    assert out.trip.time >= 0.3 - 1e-9
+    # a read-out frozen at 0.3 s's reading trips when it has come 20 more times; slow reads of 3
+    # periods: cycle 150 late, 151 and 152 skipped (3 in a row), the trip in cycle 153; the others at
+    # once, in cycle 150
+    when = {"frozen": 0.3 + 20 * 0.002, "slow": 0.306}.get(fault, 0.3)
+    assert out.trip.time == pytest.approx(when, abs=1e-9), out.trip
     assert np.all(backend.writes[-1] == 0.0) and not backend.torque_on and not backend.is_open
     assert backend.stops == 1
     info, table = read_log_table(tmp_path)
@@ -217,24 +238,52 @@ def test_soft_start_begins_at_the_measured_pose(tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signals_stop_the_arm_and_keep_a_complete_log(tmp_path, sig):
+def test_a_signal_at_a_given_time_stops_the_run_in_that_cycle(tmp_path, capsys, monkeypatch, sig):
+    """``hw run`` on the simulated clock, the signal sent to this process at 0.5 s of it: the cycle at
+    0.5 s completes, the run stops before the next one, exit 130, and the log holds its 251 samples."""
+    import adaptarm.hardware as hardware
+
+    clock = FakeClock()
+    clock.signal_at(0.5, sig)
+    real_run = hardware.run
+    monkeypatch.setattr(hardware, "run", lambda *a, **k: real_run(*a, clock=clock, sleep=clock.sleep, **k))
+    (tmp_path / "run.toml").write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 60.0\n'
+                                       'soft_start = 0.0\nlog_chunk = 50\n')
+    out = tmp_path / "log"
+    assert main(["hw", "run", str(tmp_path / "run.toml"), "--out", str(out), "--json"]) == 130
+    assert clock.fired == [0.5]
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "interrupted" and summary["trip"]["rule"] == "interrupted"
+    assert summary["trip"]["detail"] == f"{sig.name} received" and summary["trip"]["time"] == pytest.approx(0.5, abs=1e-9)
+    assert summary["timing"]["missed"] == 0
+    info, table = read_log_table(out)
+    assert info["status"] == "interrupted" and table.num_rows == info["samples"] == summary["samples"] == 251
+    assert load_log(out).t[-1] == pytest.approx(0.5, abs=1e-9)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals_from_another_process_stop_the_arm_and_keep_a_complete_log(tmp_path, sig):
+    """The command line's own process, signalled from outside while it runs: unpaced, and an hour long,
+    so that it is still running when the signal comes whatever the machine's load."""
     cfg_file = tmp_path / "run.toml"
     # the Python engine: nothing to compile in the child, so the signal reaches a running loop
-    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 60.0\nlog_chunk = 50\n'
-                        'engine = "python"\n')
+    cfg_file.write_text('scenario = "qarm-deficiency60"\ncontroller = "pac"\nduration = 3600.0\nlog_chunk = 50\n'
+                        'engine = "python"\n[sim]\npaced = false\n')
     out = tmp_path / "log"
     proc = subprocess.Popen([sys.executable, "-m", "adaptarm", "hw", "run", str(cfg_file), "--out", str(out), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and not ((out / "log.arrow").exists() and (out / "log.arrow").stat().st_size > 20_000):
+    deadline = time.monotonic() + 300  # a wait for the log to grow, not a bound on how fast
+    while time.monotonic() < deadline and proc.poll() is None and not (
+            (out / "log.arrow").exists() and (out / "log.arrow").stat().st_size > 20_000):
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
     proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=30)
+    stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr
     summary = json.loads(stdout)
     assert summary["status"] == "interrupted" and summary["trip"]["rule"] == "interrupted"
+    assert summary["trip"]["detail"] == f"{sig.name} received"
     info, table = read_log_table(out)
     assert info["status"] == "interrupted" and table.num_rows == info["samples"] > 0
     assert load_log(out).t.shape[0] == info["samples"]
@@ -269,22 +318,7 @@ def test_preflight_checks_the_duration_that_runs_and_limits_must_be_finite():
         config(dynamixel={"gear": [1.0, float("inf")]})
 
 
-# -- a clock the test drives: missed deadlines without the wall clock ---------------------------------
-
-class FakeClock:
-    """A monotonic clock that moves 1 us per reading and by the requested time per sleep, so that the
-    runner's pacing, its late cycles and its skips depend only on what the test stalls."""
-
-    def __init__(self):
-        self.now = 1000.0
-
-    def __call__(self):
-        self.now += 1e-6
-        return self.now
-
-    def sleep(self, seconds):
-        self.now += seconds
-
+# -- late cycles on the simulated clock -----------------------------------------------------------
 
 class LateArm(SimBackend):
     """The simulated arm whose read of cycle ``k`` takes ``stalls[k]`` seconds of the fake clock."""
@@ -295,7 +329,7 @@ class LateArm(SimBackend):
 
     def read(self):
         r = super().read()
-        self.clock.now += self.stalls.get(self.k - 1, 0.0)
+        self.clock.advance(self.stalls.get(self.k - 1, 0.0))
         return r
 
 

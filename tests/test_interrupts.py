@@ -1,5 +1,10 @@
 """Ctrl-C and SIGTERM stop run, reproduce and sweep within about a second: exit 130, one line, no
-half-written file, and the job resumes to completion."""
+half-written file, and the job resumes to completion.
+
+These signal another process whose work is not paced by any clock a test could drive: they follow the
+wall clock (``wallclock``).  The wait before the signal (the command must be past its start-up) and
+the bound on how soon it stops are scaled by the machine's load (:func:`tests.support_clock.load_factor`).
+The hardware runner's signals are tested on a simulated clock (tests/test_hardware.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +17,9 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+from .support_clock import load_factor
+
+pytestmark = [pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals"), pytest.mark.wallclock]
 ADAPTARM = [sys.executable, "-m", "adaptarm.cli"]
 
 
@@ -29,10 +36,12 @@ def _default_sigint() -> None:
 
 
 def _interrupt(proc, sig, after_s, wait_for=None):
-    deadline = time.monotonic() + 120
+    """Wait for ``wait_for()`` (if given), then ``after_s`` seconds scaled by the load, then send ``sig``:
+    the exit code, the seconds from the signal to the exit, stdout and stderr."""
+    deadline = time.monotonic() + 120 * load_factor()
     while wait_for is not None and not wait_for() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    time.sleep(after_s)
+    time.sleep(after_s * load_factor())
     assert proc.poll() is None, proc.communicate()
     sent = time.monotonic()
     proc.send_signal(sig)
@@ -51,7 +60,7 @@ def test_a_long_run_stops_within_a_second(tmp_path, sig):
                   tmp_path)
     rc, latency, _, err = _interrupt(proc, sig, 6.0)
     assert rc == 130 and "Traceback" not in err and "interrupted" in err
-    assert latency < 3.0
+    assert latency < 3.0 * load_factor()
     assert not (out / "trace.parquet").exists() and not (out / "summary.json").exists() and not _leftovers(out)
 
 
@@ -61,7 +70,7 @@ def test_reproduce_stops_and_resumes(tmp_path):
     first_summary = out / "ch4" / "runs" / "default-sac" / "summary.json"
     proc = _start(args, tmp_path)
     rc, latency, _, err = _interrupt(proc, signal.SIGINT, 0.3, wait_for=first_summary.exists)
-    assert rc == 130 and "Traceback" not in err and latency < 3.0
+    assert rc == 130 and "Traceback" not in err and latency < 3.0 * load_factor()
     assert not _leftovers(out) and not (out / "report.md").exists()
     done = subprocess.run([*ADAPTARM, *args], cwd=tmp_path, capture_output=True, text=True, timeout=600,
                           env={**os.environ, "MPLBACKEND": "Agg"})
@@ -79,7 +88,7 @@ def test_a_sweep_stops_its_workers_and_resumes(tmp_path):
     rc, latency, _, err = _interrupt(proc, signal.SIGTERM, 0.0,
                                      wait_for=lambda: chunks.exists() and any(chunks.glob("chunk-*.parquet")))
     # a finished chunk, not the temporary file of one being written (atomic writes rename at the end)
-    assert rc == 130 and "Traceback" not in err and latency < 5.0
+    assert rc == 130 and "Traceback" not in err and latency < 5.0 * load_factor()
     assert not _leftovers(out)
     done = subprocess.run([*ADAPTARM, "sweep", str(spec), "--out", str(out), "--workers", "2", "--json"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)

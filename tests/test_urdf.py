@@ -75,7 +75,10 @@ def test_mdot_minus_2c_is_skew_symmetric(name):
 
 def test_the_kernels_compile_and_agree_with_python():
     numba = pytest.importorskip("numba")
+    from adaptarm._kernel import enable_numba
     from adaptarm.models import tree as T
+
+    enable_numba()  # the kernels are registered with numba on demand (alone, this test would not have it)
 
     @numba.njit
     def all_terms(theta, q, dq, ddq):
@@ -99,6 +102,37 @@ def test_locked_joints_equal_pinocchio_reduced_model():
         _close(arm.inverse_dynamics(q, dq, ddq), pin.rnea(model, data, q, dq, ddq), "locked ID")
     chosen = from_urdf(shipped_urdf("arm7"), joints=["joint2", "joint4"], fixed={"joint3": 0.5})
     assert chosen.n_joints == 2
+
+
+def test_a_continuous_joint_is_locked_at_the_angle_asked_for(tmp_path):
+    # issue 20: a URDF "continuous" joint (Pinocchio: cos, sin) was locked at 0 whatever fixed said
+    text = shipped_urdf("arm7").read_text()
+    assert 'name="joint2" type="revolute"' in text
+    spun = tmp_path / "arm7-continuous.urdf"
+    spun.write_text(text.replace('name="joint2" type="revolute"', 'name="joint2" type="continuous"'))
+    full = pin.buildModelFromUrdf(str(spun))
+    jid = full.getJointId("joint2")
+    assert full.nqs[jid] == 2  # the case under test: a two-number configuration
+    angle = 0.9
+    arm = from_urdf(spun, fixed={"joint2": angle})
+    twin = from_urdf(shipped_urdf("arm7"), fixed={"joint2": angle})  # the same arm with a revolute joint2
+    at_zero = from_urdf(spun, fixed={"joint2": 0.0})
+    data = full.createData()
+    kept = [full.idx_vs[full.getJointId(f"joint{i}")] for i in (1, 3, 4, 5, 6, 7)]
+    worst_gap = 0.0
+    for q, dq, ddq in _states(6):
+        _close(arm.inverse_dynamics(q, dq, ddq), twin.inverse_dynamics(q, dq, ddq), "continuous vs revolute twin")
+        # independently: Pinocchio's full arm with joint2 held at the angle, at rest and not accelerating
+        q_full = pin.neutral(full)
+        v_full, a_full = np.zeros(full.nv), np.zeros(full.nv)
+        q_full[full.idx_qs[jid]:full.idx_qs[jid] + 2] = np.cos(angle), np.sin(angle)
+        for k, i in enumerate((1, 3, 4, 5, 6, 7)):
+            j = full.getJointId(f"joint{i}")
+            q_full[full.idx_qs[j]], v_full[full.idx_vs[j]], a_full[full.idx_vs[j]] = q[k], dq[k], ddq[k]
+        tau_full = pin.rnea(full, data, q_full, v_full, a_full)[kept]
+        _close(arm.inverse_dynamics(q, dq, ddq) - arm.friction(dq), tau_full, "locked continuous joint vs full rnea")
+        worst_gap = max(worst_gap, float(np.max(np.abs(at_zero.gravity(q) - arm.gravity(q)))))
+    assert worst_gap > 0.1  # the angle matters here (N m): locking at 0 would fail the checks above
 
 
 def test_names_are_physical():

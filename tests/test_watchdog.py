@@ -1,6 +1,11 @@
 """A dead or frozen controller leaves no servo driving: the Dynamixel Bus Watchdog (address 98) as the
 backend sets it and the emulator honours it, a runner killed with SIGKILL or frozen with SIGSTOP, and
-the QArm board's watchdog through the recording fake of the Quanser SDK (tests/test_quanser.py)."""
+the QArm board's watchdog through the recording fake of the Quanser SDK (tests/test_quanser.py).
+
+The register's rules, the backend's set-up and stop, and a controller that stalls in-process run on a
+simulated clock (tests/support_bus.py): the silence that expires a watchdog is the fake clock moved
+on.  What needs a second process (SIGKILL, SIGSTOP) or the emulator's own plant thread follows the wall
+clock (``wallclock``), with bounds that scale with the machine's load."""
 
 import json
 import os
@@ -21,6 +26,9 @@ from adaptarm.hardware.dynamixel import bus_watchdog_units  # noqa: E402
 from adaptarm.hardware.emulator import BusEmulator  # noqa: E402
 from adaptarm.hardware.runner import make_backend  # noqa: E402
 
+from .support_bus import PATIENT_LATENCY_MS, patient_sdk, simulated_bus  # noqa: E402
+from .support_clock import load_factor  # noqa: E402
+
 CFG = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "soft_start": 0.0, "log_chunk": 100,
        "settings": {"servos": [2.0, 1.0]},
        # a long Bus Watchdog unless a test sets its own: this process's stalls are not what is tested
@@ -28,12 +36,24 @@ CFG = {"scenario": "qarm-deficiency60", "controller": "pac", "duration": 2.0, "s
                      "bus_watchdog_ms": 1000},
        # the emulator shares this process (and its GIL) with the loop: late cycles are not what is tested here
        "supervisor": {"max_missed_in_row": None, "max_missed_fraction": None, "frozen_cycles": 25}}
+# on the simulated clock no cycle is late: the supervisor's deadline rules at their defaults
+SIMULATED = {**CFG, "supervisor": {"frozen_cycles": 25}}
 
 
 def _sdk_port(emulator):
     port = sdk.PortHandler(emulator.port)
     assert port.openPort() and port.setBaudRate(1_000_000)
     return port, sdk.PacketHandler(2.0)
+
+
+def _simulated(monkeypatch, **changes):
+    """``(clock, emulator, cfg)``: the emulator of SIMULATED updated with ``changes`` on a fake clock."""
+    cfg = parse_config({**SIMULATED, **changes})
+    return simulated_bus(cfg, monkeypatch), cfg
+
+
+def _run_on(clock, cfg, backend, out, setup):
+    return run(cfg, backend, out, setup=setup, clock=clock, sleep=clock.sleep)
 
 
 def _wait_for(condition, timeout, what):
@@ -47,9 +67,9 @@ def _wait_for(condition, timeout, what):
 
 # -- the register, as the e-manual describes it --------------------------------------------------
 
-@pytest.mark.wallclock
-def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clears_on_zero():
-    with BusEmulator(parse_config(CFG)) as emu:
+def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clears_on_zero(monkeypatch):
+    bus, _ = _simulated(monkeypatch)
+    with bus as (clock, emu):
         port, ph = _sdk_port(emu)
         assert ph.write1ByteTxRx(port, 3, 11, P.MODE_PWM) == (sdk.COMM_SUCCESS, 0)
         assert ph.write1ByteTxRx(port, 3, 64, 1) == (sdk.COMM_SUCCESS, 0)
@@ -57,9 +77,12 @@ def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clear
         assert ph.write1ByteTxRx(port, 3, 98, 128)[1] == P.ERR_DATA_RANGE  # 1..127 units only
         assert ph.write1ByteTxRx(port, 3, 98, 2) == (sdk.COMM_SUCCESS, 0)  # 40 ms
         armed_at = emu.state()[3]["heard"]
-        # silence: no packet for longer than the watchdog time
-        _wait_for(lambda: not emu.state()[3]["driving"], 5.0, "the watchdog to expire")
+        assert armed_at == clock.now
+        clock.advance(0.039)  # silence, within the watchdog time: still driving
+        assert emu.state()[3]["driving"] and emu.state()[3]["watchdog"] == 2
+        clock.advance(0.002)  # silence for longer than the watchdog time
         state = emu.state()[3]
+        assert not state["driving"]
         assert state["watchdog"] == -1 and state["torque"] == 1 and state["goal_pwm"] == 200
         assert state["expired_at"] == pytest.approx(armed_at + 0.040, abs=1e-9)
         # the plant stopped being driven at the first step after the expiry (joint 2 is servo 3)
@@ -77,13 +100,15 @@ def test_the_emulated_bus_watchdog_stops_a_silent_servo_locks_its_goal_and_clear
         # with the torque off the watchdog does not watch
         assert ph.write1ByteTxRx(port, 3, 64, 0) == (sdk.COMM_SUCCESS, 0)
         assert ph.write1ByteTxRx(port, 3, 98, 1) == (sdk.COMM_SUCCESS, 0)
-        time.sleep(0.1)
+        clock.advance(0.1)
         assert emu.state()[3]["watchdog"] == 1
         port.closePort()
 
 
 @pytest.mark.wallclock
-def test_the_emulated_plant_moves_in_real_time_without_requests():
+def test_the_emulated_plant_moves_in_real_time_without_requests(monkeypatch):
+    """Real time on purpose: the plant thread steps on the wall clock, with no packet to wake it."""
+    patient_sdk(monkeypatch)
     with BusEmulator(parse_config(CFG)) as emu:
         port, ph = _sdk_port(emu)
         for i in (1, 2, 3):
@@ -99,7 +124,8 @@ def test_an_empty_packet_does_not_kill_the_bus():
     with BusEmulator(parse_config(CFG)) as emu:
         os.write(emu.slave, P.HEADER + bytes([1, 2, 0]) + b"\x00\x00")  # length 2: no instruction byte
         os.write(emu.slave, P.HEADER + bytes([1, 0, 0]))  # length 0
-        time.sleep(0.1)
+        emu.settle(2 * len(P.HEADER) + 8)  # the bus has read both and gone on
+        assert emu.requests == 2 and emu.thread.is_alive()
         port, ph = _sdk_port(emu)
         port.clearPort()
         assert ph.ping(port, 1) == (P.XM540_W270, sdk.COMM_SUCCESS, 0)
@@ -127,9 +153,9 @@ def test_the_watchdog_setting():
         parse_config({**CFG, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": "never"}})
 
 
-def test_open_arms_the_watchdog_and_clears_an_expiry_an_earlier_run_left(tmp_path):
-    cfg = parse_config({**CFG, "duration": 0.3, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 60}})
-    with BusEmulator(cfg) as emu:
+def test_open_arms_the_watchdog_and_clears_an_expiry_an_earlier_run_left(tmp_path, monkeypatch):
+    bus, cfg = _simulated(monkeypatch, duration=0.3, dynamixel={**CFG["dynamixel"], "bus_watchdog_ms": 60})
+    with bus as (clock, emu):
         with emu.lock:  # as a killed run leaves it: torque on, expired, goal values locked
             for s in emu.servos.values():
                 s.set(P.OPERATING_MODE, P.MODE_PWM)
@@ -148,10 +174,9 @@ def test_open_arms_the_watchdog_and_clears_an_expiry_an_earlier_run_left(tmp_pat
             original(dxl_id, field, value)
 
         backend._write = spy
-        out = run(cfg, backend, tmp_path, setup=setup)
+        out = _run_on(clock, cfg, backend, tmp_path, setup)
         state = emu.state()
-    # completed_late: over 1 % of the deadlines missed on a loaded machine (the wall clock paces it)
-    assert out.status in ("completed", "completed_late") and out.stop_errors == [], (out.trip, out.stop_errors)
+    assert out.status == "completed" and out.stop_errors == [], (out.trip, out.stop_errors)
     # cleared with the torque off, armed (3 units) on every servo once all are set up, cleared at the stop
     assert armed[:3] == [(1, 0, 0), (2, 0, 0), (3, 0, 0)]
     assert [a[:2] for a in armed[3:6]] == [(1, 3), (2, 3), (3, 3)] and all(a[2] == 1 for a in armed[3:6])
@@ -160,9 +185,9 @@ def test_open_arms_the_watchdog_and_clears_an_expiry_an_earlier_run_left(tmp_pat
     assert json.loads((tmp_path / "run.json").read_text())["backend"]["bus_watchdog_ms"] == 60
 
 
-def test_a_stall_longer_than_the_watchdog_stops_the_servos_and_trips_the_run(tmp_path):
-    cfg = parse_config({**CFG, "duration": 3.0, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40}})
-    with BusEmulator(cfg) as emu:
+def test_a_stall_longer_than_the_watchdog_stops_the_servos_and_trips_the_run(tmp_path, monkeypatch):
+    bus, cfg = _simulated(monkeypatch, duration=3.0, dynamixel={**CFG["dynamixel"], "bus_watchdog_ms": 40})
+    with bus as (clock, emu):
         setup = build_setup(cfg)
         backend = make_backend("dynamixel", cfg, setup, emu.port)
         original = backend.write
@@ -172,23 +197,27 @@ def test_a_stall_longer_than_the_watchdog_stops_the_servos_and_trips_the_run(tmp
             original(duty)
             writes.append(1)
             if not stalled and len(writes) == 150:  # a frozen controller: 0.3 s without a packet
-                stalled.append(time.perf_counter())
-                time.sleep(0.3)
+                stalled.append(clock.now)
+                clock.advance(0.3)
 
         backend.write = write
-        out = run(cfg, backend, tmp_path, setup=setup)
+        out = _run_on(clock, cfg, backend, tmp_path, setup)
         state, arm = emu.state(), emu.joints_state()
     assert out.status == "tripped" and out.trip.rule == "communication", out.trip
     assert "Bus Watchdog expired" in out.trip.detail and out.stop_errors == []
+    # cycle 149 stalled after its write (0.298 s); cycle 150 wakes at 0.598 s, skips to cycle 299 and
+    # finds the servos stopped (the skip's watchdog check)
+    assert out.trip.time == pytest.approx(0.598, abs=1e-9), out.trip
     # the servos stopped by themselves 40 ms after the last packet, within one plant step
-    assert np.all(arm["driven_until"] <= stalled[0] + 0.040 + emu.step + 0.05), (arm, stalled)
+    assert np.all(arm["driven_until"] <= stalled[0] + 0.040 + emu.step + 1e-9), (arm["driven_until"] - stalled[0])
+    assert np.all(arm["driven_until"] > stalled[0] + 0.040 - emu.step), (arm["driven_until"] - stalled[0])
     assert all(s["torque"] == 0 and s["goal_pwm"] == 0 and s["watchdog"] == 0 for s in state.values()), state
     assert load_log(tmp_path).meta["status"] == "tripped"
 
 
-def test_a_stop_whose_torque_off_is_lost_leaves_the_watchdog_armed(tmp_path):
-    cfg = parse_config({**CFG, "duration": 0.3, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40}})
-    with BusEmulator(cfg) as emu:
+def test_a_stop_whose_torque_off_is_lost_leaves_the_watchdog_armed(tmp_path, monkeypatch):
+    bus, cfg = _simulated(monkeypatch, duration=0.3, dynamixel={**CFG["dynamixel"], "bus_watchdog_ms": 40})
+    with bus as (clock, emu):
         setup = build_setup(cfg)
         backend = make_backend("dynamixel", cfg, setup, emu.port)
         original, stop = backend._write, backend.stop
@@ -204,23 +233,24 @@ def test_a_stop_whose_torque_off_is_lost_leaves_the_watchdog_armed(tmp_path):
             stop()
 
         backend._write, backend.stop = lossy, stop_lossily
-        out = run(cfg, backend, tmp_path, setup=setup)
-        _wait_for(lambda: not emu.state()[3]["driving"], 5.0, "servo 3 to stop by its watchdog")
+        out = _run_on(clock, cfg, backend, tmp_path, setup)
+        assert emu.state()[3]["driving"]  # its torque on, its watchdog armed, just fed by the stop
+        clock.advance(0.041)  # silent for longer than the watchdog time
         state = emu.state()
     assert out.status == "stop_failed" and any("servo 3" in e for e in out.stop_errors), out.stop_errors
     assert state[3]["torque"] == 1 and state[3]["watchdog"] == -1  # armed, so it expired and stopped
     assert all(state[i]["torque"] == 0 and state[i]["watchdog"] == 0 for i in (1, 2)), state
 
 
-def test_a_stall_is_checked_against_the_watchdog_when_the_runner_skips_cycles(tmp_path):
-    cfg = parse_config({**CFG, "duration": 1.0, "dynamixel": {**CFG["dynamixel"], "bus_watchdog_ms": 40}})
-    with BusEmulator(cfg) as emu:
+def test_a_stall_is_checked_against_the_watchdog_when_the_runner_skips_cycles(tmp_path, monkeypatch):
+    bus, cfg = _simulated(monkeypatch, duration=1.0, dynamixel={**CFG["dynamixel"], "bus_watchdog_ms": 40})
+    with bus as (clock, emu):
         setup = build_setup(cfg)
         backend = make_backend("dynamixel", cfg, setup, emu.port)
         backend.open()
         backend.write(np.array([0.1, 0.1]))
         backend.skipped(1)  # armed and fed: nothing to report
-        time.sleep(0.3)  # silent past the watchdog
+        clock.advance(0.3)  # silent past the watchdog
         with pytest.raises(BackendError, match="Bus Watchdog expired"):
             backend.skipped(150)
         backend.stop()
@@ -231,6 +261,10 @@ def test_a_stall_is_checked_against_the_watchdog_when_the_runner_skips_cycles(tm
 # -- a dead or frozen controller process -------------------------------------------------------------
 
 WATCHDOG_MS = 200  # long beside the runner's own stalls on a loaded machine; short beside the pauses
+# the command line in another process, its SDK as patient as this one's (support_bus.patient_sdk): an
+# emulator on a busy machine answers late, which is not what these tests are about
+PATIENT_CLI = ("import sys\nimport dynamixel_sdk.port_handler as port_handler\n"
+               f"port_handler.LATENCY_TIMER = {PATIENT_LATENCY_MS}\nfrom adaptarm.cli import entry\nentry()\n")
 
 
 def _start_runner(tmp_path, emu):
@@ -242,7 +276,7 @@ def _start_runner(tmp_path, emu):
         f'[dynamixel]\nids = [[1, 2], [3]]\ndirections = [1.0, -1.0]\noffsets = [3.14159265, 3.14159265]\n'
         f'bus_watchdog_ms = {WATCHDOG_MS}\n'
         '[supervisor]\nmax_missed_in_row = 1000000\nfrozen_cycles = 25\n')
-    proc = subprocess.Popen([sys.executable, "-m", "adaptarm.cli", "hw", "run", str(toml), "--backend", "dynamixel",
+    proc = subprocess.Popen([sys.executable, "-c", PATIENT_CLI, "hw", "run", str(toml), "--backend", "dynamixel",
                              "--port", emu.port, "--out", str(tmp_path / "log")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -258,21 +292,26 @@ def _start_runner(tmp_path, emu):
 
 
 def _assert_stopped_within_the_watchdog_time(emu, silent_from):
+    """Every servo expired its watchdog the watchdog time after the last packet it heard, and the plant
+    was driven until then at most (the emulator's own rule, on its clock: exact however loaded the
+    machine); the last packet came soon after ``silent_from`` (the wall clock: a bound that scales)."""
     wd = WATCHDOG_MS / 1000
-    _wait_for(lambda: all(s["watchdog"] == -1 for s in emu.state().values()), wd + 5.0, "every watchdog to expire")
+    _wait_for(lambda: all(s["watchdog"] == -1 for s in emu.state().values()), (wd + 5.0) * load_factor(),
+              "every watchdog to expire")
     state, arm = emu.state(), emu.joints_state()
     for i, s in state.items():
         assert not s["driving"] and s["expired_at"] == pytest.approx(s["heard"] + wd, abs=1e-9), (i, s)
         # the last packet the servo heard was the runner's last (those still in the pseudo-terminal's
-        # buffer when it stopped are read a little later)
-        assert s["heard"] <= silent_from + 0.1, (i, s["heard"] - silent_from)
+        # buffer when it stopped are read a little later: later still on a busy machine)
+        assert s["heard"] <= silent_from + 0.1 * load_factor(), (i, s["heard"] - silent_from, load_factor())
     latest = max(s["expired_at"] for s in state.values())
     assert np.all(arm["driven_until"] <= latest + emu.step + 1e-9), (arm["driven_until"] - silent_from)
     return state, arm
 
 
 @pytest.mark.wallclock
-def test_a_killed_runner_leaves_every_servo_stopped_within_the_watchdog_time(tmp_path):
+def test_a_killed_runner_leaves_every_servo_stopped_within_the_watchdog_time(tmp_path, monkeypatch):
+    patient_sdk(monkeypatch)
     cfg = parse_config(CFG)
     with BusEmulator(cfg) as emu:
         proc = _start_runner(tmp_path, emu)
@@ -283,7 +322,7 @@ def test_a_killed_runner_leaves_every_servo_stopped_within_the_watchdog_time(tmp
         # nothing drives the arm any more: its speed decays under zero PWM (back-EMF braking)
         time.sleep(0.5)
         assert np.all(np.isfinite(emu.joints_state()["q"]))
-        assert np.all(emu.joints_state()["driven_until"] <= killed_at + WATCHDOG_MS / 1000 + 0.1 + emu.step)
+        assert np.all(emu.joints_state()["driven_until"] <= killed_at + WATCHDOG_MS / 1000 + 0.1 * load_factor() + emu.step)
         # a new run clears the expiry and takes the arm (open: torque off, watchdog 0, ... re-armed)
         again = parse_config({**CFG, "duration": 0.2})
         setup = build_setup(again)

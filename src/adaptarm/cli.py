@@ -78,7 +78,9 @@ def _parser() -> argparse.ArgumentParser:
 
     camp = sub.add_parser("campaign", help="run a campaign (thesis-ch5: 5 cases x SAC/BAC/PAC on the QArm)")
     camp.add_argument("campaign", help="campaign name: thesis-ch5")
-    camp.add_argument("--fidelity", default="motor", help="ideal, friction, motor (default), sensing or limits")
+    camp.add_argument("--fidelity", default="motor",
+                      help="ideal, friction, motor (default), sensing, limits or hardware (each adds to the one before; "
+                           "'adaptarm scenarios qarm-deficiency60' describes them)")
     camp.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
     camp.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
                       help="override a setting of every run (repeatable)")
@@ -100,11 +102,12 @@ def _parser() -> argparse.ArgumentParser:
     swr.add_argument("--y", help="swept setting on the y axis (default: the second grid)")
     swr.add_argument("--require", dest="requirement", action="append", default=[], metavar="METRIC=BOUND",
                      help="tracking requirement, e.g. max_error_deg=2 (repeatable; default: the spec's)")
+    swr.add_argument("--json", action="store_true", help="print the report's summary as one JSON object")
 
     hw = sub.add_parser("hw", help="run a controller on an arm (backends: sim, dynamixel, qarm) or emulate a servo bus")
     hw_sub = hw.add_subparsers(dest="hw_command", required=True)
     hw_run = hw_sub.add_parser("run", help="run a hardware configuration (TOML)")
-    hw_run.add_argument("config", type=Path)
+    hw_run.add_argument("config", type=Path, help="hardware configuration (TOML; e.g. examples/qarm-pac-60.toml)")
     hw_run.add_argument("--backend", default="sim", help="sim (default), qarm or dynamixel")
     hw_run.add_argument("--port", help="dynamixel: the serial port (e.g. the emulator's pseudo-terminal); "
                                         "qarm: the board identifier (e.g. the virtual QArm's URI)")
@@ -112,14 +115,15 @@ def _parser() -> argparse.ArgumentParser:
     hw_run.add_argument("--out", type=Path, help="log folder (default out/hw-<config name>)")
     hw_run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     hw_emu = hw_sub.add_parser("emulate", help="emulate the configuration's Dynamixel servos on a pseudo-terminal")
-    hw_emu.add_argument("config", type=Path)
+    hw_emu.add_argument("config", type=Path,
+                        help="hardware configuration (TOML) whose [dynamixel] servos to emulate (e.g. examples/dynamixel-2dof.toml)")
     hw_emu.add_argument("--fault", action="append", default=[], metavar="KIND:ID:T",
                         help="inject a fault on servo ID at T seconds: no_reply, bad_crc, frozen, overload, "
                              "overheating, slow (repeatable)")
     hw_emu.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     hw_check = hw_sub.add_parser("check", help="pre-flight checks only: nothing moves")
-    hw_check.add_argument("config", type=Path)
-    hw_check.add_argument("--json", action="store_true")
+    hw_check.add_argument("config", type=Path, help="hardware configuration (TOML) to check")
+    hw_check.add_argument("--json", action="store_true", help="print the passed checks as one JSON object")
 
     ident = sub.add_parser("identify", help="fit a model's parameters, friction and effectiveness to a log")
     ident.add_argument("log", type=Path, help="a hw run log folder, a run --out folder, or a .csv / .mat file (with --map)")
@@ -154,7 +158,10 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--install", action="store_true",
                      help="make the result the 'hardware' fidelity level (writes the package's qarm_hardware_fit.json)")
 
-    sub.add_parser("scenarios", help="list the scenarios and their settings")
+    scen = sub.add_parser("scenarios", help="list the scenarios; with NAME, one scenario's settings (units, ranges)")
+    scen.add_argument("name", nargs="?", metavar="NAME",
+                      help="a scenario (or urdf:PATH): its settings with defaults, units, allowed values and meaning")
+    scen.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
@@ -235,8 +242,8 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     result = scenario.run(settings, args.controller)
     summary = result.summary()
     reason = result.meta.get("engine_reason")
-    if reason and getattr(settings, "engine", None) == "auto":  # once, on stderr when --json keeps stdout clean
-        out.print(f"engine: python, because {reason}", markup=False)
+    if reason and getattr(settings, "engine", None) == "auto":  # once, on stderr: a note, not the run's output
+        err_console.print(f"engine: python, because {reason}", markup=False)
     if args.out:
         result.save(args.out)  # kept for diagnosis even when the result is invalid
     result.check()  # exit 3 with the reason: non-finite metrics, an estimate outside its bounds
@@ -252,6 +259,12 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     _print_table(out, f"{scenario.name} / {args.controller.upper()} ({result.mode}, {result.t[-1]:g} s)",
                  [("metric", "text"), *((f"joint {j + 1}", "number") for j in range(result.n_joints))], rows)
     out.print(f"average error {m.average_error_deg:.4g} deg; wall time {result.meta['wall_time_s']:.2f} s")
+    window = summary.get("metrics_window")
+    if window and window.get("metrics"):  # metrics_from: the figures over t >= its start
+        w = window["metrics"]
+        out.print(f"from t = {window['first_sample']:g} s (metrics_from = {window['from']}): max error "
+                  f"{', '.join(f'{v:.4g}' for v in w['max_error_deg'])} deg, RMS error "
+                  f"{', '.join(f'{v:.4g}' for v in w['rms_error_deg'])} deg", markup=False)
     if args.out:
         out.print(f"wrote {args.out / 'trace.parquet'} and {args.out / 'summary.json'}")
     return EXIT_OK
@@ -412,7 +425,7 @@ def _sweep(args: argparse.Namespace, out: Console) -> int:
 
 def _sweep_report(args: argparse.Namespace, out: Console) -> int:
     from .scenarios import parse_assignments
-    from .sweeps import write_sweep_report
+    from .sweeps.report import sweep_report
 
     requirement = None
     if args.requirement:
@@ -422,11 +435,15 @@ def _sweep_report(args: argparse.Namespace, out: Console) -> int:
         except ParameterError as exc:
             raise ParameterError("--require", exc.message.replace("key=value", "METRIC=BOUND")) from None
         for key, value in pairs.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ParameterError("--require", f"{key} needs a finite number bound, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ParameterError("--require", f"{key} needs a finite number bound >= 0 (metrics are never "
+                                                  f"negative), got {value!r}")
             requirement[key] = float(value)
-    md = write_sweep_report(args.folder, metric=args.metric, x=args.x, y=args.y, requirement=requirement)
-    out.print(f"report: {md} and {md.with_suffix('.html')}", markup=False)
+    summary = sweep_report(args.folder, metric=args.metric, x=args.x, y=args.y, requirement=requirement)
+    if args.json:  # stdout: the summary alone
+        print(dumps_strict(summary))
+    else:
+        out.print(f"report: {summary['report']} and {summary['html']}", markup=False)
     return EXIT_OK
 
 
@@ -679,17 +696,55 @@ def _fit_ch5(args: argparse.Namespace, out: Console) -> int:
 
 
 def _scenarios(args: argparse.Namespace, out: Console) -> int:
-    from .scenarios import all_scenarios
+    """``scenarios``: one line per scenario; ``scenarios NAME``: that scenario's settings."""
+    import textwrap
 
-    for sc in all_scenarios().values():
-        try:
-            defaults = sc.settings().model_dump(mode="json")
-        except ParameterError as exc:  # e.g. a URDF arm without Pinocchio installed
-            out.print(f"{sc.name}: {sc.description} (not available: {exc})", markup=False)
-            continue
-        _print_table(out, f"{sc.name}: {sc.description} (controllers: {', '.join(sc.controllers)})",
-                     [("setting", "name"), ("default", "text")],
-                     [[escape(key), escape(json.dumps(value))] for key, value in defaults.items()])
+    from .scenarios import all_scenarios, controller_names, get_scenario
+    from .scenarios.registry import describe_scenario, describe_settings
+
+    if args.name is None:
+        listed = [describe_scenario(sc) for sc in all_scenarios().values()]
+        if args.json:
+            print(dumps_strict({"scenarios": listed, "controllers": list(controller_names())}))
+            return EXIT_OK
+        rows = [[escape(s["name"]), "-" if s["joints"] is None else str(s["joints"]),
+                 escape(s["description"] + ("" if s["available"] else f" (not available: {s['reason']})"))]
+                for s in listed]
+        _print_table(out, "scenarios", [("scenario", "name"), ("joints", "number"), ("description", "text")], rows)
+        out.print(f"controllers (every scenario): {', '.join(controller_names())}", markup=False)
+        out.print("'adaptarm scenarios NAME' prints one scenario's settings, with units and allowed values; a URDF "
+                  "file is the scenario urdf:PATH", markup=False, soft_wrap=False)
+        return EXIT_OK
+    scenario = get_scenario(args.name)  # an unknown name: exit 2, with the names that come close
+    info = describe_scenario(scenario)
+    settings = describe_settings(scenario)  # a scenario that cannot be built here: exit 2 with the reason
+    if args.json:
+        print(dumps_strict({**info, "settings": settings}))
+        return EXIT_OK
+    width = max(40, out.width)
+
+    def say(text: str, indent: str = "") -> None:  # wrapped between words, a number or an interval never cut
+        import re
+
+        kept = re.sub(r"([(\[][^\s)\]]*), ([^\s)\]]*[)\]])", "\\1,\xa0\\2", text)  # "(0, 1]" stays whole
+        for line in textwrap.wrap(kept, width, initial_indent=indent, subsequent_indent=indent,
+                                  break_long_words=False, break_on_hyphens=False):
+            out.print(line.replace("\xa0", " "), markup=False, highlight=False, soft_wrap=True)
+
+    say(f"{info['name']}: {info['description']}")
+    say(f"{info['joints']} joints, {info['parameters']} model parameters; controllers: {', '.join(info['controllers'])}")
+    say("Set with --set NAME=VALUE (run, verify) or in a sweep's [settings]. A per-joint setting takes one number "
+        "for every joint or a list, joint 1 first; a sweep key such as delta[0] is the list's first entry, joint 1.")
+    group = None
+    for s in settings:
+        if s["group"] != group:
+            group = s["group"]
+            out.print("", markup=False)
+            out.print(group, markup=False, highlight=False)
+        unit = f" [{s['unit']}]" if s["unit"] else ""
+        say(f"{s['name']} = {json.dumps(s['default'])}{unit}", "  ")
+        allowed = "allowed: " + s["kind"] + (f"; {s['rule']}" if s["rule"] else "")
+        say(f"{s['description']}; {allowed}" if s["description"] else allowed, "      ")
     return EXIT_OK
 
 

@@ -10,6 +10,14 @@ Definitions, for a run over ``[0, T]`` with joint errors ``e_i(t)`` and commande
 - ``average_error_deg`` = (1/T) integral of ||e(t)||_2 dt in degrees: the time average of the norm of
   the joint error vector, our own figure; ``rms_norm_error_deg`` = sqrt((1/T) integral ||e||^2 dt).
 
+**A window** (:func:`window_metrics`; the setting ``metrics_from`` of every scenario built on
+:class:`~adaptarm.scenarios.blocks.SimulationBlock`): the same figures over the recorded samples at
+``t >= t_start`` only, from the first of them, ``t_a``, to the run's last sample ``t_N``; the integrals
+run over ``[t_a, t_N]`` and the means divide by ``t_N - t_a``.  In sampled mode ``t_a`` is the first
+controller instant at or after ``t_start`` (at most one period later), which for a step fault at
+``t_start`` is the first sample the faulty actuator acts on.  A window needs every sample in the
+trace: its peak is read from the trace, and a trace kept every k-th sample would miss peaks.
+
 The thesis's abstract quotes "average errors" of 2.816 (BAC) and 1.012 (PAC) "degrees"; they are the
 mean over its five chapter 5 cases of ``ise[0] + ise[1]`` from Tables 5.1-5.5 (2.8167 and 1.0117),
 i.e. rad^2 s, not degrees.  :func:`mean_summed_ise` computes that figure, for the thesis's tables and
@@ -76,16 +84,80 @@ def mean_summed_ise(ise_per_case: ArrayLike) -> float:
 
 
 def compute_metrics(result: SimulationResult) -> Metrics:
+    """The metrics of the whole recorded trace of ``result`` (definitions in the module's docstring)."""
+    return _trace_metrics(result.t, result.e, result.tau, result.tau_applied, held=result.mode == "sampled")
+
+
+def window_samples(t: FloatArray, t_start: float) -> int:
+    """Index of the first sample of ``t`` at or after ``t_start`` (to round-off: a start written as
+    ``7.3`` s finds the sample the loop computed as ``7300 * 0.001``); ``len(t)`` if none."""
+    tol = 1e-9 * max(1.0, abs(float(t_start)))
+    return int(np.searchsorted(t, float(t_start) - tol, side="left"))
+
+
+def window_metrics(result: SimulationResult, t_start: float, name: str = "metrics_from") -> Metrics:
+    """The metrics over the window ``t >= t_start`` of ``result`` (see the module's docstring).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run whose trace holds every sample (sampled mode: ``record_every = 1``).
+    t_start : float
+        Start of the window [s], ``0 <= t_start``, at least one sample before the run's end.
+    name : str
+        The setting named by a refusal.
+
+    Returns
+    -------
+    Metrics
+        The window's metrics; ``duration`` is ``t_N - t_a`` [s].
+
+    Raises
+    ------
+    ParameterError
+        ``t_start`` not a finite number >= 0, a window with fewer than two samples, or a trace
+        recorded every k-th sample (k > 1), whose peaks between the kept samples are unknown.
+    """
+    if isinstance(t_start, bool) or not isinstance(t_start, (int, float, np.floating)) or not np.isfinite(t_start) \
+            or t_start < 0:
+        raise ParameterError(name, f"must be a finite time >= 0 [s], got {t_start!r}")
+    coarse = coarse_recording(result.meta.get("options") or {})
+    if coarse is not None:
+        raise ParameterError(name, f"a window needs every controller sample in the trace, and {coarse}: its peak error "
+                                   "between the kept samples is unknown")
     t = result.t
-    e = result.e
+    first = window_samples(t, t_start)
+    if t.shape[0] - first < 2:
+        raise ParameterError(name, f"the window from {float(t_start):g} s holds {max(0, t.shape[0] - first)} recorded "
+                                   f"sample(s) of a run that ends at {float(t[-1]):g} s; it needs at least 2")
+    return _trace_metrics(t[first:], result.e[first:], result.tau[first:], result.tau_applied[first:],
+                          held=result.mode == "sampled")
+
+
+def coarse_recording(options: dict[str, Any]) -> str | None:
+    """Why a run with these simulation options (``SimulationOptions.model_dump()``) records fewer
+    samples than its controller computes, or None: ``record_every > 1``, or in continuous mode a
+    ``record_dt`` longer than ``1/rate_hz``."""
+    every = int(options.get("record_every") or 1)
+    if every > 1:
+        return f"record_every = {every} keeps every {every}th sample only (set record_every = 1)"
+    record_dt, rate = options.get("record_dt"), options.get("rate_hz")
+    if options.get("mode") == "continuous" and record_dt is not None and rate and record_dt * rate > 1 + 1e-9:
+        return f"record_dt = {record_dt:g} s is longer than 1/rate_hz = {1 / rate:g} s (leave record_dt unset)"
+    return None
+
+
+def _trace_metrics(t: FloatArray, e: FloatArray, tau: FloatArray, tau_applied: FloatArray, *, held: bool) -> Metrics:
+    """The metrics of one stretch of trace: trapezoidal error integrals, torque integrals held
+    (sampled mode) or trapezoidal (continuous mode), peaks over its samples."""
     duration = float(t[-1] - t[0])
     ise = np.trapezoid(e * e, t, axis=0)
-    if result.mode == "sampled":
-        ist = held_integral(t, result.tau**2)
-        ist_app = held_integral(t, result.tau_applied**2)
+    if held:
+        ist = held_integral(t, tau**2)
+        ist_app = held_integral(t, tau_applied**2)
     else:
-        ist = np.trapezoid(result.tau**2, t, axis=0)
-        ist_app = np.trapezoid(result.tau_applied**2, t, axis=0)
+        ist = np.trapezoid(tau**2, t, axis=0)
+        ist_app = np.trapezoid(tau_applied**2, t, axis=0)
     e_deg = np.degrees(e)
     norm_deg = np.sqrt(np.sum(e_deg**2, axis=1))
     return Metrics(

@@ -1,8 +1,12 @@
-"""Figures of a simulation result (matplotlib, headless-safe)."""
+"""Figures of a simulation result (matplotlib, headless-safe).
+
+Legends sit above their panel, outside the axes (:func:`legend_off_data`), so that no curve is hidden
+behind one whatever the run does.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -11,10 +15,34 @@ from ..errors import ParameterError
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from matplotlib.legend import Legend
 
     from ..simulation.result import SimulationResult
 
 KINDS = ("overview", "tracking", "torque", "estimates")
+
+
+def legend_off_data(ax: Axes, handles: list[Any] | None = None, labels: list[str] | None = None, fontsize: float = 8) -> Legend:
+    """A legend above ``ax``, outside its axes (never over the data), one row of up to six entries.
+
+    Parameters
+    ----------
+    ax : Axes
+        The panel.
+    handles, labels : list, optional
+        The entries (default: the panel's labelled artists).
+    fontsize : float
+        Font size [pt].
+
+    Returns
+    -------
+    matplotlib.legend.Legend
+    """
+    if handles is None or labels is None:
+        handles, labels = ax.get_legend_handles_labels()
+    # constrained layout makes room for a legend outside its axes: the panels below move down
+    return ax.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=max(1, min(len(handles), 6)),
+                     fontsize=fontsize, frameon=False, borderaxespad=0.2, handlelength=2.0, columnspacing=1.4)
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np.ndarray]:
@@ -82,7 +110,7 @@ def plot_parameter_group(ax: Axes, res: SimulationResult, unit: str, indices: li
             ax.axhline(true[name], color=line.get_color(), lw=0.7, ls=":")
     ax.set_ylabel(r"$\hat\phi$" + unit_label(unit) + ("\n(dotted: true)" if true else ""))
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    legend_off_data(ax)
 
 
 def plot_torque_panel(ax: Axes, res: SimulationResult, j: int, name: str | None = None) -> Axes | None:
@@ -113,7 +141,7 @@ def plot_torque_panel(ax: Axes, res: SimulationResult, j: int, name: str | None 
             twin.set_ylim(-1.05 * limit, 1.05 * limit)
             for v in (-limit, limit):
                 twin.axhline(v, color="tab:green", lw=0.5, ls=":")
-    ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=7)
+    legend_off_data(ax, lines, [ln.get_label() for ln in lines])
     return twin
 
 
@@ -121,7 +149,7 @@ def _tracking(ax: Axes, res: SimulationResult, j: int) -> None:
     ax.plot(res.t, np.degrees(res.qd[:, j]), "k--", lw=1.2, label=f"$q_{{d{j + 1}}}$")
     ax.plot(res.t, np.degrees(res.q[:, j]), lw=1.2, label=f"$q_{j + 1}$")
     ax.set_ylabel(f"joint {j + 1} [deg]")
-    ax.legend(loc="upper right", fontsize=8)
+    legend_off_data(ax)
     ax.grid(alpha=0.3)
 
 
@@ -132,7 +160,7 @@ def plot_result(res: SimulationResult, kind: str = "overview") -> Figure:
     n = res.n_joints
     title = f"{res.meta.get('scenario', '')} {res.meta.get('controller', '').upper()}".strip()
     if kind == "tracking":
-        fig, axes = _figure(n, 2, (10, 2.6 * n))
+        fig, axes = _figure(n, 2, (12, 2.9 * n))
         for j in range(n):
             _tracking(axes[j, 0], res, j)
             axes[j, 1].plot(res.t, np.degrees(res.e[:, j]), lw=1.0)
@@ -141,7 +169,7 @@ def plot_result(res: SimulationResult, kind: str = "overview") -> Figure:
         for ax in axes[-1]:
             ax.set_xlabel("t [s]")
     elif kind == "torque":
-        fig, axes = _figure(n, 1, (8, 2.4 * n))
+        fig, axes = _figure(n, 1, (12, 2.7 * n))
         for j in range(n):
             plot_torque_panel(axes[j, 0], res, j, f"joint {j + 1}")
         axes[-1, 0].set_xlabel("t [s]")
@@ -149,7 +177,7 @@ def plot_result(res: SimulationResult, kind: str = "overview") -> Figure:
         groups = parameter_groups(res)
         with_delta = estimates_delta(res)
         rows = max(1, len(groups) + int(with_delta))
-        fig, axes = _figure(rows, 1, (8, 2.8 * rows))
+        fig, axes = _figure(rows, 1, (12, 2.9 * rows))
         for row, (unit, indices) in enumerate(groups):
             plot_parameter_group(axes[row, 0], res, unit, indices)
         if with_delta:
@@ -162,14 +190,14 @@ def plot_result(res: SimulationResult, kind: str = "overview") -> Figure:
                 for v in set(settings.get(key, []) or []):
                     ax.axhline(v, color="grey", lw=0.6, ls=":")
             ax.set_ylabel(r"$\hat\delta$")
-            ax.legend(loc="upper right", fontsize=8, ncol=2)
+            legend_off_data(ax)
             ax.grid(alpha=0.3)
         if not groups and not with_delta:
             axes[0, 0].text(0.5, 0.5, "this controller estimates nothing", ha="center", va="center",
                             transform=axes[0, 0].transAxes)
         axes[-1, 0].set_xlabel("t [s]")
     else:
-        fig, axes = _figure(2, 2, (11, 6))
+        fig, axes = _figure(2, 2, (12, 7))
         for j in range(n):
             axes[0, 0].plot(res.t, np.degrees(res.e[:, j]), lw=1.0, label=f"$e_{j + 1}$")
             axes[0, 1].plot(res.t, res.tau[:, j], lw=1.0, label=rf"$\tau_{j + 1}$")
@@ -184,7 +212,7 @@ def plot_result(res: SimulationResult, kind: str = "overview") -> Figure:
         axes[0, 1].set_ylabel("commanded torque [N m]")
         for ax in axes.flat:
             ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
+            legend_off_data(ax)
         for ax in axes[-1]:
             ax.set_xlabel("t [s]")
     fig.suptitle(title)

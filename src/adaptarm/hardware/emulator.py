@@ -8,7 +8,9 @@ the physics only for the lock around a table update.  The plant thread advances 
 back-EMF) with the wall clock in whole steps, whether or not requests arrive, driven by each servo's
 Goal PWM while its torque is on, it is in PWM mode and its Bus Watchdog has not expired; the arm rests
 where it is while every servo's torque is off (held by its gears: before the controller takes it,
-and after it lets go).
+and after it lets go).  On a simulated clock (``lockstep``, for tests) there is no plant thread: the
+bus thread brings the plant to the clock's time as each packet arrives, so what the servos do depends
+on the clock alone.
 
 The Bus Watchdog (address 98) behaves as the e-manual describes: armed (1..127, 20 ms units) and with
 its torque on, a servo that receives no instruction packet for longer than that stops, the register
@@ -117,10 +119,20 @@ class Servo:
 class BusEmulator:
     """The servos of ``config`` on a pseudo-terminal (``port``), moved by the plant in real time.
 
-    ``clock`` (seconds, monotonic) is the emulator's time: the wall clock by default.
+    Parameters
+    ----------
+    config : the run's configuration (its ``[dynamixel]`` servos, its scenario's plant).
+    step : the plant's step [s].
+    clock : the emulator's time (seconds, monotonic): the wall clock by default.
+    lockstep : no plant thread: the plant is brought to the clock's time (every step due, the Bus
+        Watchdogs checked at that time first) in the bus thread as each packet arrives, and in
+        :meth:`state` and :meth:`joints_state`.  For a simulated clock that a test drives, which does
+        not move by itself: what the servos do between two packets is then decided by the clock alone,
+        not by when a thread happened to run.  With the wall clock, answers would wait on the physics.
     """
 
-    def __init__(self, config: HwConfig, *, step: float = 0.001, clock: Any = time.perf_counter) -> None:
+    def __init__(self, config: HwConfig, *, step: float = 0.001, clock: Any = time.perf_counter,
+                 lockstep: bool = False) -> None:
         from .backends import SimBackend
         from .runner import build_setup
 
@@ -135,6 +147,7 @@ class BusEmulator:
         self.servos = {i: Servo(i) for ids in self.joints for i in ids}
         self.step = step
         self.clock = clock
+        self.lockstep = bool(lockstep)
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self.frozen: set[int] = set()
@@ -149,6 +162,7 @@ class BusEmulator:
         self.port = os.ttyname(slave)
         self.thread: threading.Thread | None = None
         self.requests = 0
+        self.handled = 0  # bytes read from the port and answered (settle)
 
     # -- physics ---------------------------------------------------------------------------------
     def _duty(self) -> tuple[np.ndarray, np.ndarray]:
@@ -176,22 +190,47 @@ class BusEmulator:
             now = self.clock()
             if not pending:  # bytes not yet read may be an instruction that arrived in time: the bus decides
                 self._watch(now)
-            if not any(s.powered for s in self.servos.values()):
-                self.t0 = now - (self.plant.k - 1) * self.step
-            due = min(int((now - self.t0) / self.step), self.plant.k - 1 + MAX_CATCH_UP)
-            duty, cut = self._duty()
-            t0 = self.t0
+            due, duty, cut, t0 = self._due(now, MAX_CATCH_UP)
+        reading = self._steps(due, duty, cut, t0)  # outside the lock: the bus answers meanwhile
+        if reading is not None:
+            with self.lock:
+                self.reading = reading
+                self._publish()
+
+    def _due(self, now: float, cap: int | None) -> tuple[int, np.ndarray, np.ndarray, float]:
+        """The last plant step due at ``now`` (at most ``cap`` more; None: all), the duty and its cut-off
+        times, and the plant's start on the clock (the lock held).  While no servo is powered the arm
+        rests where it is and the plant's clock waits."""
+        if not any(s.powered for s in self.servos.values()):
+            self.t0 = now - (self.plant.k - 1) * self.step
+        due = int((now - self.t0) / self.step)
+        if cap is not None:
+            due = min(due, self.plant.k - 1 + cap)
+        duty, cut = self._duty()
+        return due, duty, cut, self.t0
+
+    def _steps(self, due: int, duty: np.ndarray, cut: np.ndarray, t0: float) -> Any:
+        """Plant steps up to step ``due`` under ``duty`` (zero from each joint's cut-off); the last
+        reading, or None when no step was due."""
         reading = None
-        while self.plant.k <= due:  # outside the lock: the bus answers meanwhile
+        while self.plant.k <= due:
             start = t0 + (self.plant.k - 1) * self.step  # the step's start on the clock
             applied = np.where(start >= cut, 0.0, duty)
             self.plant.write(applied)
             reading = self.plant.read()
             self.driven_until[applied != 0.0] = start + self.step
+        return reading
+
+    def _catch_up(self, now: float) -> None:
+        """Lockstep: the Bus Watchdogs checked at ``now``, then the plant brought to ``now`` (every step
+        due) and the present values published (the lock held)."""
+        if not self.lockstep:
+            return
+        self._watch(now)
+        reading = self._steps(*self._due(now, None))
         if reading is not None:
-            with self.lock:
-                self.reading = reading
-                self._publish()
+            self.reading = reading
+            self._publish()
 
     def _publish(self) -> None:
         """The present values of every servo from the plant's last reading (the lock held)."""
@@ -321,6 +360,7 @@ class BusEmulator:
             for item in reader.feed(data):
                 with self.lock:
                     self.requests += 1
+                    self._catch_up(arrived)  # lockstep: what happened on the simulated clock before it arrived
                     if isinstance(item, tuple):  # a damaged packet: not an instruction
                         self._watch(arrived)
                         s = self.servos.get(item[0])
@@ -333,6 +373,18 @@ class BusEmulator:
                         self._present_pwm()
                 if reply:
                     os.write(self.master, reply)
+            self.handled += len(data)
+
+    def settle(self, sent: int, timeout: float = 30.0) -> None:
+        """Wait until the bus has read and answered ``sent`` bytes since it started: a test that counts
+        what it writes calls this before its simulated clock moves on, so that each packet is handled
+        at the simulated time it was sent, not when the bus thread happened to run.  Raises
+        TimeoutError after ``timeout`` seconds of the wall clock (the bus thread is stuck or gone)."""
+        end = time.monotonic() + timeout
+        while self.handled < sent:
+            if time.monotonic() > end or self.thread is None or not self.thread.is_alive():
+                raise TimeoutError(f"the bus handled {self.handled} of the {sent} bytes sent to it")
+            time.sleep(0.0001)
 
     def start(self) -> BusEmulator:
         """Load the plant (and its compiled code) first, so that the bus answers from the first packet."""
@@ -342,8 +394,9 @@ class BusEmulator:
         self.t0 = self.clock()
         for s in self.servos.values():
             s.heard = self.t0
-        self.plant_thread = threading.Thread(target=self._run_plant, name="dxl-emulator-plant", daemon=True)
-        self.plant_thread.start()
+        if not self.lockstep:  # lockstep: the bus thread moves the plant (_catch_up)
+            self.plant_thread = threading.Thread(target=self._run_plant, name="dxl-emulator-plant", daemon=True)
+            self.plant_thread.start()
         self.thread = threading.Thread(target=self.serve, name="dxl-emulator", daemon=True)
         self.thread.start()
         return self
@@ -362,7 +415,9 @@ class BusEmulator:
     def state(self) -> dict[str, Any]:
         """What the servos hold now (tests: zero PWM and torque off after a trip; the watchdog)."""
         with self.lock:
-            self._watch(self.clock())
+            now = self.clock()
+            self._catch_up(now)
+            self._watch(now)
             self._present_pwm()
             return {i: {"torque": s.get(P.TORQUE_ENABLE), "goal_pwm": s.get(P.GOAL_PWM, signed=True),
                         "mode": s.get(P.OPERATING_MODE), "error": s.get(P.HARDWARE_ERROR_STATUS),
@@ -374,6 +429,7 @@ class BusEmulator:
         """The emulated arm now: angles and speeds [rad, rad/s] and, per joint, the end of the last plant
         step that applied a non-zero duty [s, the emulator's clock]."""
         with self.lock:
+            self._catch_up(self.clock())
             r = self.reading
             return {"q": np.array(r.q), "dq": np.array(r.dq), "driven_until": self.driven_until.copy()}
 

@@ -134,6 +134,16 @@ class Controller:
         group (``delta_hat``, or BAC's ``delta_log_odds``) as the laws of this module use them."""
         return ()
 
+    # state groups that are coordinates rather than physical quantities (BAC's log-odds, which grow
+    # without limit as the estimate nears its bound): a run checks them for finiteness only
+    coordinate_groups: tuple[str, ...] = ()
+
+    def state_bounds(self, bound: float) -> FloatArray:
+        """Per state entry, the largest ``|x_i|`` a run allows before it calls the run diverged: ``bound``,
+        or ``inf`` for the entries of :attr:`coordinate_groups` (checked for finiteness only)."""
+        return np.concatenate([np.full(size, np.inf if group in self.coordinate_groups else float(bound))
+                               for group, size in self.state_layout()] or [np.zeros(0)])
+
     @property
     def n_state(self) -> int:
         return int(sum(size for _, size in self.state_layout()))
@@ -394,6 +404,9 @@ class BAC(_EffectivenessEstimating):
 
     def state_layout(self) -> tuple[tuple[str, int], ...]:
         return (("phi_hat", self.n_phi), ("delta_log_odds", self.n_delta))
+
+    # the estimate dmin + W sigmoid(l) stays inside its bounds whatever l: |l| is not a physical size
+    coordinate_groups = ("delta_log_odds",)
 
     def kernel_parameters(self) -> BACGains:
         return BACGains(sac=super().kernel_parameters(), gamma_delta=_array(self.gamma_delta),

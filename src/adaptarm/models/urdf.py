@@ -31,6 +31,8 @@ TREE_KERNELS = ModelKernels(
     forward_dynamics=T.tree_forward_dynamics,
 )
 REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+# URDF "continuous" joints as Pinocchio models them: configuration (cos q, sin q), two numbers
+UNBOUNDED_REVOLUTE = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
 
 
 def shipped_urdf(name: str) -> Path:
@@ -69,8 +71,8 @@ def from_urdf(
     path : the URDF file.
     joints : the joints the study actuates, in the file's order (default: every movable joint not in
         ``fixed``); the others are locked at 0 or at their ``fixed`` angle.
-    fixed : joints locked at a given angle [rad] (inside the joint's limits), as the thesis locks
-        the QArm's base and wrist.
+    fixed : joints locked at a given angle [rad] (inside a revolute joint's limits; any angle for a
+        ``continuous`` joint), as the thesis locks the QArm's base and wrist.
     gravity : gravity in the base frame [m/s^2] (default: the file's, -9.81 along z).
     friction : per joint ``(fv, fc)``: viscous [N m s] and Coulomb [N m] friction (default: the
         file's ``<dynamics damping=... friction=...>``, else none).
@@ -120,11 +122,19 @@ def from_urdf(
             jid = model.getJointId(jname)
             idx, nq = model.idx_qs[jid], model.nqs[jid]
             angle = float(fixed.get(jname, 0.0))
-            lo, hi = model.lowerPositionLimit[idx], model.upperPositionLimit[idx]
-            if nq == 1 and not (lo <= angle <= hi):
-                raise ParameterError("fixed", f"{jname} = {angle:g} rad is outside its limits [{lo:g}, {hi:g}]")
+            kind = model.joints[jid].shortname()
             if nq == 1:
+                lo, hi = model.lowerPositionLimit[idx], model.upperPositionLimit[idx]
+                if not (lo <= angle <= hi):
+                    raise ParameterError("fixed", f"{jname} = {angle:g} rad is outside its limits [{lo:g}, {hi:g}]")
                 q_ref[idx] = angle
+            elif kind in UNBOUNDED_REVOLUTE:  # a URDF "continuous" joint: Pinocchio holds (cos, sin) of its angle
+                if not np.isfinite(angle):
+                    raise ParameterError("fixed", f"{jname} = {angle!r}: a finite angle [rad] is needed")
+                q_ref[idx], q_ref[idx + 1] = np.cos(angle), np.sin(angle)
+            elif jname in fixed:
+                raise ParameterError("fixed", f"{jname} is a {kind} joint: it cannot be locked at an angle (only "
+                                              "revolute and continuous joints can)")
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in lock], q_ref)
     n = model.njoints - 1
     if n == 0:

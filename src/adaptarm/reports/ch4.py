@@ -23,8 +23,9 @@ from ..analysis.perfect_tracking import (
 from ..errors import SimulationDiverged
 from ..scenarios import get_scenario
 from ..simulation.result import SimulationResult
-from .common import ROWS, perfect_tracking_for, perfect_tracking_rows
-from .render import save_figure, table_md
+from .artifacts import ArtifactCache
+from .common import ROWS, derived_key, perfect_tracking_for, perfect_tracking_rows, run_figure
+from .render import table_md
 from .store import RunOutcome, run_or_load
 
 # Table 4.1 of the thesis (75 % deficiency): rows e1, e2, tau1, tau2 for SAC, BAC, PAC.
@@ -57,11 +58,31 @@ def _table_4_1(results: dict[str, SimulationResult], perfect: TorqueIntegrals) -
     return pd.DataFrame(rows)
 
 
+def _running_facts(overrides: dict[str, Any], t_run: float, t_ends: list[float], cache: ArtifactCache | None) -> dict[str, Any]:
+    """What the report reads from the running perfect-tracking integrals (commanded) of the default
+    settings over ``t_run``: when each reaches each printed torque value (``reach``, per controller and
+    joint, nan: never) and their values at each of ``t_ends`` (``at``); kept in ``cache``."""
+    scenario = get_scenario("thesis-ch4")
+    settings = scenario.settings(dict(overrides))
+
+    def compute() -> dict[str, Any]:
+        setup = scenario.build(settings, "pac")
+        t, _, commanded = perfect_tracking_cumulative(setup.model, setup.trajectory, setup.effectiveness, t_run)
+        reach = {f"{c}{j}": time_to_reach(t, commanded[:, j], THESIS_TABLE_4_1[c][2 + j]) for c in CONTROLLERS for j in range(2)}
+        at = {f"{t_end:g}": [float(np.interp(t_end, t, commanded[:, j])) for j in range(2)] for t_end in t_ends}
+        return {"reach": reach, "at": at}
+
+    if cache is None:
+        return compute()
+    key = derived_key("thesis-ch4", settings, "perfect-tracking-running", t_run=t_run, t_ends=t_ends)
+    return cache.numbers(f"perfect-running-thesis-ch4-{t_run:g}s", key, compute)
+
+
 def _torque_rows_check(
-    results: dict[str, SimulationResult], perfect: TorqueIntegrals, running: tuple[np.ndarray, np.ndarray, np.ndarray]
+    results: dict[str, SimulationResult], perfect: TorqueIntegrals, reach: dict[str, float | None]
 ) -> pd.DataFrame:
-    """The thesis's printed torque values against the commanded perfect-tracking integral."""
-    t, _, commanded = running
+    """The thesis's printed torque values against the commanded perfect-tracking integral (``reach``:
+    when the running integral reaches each, :func:`_running_facts`)."""
     rows = []
     for c in CONTROLLERS:
         for j in range(2):
@@ -70,10 +91,15 @@ def _torque_rows_check(
                 "controller": c.upper(), "joint": j + 1, "thesis, printed": printed,
                 "perfect tracking, commanded": float(perfect.commanded[j]),
                 "factor (perfect tracking / printed)": float(perfect.commanded[j]) / printed,
-                "perfect tracking reaches the printed value by [s]": time_to_reach(t, commanded[:, j], printed),
+                "perfect tracking reaches the printed value by [s]": _number(reach[f"{c}{j}"]),
                 "ours commanded / perfect tracking": results[c].metrics.ist[j] / float(perfect.commanded[j]),
             })
     return pd.DataFrame(rows)
+
+
+def _number(value: float | None) -> float:
+    """A cached number (JSON keeps a NaN as null) as a float."""
+    return float("nan") if value is None else float(value)
 
 
 def _metrics_row(label: str, outcome: RunOutcome) -> dict[str, Any]:
@@ -115,18 +141,19 @@ TRACE_EVERY = 10  # traces at 100 Hz: the figures need no more, the metrics are 
 
 def chapter4_report(
     root: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
-    overrides: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None, cache: ArtifactCache | None = None,
 ) -> tuple[dict[str, RunOutcome], str]:
     """Run (or load) the chapter 4 study under ``root/ch4`` and return its outcomes and its Markdown
-    section (figures written under ``root/ch4/figures``).
+    section (figures written under ``root/ch4/figures``, each with its interactive twin; figures and
+    derived numbers made before from the same inputs are reused from ``cache``, default: the artifact
+    cache of ``root``, :mod:`.artifacts`).
 
     Raises :class:`~adaptarm.errors.SimulationDiverged` if a default run diverged (there is no Table
     4.1 without it)."""
     ch4_overrides = {"record_every": TRACE_EVERY, **(overrides or {})}
     console = console or Console()
     ch4 = Path(root) / "ch4"
-    fig_dir = ch4 / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    cache = cache if cache is not None else ArtifactCache(Path(root))
     started = time.perf_counter()
     jobs: list[tuple[str, str, dict[str, Any]]] = [(f"default-{c}", c, dict(ch4_overrides)) for c in CONTROLLERS]
     if sensitivity:
@@ -146,28 +173,34 @@ def chapter4_report(
                                      float("nan"), float("nan"))
     results: dict[str, SimulationResult] = {c: r for c, r in defaults.items() if r is not None}
 
+    from .interactive import result_panels
+
     figures: list[tuple[str, str]] = []
     numbers = {"sac": ("4.1", "4.2"), "bac": ("4.3", "4.4"), "pac": ("4.5", "4.6")}
     for c in CONTROLLERS:
+        res = results[c]
         for kind, fig_no in (("tracking", numbers[c][0]), ("torque", numbers[c][1]), ("estimates", numbers[c][1])):
-            path = fig_dir / f"{c}_{kind}.png"
-            save_figure(results[c].plot(kind), path)
-            figures.append((f"Figure {fig_no} ({kind}), {c.upper()}", path.relative_to(root).as_posix()))
-    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides)
+            caption = f"Figure {fig_no} ({kind}), {c.upper()}"
+            png, _ = run_figure(cache, f"ch4/figures/{c}_{kind}.png", outcomes[f"default-{c}"], caption,
+                                lambda res=res, kind=kind: res.plot(kind), lambda res=res, kind=kind: result_panels(res, kind),
+                                code=("adaptarm.simulation.result",))
+            figures.append((caption, png))
+    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides, cache=cache)
     return outcomes, md
 
 
 def _markdown(
     results: dict[str, SimulationResult], outcomes: dict[str, RunOutcome], figures: list[tuple[str, str]],
-    sensitivity: bool, wall: float, overrides: dict[str, Any] | None = None,
+    sensitivity: bool, wall: float, overrides: dict[str, Any] | None = None, cache: ArtifactCache | None = None,
 ) -> str:
     settings = results["pac"].meta["settings"]
     t_run = results["pac"].metrics.duration
     scenario = get_scenario("thesis-ch4")
     setup = scenario.build(scenario.settings(dict(overrides or {})), "pac")
-    perfect = perfect_tracking_for("thesis-ch4", dict(overrides or {}), "pac", t_run)
-    running = perfect_tracking_cumulative(setup.model, setup.trajectory, setup.effectiveness, t_run)
-    check = _torque_rows_check(results, perfect, running)
+    perfect = perfect_tracking_for("thesis-ch4", dict(overrides or {}), "pac", t_run, cache)
+    t_ends = [t for t in (10.0, 20.0, 30.0) if t < t_run] + [t_run]
+    facts = _running_facts(dict(overrides or {}), t_run, t_ends, cache)
+    check = _torque_rows_check(results, perfect, facts["reach"])
     factor = check["factor (perfect tracking / printed)"]
     reach = check["perfect tracking reaches the printed value by [s]"]
     ours_ratio = check["ours commanded / perfect tracking"]
@@ -184,11 +217,14 @@ def _markdown(
         "",
         table_md(_table_4_1(results, perfect)),
         "",
-        "Ours: error integrals of e = qd - q and torque integrals of the *commanded* torque over the run "
-        f"({t_run:g} s). Thesis: the values printed in Table 4.1 under int ||tau_i||^2 dt. The last four rows "
-        "are the torque that perfect tracking needs, the inverse dynamics of the desired trajectory of the "
-        "true plant: applied tau* = M(qd) qd'' + C(qd, qd') qd' + G(qd) + F(qd'), commanded tau* / (1 + delta) "
-        "(README, *Metrics*).",
+        r"Ours: error integrals $\int_0^T e_i^2 \, dt$ of $e = q_d - q$ and torque integrals $\int_0^T \tau_i^2 \, dt$ "
+        f"of the *commanded* torque over the run (T = {t_run:g} s). Thesis: the values printed in Table 4.1 under "
+        r"$\int \lVert \tau_i \rVert^2 \, dt$. The last four rows are the torque that perfect tracking needs, the "
+        "inverse dynamics of the desired trajectory of the true plant (README, *Metrics*): applied",
+        "",
+        r"$$\tau^*(t) = M(q_d) \, \ddot q_d + C(q_d, \dot q_d) \, \dot q_d + G(q_d) + F(\dot q_d),$$",
+        "",
+        r"commanded $\tau^* / (1 + \delta)$.",
         "",
         "### The thesis's torque rows against perfect tracking",
         "",
@@ -224,9 +260,8 @@ def _markdown(
     lines += [table_md(pd.DataFrame(rows)), ""]
     # t_final sensitivity from truncations of the default runs (exact: runs are causal)
     trunc_rows = []
-    t_grid, _, running_cmd = running
-    for t_end in [t for t in (10.0, 20.0, 30.0) if t < t_run] + [t_run]:
-        at_end = [float(np.interp(t_end, t_grid, running_cmd[:, j])) for j in range(2)]
+    for t_end in t_ends:
+        at_end = [_number(v) for v in facts["at"][f"{t_end:g}"]]
         for c in CONTROLLERS:
             r = results[c].truncate(t_end)
             trunc_rows.append({"t_final [s]": t_end, "controller": c.upper(),

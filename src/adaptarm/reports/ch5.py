@@ -22,8 +22,9 @@ from ..errors import ParameterError
 from ..scenarios import CASES, FIDELITY_LEVELS
 from ..scenarios.qarm_ch5 import FIDELITY_DOC
 from ..simulation.result import SimulationResult
-from .common import ROWS, perfect_tracking_for, perfect_tracking_rows
-from .render import save_figure, table_md, write_report
+from .artifacts import ArtifactCache
+from .common import ROWS, perfect_tracking_for, perfect_tracking_rows, plotly_asset, run_figure
+from .render import table_md, with_contents, write_report
 from .store import RunOutcome, run_or_load
 
 CONTROLLERS = ("sac", "bac", "pac")
@@ -98,18 +99,19 @@ def run_campaign(
     return outcomes
 
 
-def campaign_summary(outcomes: dict[str, RunOutcome], fidelity: str) -> dict[str, Any]:
+def campaign_summary(outcomes: dict[str, RunOutcome], fidelity: str, cache: ArtifactCache | None = None) -> dict[str, Any]:
     """The ``--json`` object: one entry per case and controller, and the abstract's error metric.
 
     ``abstract_error_rad2s`` holds the like-for-like abstract figure, the mean over the five cases of
     ``int e1^2 dt + int e2^2 dt`` [rad^2 s]: ``ours``, ``thesis_tables`` (computed from Tables 5.1-5.5)
     and ``thesis_abstract`` (as printed, 2.816 and 1.012).  ``average_error_deg`` is our own figure, the
     mean over the cases of the time-averaged error norm (1/T) int ||e|| dt [deg]; the thesis has none.
-    Each case entry carries the perfect-tracking torque integrals of its plant (``perfect_tracking``).
+    Each case entry carries the perfect-tracking torque integrals of its plant (``perfect_tracking``),
+    read from ``cache`` where an earlier report computed them.
     """
     cases = []
     for case in CASES:
-        perfect = _perfect(case, outcomes)
+        perfect = _perfect(case, outcomes, cache)
         for c in CONTROLLERS:
             o = outcomes[f"{case}-{c}"]
             entry: dict[str, Any] = {"case": case, "controller": c}
@@ -169,20 +171,21 @@ def _run_length(outcomes: dict[str, RunOutcome]) -> str:
             + " / ".join(f"{v:g} s" for v in lengths) + " per run")
 
 
-def _perfect(case: str, outcomes: dict[str, RunOutcome]) -> TorqueIntegrals:
-    """Perfect-tracking integrals of a case's plant over its run length (shared by its controllers)."""
+def _perfect(case: str, outcomes: dict[str, RunOutcome], cache: ArtifactCache | None = None) -> TorqueIntegrals:
+    """Perfect-tracking integrals of a case's plant over its run length (shared by its controllers; kept
+    in the report's artifact ``cache``)."""
     runs = [outcomes[f"{case}-{c}"] for c in CONTROLLERS]
     done = [o for o in runs if o.result is not None]
     first = done[0] if done else runs[0]
     t_final = first.result.metrics.duration if first.result is not None else None
-    return perfect_tracking_for(f"qarm-{case}", first.overrides, first.controller, t_final)
+    return perfect_tracking_for(f"qarm-{case}", first.overrides, first.controller, t_final, cache)
 
 
 CASE_ROWS = ("int e1^2 dt [rad^2 s]", "int e2^2 dt [rad^2 s]", "int tau1^2 dt [N^2 m^2 s] (ours: commanded; thesis: as printed)",
              "int tau2^2 dt [N^2 m^2 s] (ours: commanded; thesis: as printed)")
 
 
-def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
+def _case_table(case: str, outcomes: dict[str, RunOutcome], cache: ArtifactCache | None = None) -> pd.DataFrame:
     rows = []
     for i, name in enumerate(CASE_ROWS):
         row: dict[str, Any] = {"metric": name}
@@ -192,7 +195,7 @@ def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
             row[f"{c.upper()} thesis"] = THESIS_TABLES[case][c][i]
         rows.append(row)
     columns = [f"{c.upper()} {w}" for c in CONTROLLERS for w in ("ours", "thesis")]
-    rows += perfect_tracking_rows(_perfect(case, outcomes), columns, ("shoulder", "elbow"))
+    rows += perfect_tracking_rows(_perfect(case, outcomes, cache), columns, ("shoulder", "elbow"))
     for stage in ("saturation", "rate_limit"):
         for j, joint in enumerate(("shoulder", "elbow")):
             row = {"metric": f"time {'saturated' if stage == 'saturation' else 'rate-limited'}, {joint} [%]"}
@@ -205,22 +208,20 @@ def _case_table(case: str, outcomes: dict[str, RunOutcome]) -> pd.DataFrame:
 
 
 def _case_mosaic(with_delta: bool, n_groups: int) -> list[list[str]]:
-    """Panel layout of :func:`plot_case`: two columns; a panel alone on its row spans both."""
-    rows = [["angle", "velocity"], ["error", "delta"] if with_delta else ["error", "error"], ["tau0", "tau1"]]
-    groups = [f"phi{g}" for g in range(n_groups)]
-    for k in range(0, len(groups), 2):
-        pair = groups[k : k + 2]
-        rows.append(pair if len(pair) == 2 else pair * 2)
-    return rows
+    """Panel layout of :func:`plot_case`: one column, every panel the figure's full width (a 100 s run
+    needs it: 16 periods of the trajectory, and the error's spikes at each reversal)."""
+    names = ["angle", "velocity", "error", *(["delta"] if with_delta else []), "tau0", "tau1"]
+    return [[name] for name in names + [f"phi{g}" for g in range(n_groups)]]
 
 
 def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def]
     """The figure families of section 5.1 for one run, one figure.
 
-    Panels: joint angles with the desired trajectories, velocities, errors, the estimated deficiency
-    (only for controllers that estimate it: BAC, PAC), per joint the commanded torque, the delivered
-    torque and the PWM duty after the limiters (second y-axis; PWM chain only), and the parameter
-    estimates, one panel per unit.
+    Panels, one column, each the full width with its legend above it: joint angles with the desired
+    trajectories, velocities, errors, the estimated deficiency (only for controllers that estimate it:
+    BAC, PAC), per joint the commanded torque, the delivered torque and the PWM duty after the limiters
+    (second y-axis; PWM chain only), and the parameter estimates, one panel per unit.  Its interactive
+    twin in the HTML report is :func:`.interactive.case_panels`.
 
     Parameters
     ----------
@@ -237,6 +238,7 @@ def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def
 
     from ..analysis.plots import (
         estimates_delta,
+        legend_off_data,
         parameter_groups,
         plot_parameter_group,
         plot_torque_panel,
@@ -245,7 +247,7 @@ def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def
     with_delta = estimates_delta(res)
     groups = parameter_groups(res)
     mosaic = _case_mosaic(with_delta, len(groups))
-    fig = Figure(figsize=(12, 2.6 * len(mosaic)), layout="constrained")
+    fig = Figure(figsize=(13, 2.3 * len(mosaic) + 0.6), layout="constrained")
     ax = fig.subplot_mosaic(mosaic, sharex=True)
     names = ("shoulder", "elbow")
     for j in range(2):
@@ -266,20 +268,20 @@ def plot_case(res: SimulationResult, title: str):  # type: ignore[no-untyped-def
         if key in ax:
             ax[key].set_ylabel(lab)
             ax[key].grid(alpha=0.3)
-            ax[key].legend(fontsize=7, loc="upper right", ncol=2)
-    for key in mosaic[-1]:
-        ax[key].set_xlabel("t [s]")
-        ax[key].set_xlim(res.t[0], res.t[-1])  # shared by every panel: no margin before t = 0
-    for row in mosaic[:-1]:
-        if row[0] == row[1]:  # a panel spanning both columns has its own time scale: label it
-            ax[row[0]].tick_params(labelbottom=True)
+            legend_off_data(ax[key])
+    bottom = mosaic[-1][0]
+    ax[bottom].set_xlabel("t [s]")
+    ax[bottom].set_xlim(res.t[0], res.t[-1])  # shared by every panel: no margin before t = 0
     fig.suptitle(title)
     return fig
 
 
-def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str, wall: float, figures: bool = True) -> str:
+def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str, wall: float, figures: bool = True,
+                      cache: ArtifactCache | None = None) -> str:
+    """The campaign's Markdown section; figures (PNG and interactive) are made through ``cache`` (default:
+    the artifact cache of ``out``), which also records each PNG's interactive twin (``cache.twins``)."""
     root = Path(out)
-    fig_dir = root / "ch5" / "figures"
+    cache = cache if cache is not None else ArtifactCache(root)
     lines = [
         "# adaptarm: thesis chapter 5 replicated in simulation (QArm shoulder/elbow)",
         "",
@@ -297,16 +299,20 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
          "thesis abstract (printed as deg)": THESIS_ABSTRACT_AVERAGE_ERROR.get(c, np.nan)}
         for c in CONTROLLERS
     ]), floatfmt=".5g"), "",
-        "Metric: the mean over the five cases of int e1^2 dt + int e2^2 dt (the first two rows of Tables "
-        "5.1-5.5). Computed from the thesis's tables it gives "
+        "Metric: the mean over the five cases of the summed error integrals (the first two rows of Tables 5.1-5.5),",
+        "",
+        r"$$\bar E = \frac{1}{5} \sum_{\text{cases}} \left( \int_0^T e_1^2 \, dt + \int_0^T e_2^2 \, dt \right).$$",
+        "",
+        "Computed from the thesis's tables it gives "
         + ", ".join(f"{thesis[c]:.4f} ({c.upper()})" for c in THESIS_ABSTRACT_AVERAGE_ERROR)
         + "; they differ from the abstract's "
         + ", ".join(f"{v:.3f}" for v in THESIS_ABSTRACT_AVERAGE_ERROR.values())
         + f" by at most {max(abs(thesis[c] - v) for c, v in THESIS_ABSTRACT_AVERAGE_ERROR.items()):.2g}, less than "
         "one unit of the abstract's last digit: its figures, printed as degrees, are these error integrals in rad^2 s.",
         "",
-        "Our own figure (no thesis counterpart): the time-averaged error norm (1/T) int ||e(t)|| dt, mean over "
-        "the five cases.",
+        "Our own figure (no thesis counterpart): the time-averaged error norm, mean over the five cases,",
+        "",
+        r"$$\frac{1}{T} \int_0^T \lVert e(t) \rVert \, dt.$$",
         "",
     ]
     avg = _average_errors(outcomes)
@@ -319,7 +325,7 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
     ]
     for case in CASES:
         number, title = CASE_TITLES[case]
-        lines += [f"## Table {number}: {title}", "", table_md(_case_table(case, outcomes)), ""]
+        lines += [f"## Table {number}: {title}", "", table_md(_case_table(case, outcomes, cache)), ""]
         diverged = [f"- {c.upper()}: {outcomes[f'{case}-{c}'].diverged}" for c in CONTROLLERS if outcomes[f"{case}-{c}"].diverged]
         lines += diverged + ([""] if diverged else [])
     sens = [(k, o) for k, o in outcomes.items() if k.startswith("sens-")]
@@ -338,16 +344,22 @@ def campaign_markdown(outcomes: dict[str, RunOutcome], out: Path, fidelity: str,
                 lines.append(f"- `{k}`: {o.diverged}")
         lines.append("")
     if figures:
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        lines += ["## Figures (angles, velocities, errors, torques, estimated deficiency, estimated parameters)", ""]
+        from .interactive import case_panels
+
+        lines += ["## Figures (angles, velocities, errors, torques, estimated deficiency, estimated parameters)", "",
+                  "In the HTML report each figure is interactive: drag to zoom, double-click to zoom out, hover for values.",
+                  ""]
         for case in CASES:
             for c in CONTROLLERS:
-                res = outcomes[f"{case}-{c}"].result
+                outcome = outcomes[f"{case}-{c}"]
+                res = outcome.result
                 if res is None:
                     continue
-                path = fig_dir / f"{case}_{c}.png"
-                save_figure(plot_case(res, f"{CASE_TITLES[case][1]}, {c.upper()}"), path)
-                lines += [f"### {CASE_TITLES[case][1]}, {c.upper()}", "", f"![{case} {c}]({path.relative_to(root).as_posix()})", ""]
+                title = f"{CASE_TITLES[case][1]}, {c.upper()}"
+                png, _ = run_figure(cache, f"ch5/figures/{case}_{c}.png", outcome, title,
+                                    lambda res=res, title=title: plot_case(res, title),
+                                    lambda res=res: case_panels(res), code=(__name__,))
+                lines += [f"### {title}", "", f"![{case} {c}]({png})", ""]
     lines += [f"_Campaign wall time {wall:.1f} s (runs loaded from a previous call count as zero)._", ""]
     return "\n".join(lines)
 
@@ -386,14 +398,22 @@ def hardware_section(out: Path, resume: bool, overrides: dict[str, Any] | None =
 
 def campaign_report(
     out: Path, *, fidelity: str = "motor", resume: bool = True, sensitivity: bool = True,
-    overrides: dict[str, Any] | None = None, console: Console | None = None,
+    overrides: dict[str, Any] | None = None, console: Console | None = None, cache: ArtifactCache | None = None,
 ) -> tuple[dict[str, RunOutcome], dict[str, Path], str]:
-    """Run the campaign and write ``<out>/campaign-ch5.md`` and ``.html``; returns (outcomes, paths, markdown)."""
+    """Run the campaign and write ``<out>/campaign-ch5.md`` and ``.html``; returns (outcomes, paths, markdown).
+
+    Figures and perfect-tracking integrals already made for the same inputs are reused from ``cache``
+    (default: the artifact cache of ``out``, :mod:`.artifacts`); the markdown returned is the campaign's
+    section without the report's header and contents.
+    """
     started = time.perf_counter()
+    cache = cache if cache is not None else ArtifactCache(Path(out))
     outcomes = run_campaign(out, fidelity=fidelity, overrides=overrides, resume=resume, sensitivity=sensitivity, console=console)
-    md = campaign_markdown(outcomes, out, fidelity, time.perf_counter() - started)
+    md = campaign_markdown(outcomes, out, fidelity, time.perf_counter() - started, cache=cache)
     same = {f"hw-{k}": o for k, o in outcomes.items() if not k.startswith("sens-")} if fidelity == "hardware" else None
     md += "\n" + hardware_section(out, resume, overrides, same)
     paths = {"markdown": Path(out) / "campaign-ch5.md", "html": Path(out) / "campaign-ch5.html"}
-    write_report(md, paths["markdown"], paths["html"], "adaptarm: thesis chapter 5 in simulation")
+    write_report(with_contents(md), paths["markdown"], paths["html"], "adaptarm: thesis chapter 5 in simulation", math=True,
+                 interactive=cache.twins, scripts=(plotly_asset(cache),))
     return outcomes, paths, md
+

@@ -39,7 +39,8 @@ class StoreWarning(UserWarning):
 
 @dataclass
 class RunOutcome:
-    """One run of a study: its result, or why it diverged; ``loaded`` when it came from the store."""
+    """One run of a study: its result, or why it diverged; ``loaded`` when it came from the store;
+    ``trace_sha256``, the content of its stored trace (what its figures are made from, :mod:`.artifacts`)."""
 
     label: str
     controller: str
@@ -47,6 +48,7 @@ class RunOutcome:
     result: SimulationResult | None
     diverged: str | None = None
     loaded: bool = False
+    trace_sha256: str | None = None
 
 
 MAX_SUMMARY_BYTES = 64 * 1024**2  # a summary is a few kB; anything far larger is not one
@@ -212,7 +214,7 @@ def cached_run(folder: Path, digest: str, controller: str, key: str | None = Non
         return None, "trace.parquet was written for other settings"
     if key is not None and result.meta.get("run_key") != key:
         return None, "trace.parquet was written for other input files or another adaptarm version"
-    return RunOutcome(folder.name, controller, {}, result, loaded=True), None
+    return RunOutcome(folder.name, controller, {}, result, loaded=True, trace_sha256=actual), None
 
 
 def run_or_load(
@@ -252,4 +254,4 @@ def run_or_load(
         return RunOutcome(label, controller, overrides, None, str(exc))
     result.meta.update(stamp)  # in summary.json and in the trace's own metadata
     result.save(folder)
-    return RunOutcome(label, controller, overrides, result)
+    return RunOutcome(label, controller, overrides, result, trace_sha256=file_sha256(folder / "trace.parquet"))

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ValidationError
 
 from ..actuators.chain import Actuation
 from ..actuators.effectiveness import Effectiveness
-from ..errors import ParameterError
+from ..errors import ParameterError, SimulationDiverged
 from ..laws.controllers import Controller
 from ..models.base import KernelModel
 from ..simulation.options import SimulationOptions
@@ -288,13 +288,100 @@ class Scenario(ABC):
 
         return build_controller(name, model, settings)
 
-    def run(self, settings: BaseModel, controller: str) -> SimulationResult:
+    def run(self, settings: BaseModel, controller: str, *, trace_divergence: bool = True) -> SimulationResult:
+        """Simulate ``controller`` with ``settings``.
+
+        With ``metrics_from`` set, ``meta["metrics_window"]`` records the window (``from``: the
+        setting, ``start``: its time [s]) and the summary adds its metrics.  A run that diverges
+        with a bounded effectiveness estimate is, with ``trace_divergence``, run again up to just
+        before the divergence, to say when the estimate first left its bounds: the divergence is
+        then raised as :class:`DivergedAfterLeavingBounds` when it had (sweeps switch this off: it
+        costs a second run)."""
         setup = self.build(settings, controller)
-        meta = {"scenario": self.name, "settings": settings.model_dump(mode="json"), "settings_hash": settings_hash(settings)}
-        return simulate(
-            setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
-            setup.options, meta=meta, sensor=setup.sensor, limits=setup.limits,
-        )
+        meta: dict[str, Any] = {"scenario": self.name, "settings": settings.model_dump(mode="json"),
+                                "settings_hash": settings_hash(settings)}
+        start = settings.metrics_start() if hasattr(settings, "metrics_start") else None  # type: ignore[attr-defined]
+        if start is not None:
+            meta["metrics_window"] = {"from": settings.metrics_from, "start": start}  # type: ignore[attr-defined]
+        try:
+            return simulate(
+                setup.model, setup.controller, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0,
+                setup.options, meta=meta, sensor=setup.sensor, limits=setup.limits,
+            )
+        except SimulationDiverged as exc:
+            if not trace_divergence:
+                raise
+            left = _estimate_exits_before(setup, exc)
+            if left is None or all(v is None for v in left["left_bounds_at"]):
+                raise
+            raise DivergedAfterLeavingBounds(exc, **left) from None
+
+
+class DivergedAfterLeavingBounds(SimulationDiverged):
+    """A run diverged after its effectiveness estimate had left its bounds: the time the guard tripped
+    (``time``, ``signal``) and, per joint, when the estimate first left its bounds and first reached
+    -1 (``left_bounds_at``, ``reached_minus_one_at``: a time [s] or None), at the resolution
+    ``resolution_s`` of the recording."""
+
+    def __init__(self, cause: SimulationDiverged, left_bounds_at: list[float | None],
+                 reached_minus_one_at: list[float | None], resolution_s: float) -> None:
+        super().__init__(cause.time, cause.signal, cause.value, cause.bound)
+        self.left_bounds_at = left_bounds_at
+        self.reached_minus_one_at = reached_minus_one_at
+        self.resolution_s = resolution_s
+        first = min(v for v in left_bounds_at if v is not None)
+        minus = [v for v in reached_minus_one_at if v is not None]
+        note = f"; its effectiveness estimate had left its bounds at t = {first:.6g} s"
+        if minus:
+            note += f" and reached -1 at t = {min(minus):.6g} s"
+        self.args = (str(cause) + note + f" (a rerun recorded every {resolution_s:g} s)",)
+
+    def __reduce__(self) -> Any:  # picklable (process pools): rebuilt from its parts
+        return (_rebuild_diverged, (type(self), self.time, self.signal, self.value, self.bound, self.left_bounds_at,
+                                    self.reached_minus_one_at, self.resolution_s))
+
+
+def _rebuild_diverged(kind: type[DivergedAfterLeavingBounds], time: float, signal: str, value: float, bound: float,
+                      left: list[float | None], minus: list[float | None], resolution: float) -> DivergedAfterLeavingBounds:
+    return kind(SimulationDiverged(time, signal, value, bound), left, minus, resolution)
+
+
+def _estimate_exits_before(setup: Setup, exc: SimulationDiverged) -> dict[str, Any] | None:
+    """The same run again up to the last sample a little before it diverged, and when its bounded
+    effectiveness estimate first left its bounds (None: no bounded estimate, or too short a run)."""
+    import math
+    import warnings
+
+    controller = setup.controller
+    if not controller.n_delta or getattr(controller, "lower", None) is None:
+        return None
+    options = setup.options
+    period = options.period
+    for fraction in (0.999, 0.5):  # just before the trip; if that diverges too, half-way
+        samples = math.floor(exc.time * fraction / period)
+        if samples < 2:
+            return None
+        result = None
+        # every controller sample recorded (the time to a period), unless that trace would not fit in memory
+        for recording in ({"record_every": 1, "record_dt": None}, {}):
+            short = options.model_copy(update={"t_final": samples * period, **recording})
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # the short run's result is not trustworthy either: the point
+                    result = simulate(setup.model, controller, setup.trajectory, setup.effectiveness, setup.q0,
+                                      setup.dq0, short, sensor=setup.sensor, limits=setup.limits)
+                break
+            except ParameterError:  # the full-rate trace is too large: the run's own recording
+                continue
+            except SimulationDiverged:
+                break
+        if result is None:
+            continue
+        exits = result.estimate_exits()
+        if exits is None:
+            return None
+        return {**exits, "resolution_s": float(result.t[1] - result.t[0])}
+    return None
 
 
 def perturbed_plant(model: KernelModel, errors: dict[str, float] | None, allowed: tuple[str, ...]) -> KernelModel:

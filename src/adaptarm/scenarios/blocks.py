@@ -18,7 +18,7 @@ import warnings
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..actuators.effectiveness import ConstantEffectiveness, Effectiveness, StepFault
 from ..errors import ParameterError
@@ -95,15 +95,61 @@ class SimulationBlock(SettingsBlock):
     record_every: int = Field(1, ge=1, description="sampled mode: record every k-th sample (metrics stay exact)")
     state_bound: Positive = Field(1e4, description="|q|, |dq|, |controller state| beyond this = diverged")
     engine: Literal["python", "compiled", "auto"] = "auto"
+    metrics_from: float | Literal["t_fault"] | None = Field(
+        None, description="start of the metrics' window [s]: summary.json and sweep tables add the metrics over "
+                          "t >= metrics_from ('t_fault': from the step fault; null: no window), at most "
+                          "t_final - 1/rate_hz, with every sample recorded")
+
+    @field_validator("metrics_from", mode="before")
+    @classmethod
+    def _metrics_from_value(cls, value: Any) -> Any:
+        # one message for every wrong kind, with the allowed values (not pydantic's per-branch errors)
+        if value is None or value == "t_fault":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ParameterError("metrics_from", f"must be a time [s] >= 0 or 't_fault', got {_short(value)}")
+        return float(value)
 
     @model_validator(mode="after")
     def _options(self) -> SimulationBlock:
-        self.simulation_options()
+        options = self.simulation_options()
+        self.metrics_start(options)
         return self
 
     def simulation_options(self) -> SimulationOptions:
         """The :class:`SimulationOptions` of these settings; a rule they break names its setting."""
-        return SimulationOptions(**{k: getattr(self, k) for k in SimulationBlock.model_fields})
+        return SimulationOptions(**{k: getattr(self, k) for k in SimulationBlock.model_fields if k not in METRIC_SETTINGS})
+
+    def metrics_start(self, options: SimulationOptions | None = None) -> float | None:
+        """Where the metrics' window starts [s] (``metrics_from``, or the step fault's ``t_fault``), or
+        None without a window.  The window must hold at least one controller period before the run's
+        last sample, and every sample must be recorded (its peak is read from the trace); a rule
+        broken is a ParameterError naming ``metrics_from``."""
+        from ..analysis.metrics import coarse_recording
+
+        if self.metrics_from is None:
+            return None
+        options = options or self.simulation_options()
+        if self.metrics_from == "t_fault":
+            t_fault = getattr(self, "t_fault", None)
+            if t_fault is None:
+                raise ParameterError("metrics_from", "'t_fault' needs a step fault: set t_fault and delta_after")
+            start, what = float(t_fault), f"'t_fault' (= {float(t_fault):g} s)"
+        else:
+            start, what = float(self.metrics_from), f"{self.metrics_from:g} s"
+        last = options.n_samples * options.period if options.mode == "sampled" else options.t_final
+        latest = last - options.period
+        if start > latest + 1e-9 * max(1.0, last):
+            raise ParameterError("metrics_from", f"must lie in [0, t_final - 1/rate_hz] = [0, {latest:g}] s (a window of "
+                                                 f"at least one controller period), got {what}")
+        coarse = coarse_recording(options.model_dump())
+        if coarse is not None:
+            raise ParameterError("metrics_from", f"a window needs every controller sample in the trace (its peak is read "
+                                                 f"from it), and {coarse}")
+        return start
+
+
+METRIC_SETTINGS = ("metrics_from",)  # SimulationBlock's settings that are not SimulationOptions'
 
 
 class EffectivenessBlock(SettingsBlock):

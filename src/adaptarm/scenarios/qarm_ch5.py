@@ -33,7 +33,7 @@ from ..errors import ParameterError
 from ..models.qarm import BREAKAWAY_VELOCITY, FRICTION_COULOMB, qarm_shoulder_elbow
 from ..simulation.plant import JointLimits, Sensor
 from ..trajectories.trajectories import SmoothSine
-from .base import Scenario, Setup, perturbed_plant
+from .base import Scenario, Setup, parse_model, perturbed_plant
 from .blocks import ControllerBlock, EffectivenessBlock, SimulationBlock
 
 FIDELITY_LEVELS = ("ideal", "friction", "motor", "sensing", "limits", "hardware")
@@ -111,11 +111,13 @@ class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
 
     @model_validator(mode="after")
     def _sensing(self) -> QArmSettings:
-        # each velocity option belongs to one channel: set on the other, it would be silently unused
-        if self.velocity == "difference" and self.speed_unit_rpm is not None:
+        # each velocity option belongs to one channel: set on the other, it would be silently unused.  Under
+        # fidelity hardware an unset velocity is the fit's (with_hardware_effects checks the merged settings)
+        velocity = None if self.fidelity == "hardware" and "velocity" not in self.model_fields_set else self.velocity
+        if velocity == "difference" and self.speed_unit_rpm is not None:
             raise ParameterError("speed_unit_rpm", "rounds the servo's speed channel: it needs velocity = speed "
                                                    "(velocity = difference differences the encoder angle instead)")
-        if self.velocity == "speed" and self.velocity_cutoff_hz is not None:
+        if velocity == "speed" and self.velocity_cutoff_hz is not None:
             raise ParameterError("velocity_cutoff_hz", "filters the differenced angle: it needs velocity = difference")
         # plant and motor options act only where their layer is on: below it they would be silently unused
         level = FIDELITY_LEVELS.index(self.fidelity)
@@ -186,10 +188,9 @@ def with_hardware_effects(s: QArmSettings) -> QArmSettings:
         fitted["plant_error"] = {**fit["settings"]["plant_error"], **(s.plant_error or {})}
     if "velocity" in s.model_fields_set and s.velocity == "speed":
         fitted.pop("velocity_cutoff_hz", None)  # the user's speed channel: no differenced filter
-    if "velocity_cutoff_hz" in s.model_fields_set:
-        fitted.pop("velocity", None)
     merged = {**s.model_dump(), **fitted, "fidelity": "limits"}
-    return type(s)(**merged)  # the class of s: with the settings of registered controllers
+    # the class of s (with the settings of registered controllers); a rule the merge breaks names its setting
+    return parse_model(type(s), merged, "fidelity")
 
 
 # The campaign's values of the shared blocks' settings (section 5.1; our choices where it is silent).

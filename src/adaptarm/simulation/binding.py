@@ -133,7 +133,8 @@ class LoopComponents:
         """The run's :class:`~.loop_data.Schedule` from its options."""
         return D.Schedule(period=float(opts.period), substeps=int(opts.substeps), n_bounded=int(self.controller.n_delta),
                           n_samples=int(opts.n_samples), state_bound=float(opts.state_bound),
-                          record_every=int(opts.record_every), record_inertia=records_inertia(self.controller))
+                          record_every=int(opts.record_every), record_inertia=records_inertia(self.controller),
+                          controller_bound=np.ascontiguousarray(self.controller.state_bounds(opts.state_bound), dtype=float))
 
     def sizes(self, n_state: int) -> D.Sizes:
         return record_sizes(self.model.n_joints, self.controller, self.actuation, n_state)
@@ -261,8 +262,9 @@ def run_loop(loop: Any, args: LoopArguments, opts: Any) -> D.LoopOutput:
         bad_k, signal, index, value = loop(args.params, schedule, state, records, tallies, first, last)
         if bad_k >= 0:  # the torque has no bound, only finiteness
             name = args.state_names[index] if signal == "controller state" else f"{signal}{index + 1}"
-            raise SimulationDiverged(bad_k * schedule.period, name, float(value),
-                                     np.inf if signal == "tau" else schedule.state_bound)
+            bound = (np.inf if signal == "tau" else float(schedule.controller_bound[index])
+                     if signal == "controller state" and index < schedule.controller_bound.shape[0] else schedule.state_bound)
+            raise SimulationDiverged(bad_k * schedule.period, name, float(value), bound)
     return D.LoopOutput(ks * schedule.period, records,
                         LoopTallies(*tallies, n_samples=n_samples, period=schedule.period))
 

@@ -60,6 +60,8 @@ class Schedule(NamedTuple):
     state_bound: float = np.inf
     record_every: int = 1
     record_inertia: bool = False
+    # per controller-state entry, its bound (inf: a coordinate, checked for finiteness only); empty: state_bound
+    controller_bound: np.ndarray = np.zeros(0)
 
     @classmethod
     def of_period(cls, period: float, substeps: int, n_bounded: int) -> Schedule:

@@ -137,6 +137,55 @@ class SimulationResult:
 
         return compute_metrics(self) if self.totals is None else metrics_from_totals(self.totals)
 
+    def metrics_over(self, t_start: float) -> Metrics:
+        """The metrics over the window ``t >= t_start`` [s] (:func:`~adaptarm.analysis.metrics.window_metrics`)."""
+        from ..analysis.metrics import window_metrics
+
+        return window_metrics(self, t_start)
+
+    def window_summary(self) -> dict[str, Any] | None:
+        """The metrics' window the run was set up with (``meta["metrics_window"]``: the setting
+        ``metrics_from`` and its time), with ``first_sample`` and ``end`` [s] and its ``metrics``; None
+        without a window.  A result that ends before its window starts (a truncation) has
+        ``metrics = None`` and a ``note`` saying so."""
+        window = self.meta.get("metrics_window")
+        if not window:
+            return None
+        from ..analysis.metrics import window_samples
+        from ..errors import ParameterError
+
+        start = float(window["start"])
+        first = window_samples(self.t, start)
+        out = {**window, "first_sample": float(self.t[first]) if first < self.t.shape[0] else None,
+               "end": float(self.t[-1])}
+        try:
+            out["metrics"] = self.metrics_over(start).to_dict()
+        except ParameterError as exc:
+            out.update(metrics=None, note=exc.message)
+        return out
+
+    def estimate_exits(self) -> dict[str, list[float | None]] | None:
+        """When the bounded effectiveness estimate first left its bounds ``[delta_min, delta_max]``
+        (beyond the slack :func:`~adaptarm.simulation.simulator.result_problems` allows, 1e-4 of the
+        interval) and first reached -1, per joint: the first recorded sample's time [s], or None if
+        it never did.  None for a controller without bounds on its estimate."""
+        settings = self.meta.get("controller_settings") or {}
+        if "delta_min" not in settings or "delta_max" not in settings:
+            return None
+        n = self.delta_hat.shape[1]
+        lower = np.broadcast_to(np.asarray(settings["delta_min"], dtype=float), (n,))
+        upper = np.broadcast_to(np.asarray(settings["delta_max"], dtype=float), (n,))
+        slack = 1e-4 * (upper - lower)
+        d = self.delta_hat
+
+        def first(mask: np.ndarray) -> float | None:
+            hit = np.flatnonzero(mask)
+            return float(self.t[hit[0]]) if hit.size else None
+
+        return {"left_bounds_at": [first((d[:, j] < lower[j] - slack[j]) | (d[:, j] > upper[j] + slack[j]))
+                                   for j in range(n)],
+                "reached_minus_one_at": [first(d[:, j] <= -1.0) for j in range(n)]}
+
     def check(self) -> SimulationResult:
         """Raise :class:`~adaptarm.errors.ResultInvalid` if the run's result cannot be trusted
         (``meta["problems"]``: non-finite metrics, an estimate outside its bounds); else return it."""
@@ -181,7 +230,9 @@ class SimulationResult:
         )
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary: meta, metrics, final estimates, bound enforcement counts."""
+        """JSON-ready summary: meta, metrics, final estimates, bound enforcement counts; for a bounded
+        effectiveness estimate, when it first left its bounds and reached -1 (per joint, None: never);
+        with a metrics window, ``metrics_window`` (:meth:`window_summary`)."""
         out = dict(self.meta)
         out["metrics"] = self.metrics.to_dict()
         if self.totals is not None:
@@ -192,6 +243,13 @@ class SimulationResult:
             "parameter_names": list(self.parameter_names),
         }
         out["bound_enforcements"] = self.bound_enforcements
+        exits = self.estimate_exits()
+        if exits is not None:  # the printed PAC leaves them within ms; the guard trips seconds later
+            out["estimate_left_bounds_at"] = exits["left_bounds_at"]
+            out["estimate_reached_minus_one_at"] = exits["reached_minus_one_at"]
+        window = self.window_summary()
+        if window is not None:
+            out["metrics_window"] = window
         out["saturation_fraction"] = self.stage_fraction("saturation")
         out["rate_limit_fraction"] = self.stage_fraction("rate_limit")
         out["joint_limit_fraction"] = self.stage_fraction("joint_limit")

@@ -372,7 +372,8 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
 
     Returns ``(k, signal, index, value)``: ``k = -1`` when the samples completed, else the first sample
     where ``signal`` (``"tau"``, the commanded torque, not finite; ``"q"``, ``"dq"`` or
-    ``"controller state"``, not finite or beyond ``state_bound``) failed, with the entry's index and value.
+    ``"controller state"``, not finite or beyond ``state_bound``, or for a controller state its entry of
+    ``controller_bound``) failed, with the entry's index and value.
     """
     # Borrowed (not reference-counted) views of what outlives every use below: the caller's arguments,
     # and the plant, controller state and work arrays this call allocates, whose owners are kept to the end.
@@ -457,9 +458,10 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
             value = z[n + i]
             if not abs(value) <= bound:
                 return k + 1, "dq", i, value
+        x_bound = schedule.controller_bound
         for i in range(x.shape[0]):
             value = x[i]
-            if not abs(value) <= bound:
+            if not np.isfinite(value) or abs(value) > (x_bound[i] if i < x_bound.shape[0] else bound):
                 return k + 1, "controller state", i, value
     state.z[:] = z_owned  # the owners, used last: alive for as long as their borrowed views
     state.x[:] = x_owned

@@ -337,8 +337,14 @@ def _run_continuous(closed_loop, model, controller, lam, q0, dq0, opts):
             raise SimulationDiverged(t, "state derivative", float(out[~np.isfinite(out)][0]), bound)
         return out
 
+    # per entry of y = (q, dq, x): the state bound, or none for a controller's coordinates (BAC's log-odds)
+    bounds = np.concatenate((np.full(2 * n, bound), controller.state_bounds(bound)))
+
+    def margins(y: FloatArray) -> FloatArray:
+        return np.where(np.isfinite(y), bounds - np.abs(y), -1.0)
+
     def leaves_bound(t: float, y: FloatArray) -> float:
-        return bound - float(np.max(np.abs(y)))
+        return float(np.min(margins(y)))
 
     leaves_bound.terminal = True  # type: ignore[attr-defined]
 
@@ -348,6 +354,9 @@ def _run_continuous(closed_loop, model, controller, lam, q0, dq0, opts):
     t_grid[-1] = min(t_grid[-1], opts.t_final)
     cuts = [0.0] + sorted(b for b in lam.breakpoints if 0.0 < b < opts.t_final) + [opts.t_final]
     y = np.concatenate((q0, dq0, controller.init()))
+    if leaves_bound(0.0, y) < 0.0:  # already beyond: the solver's event only sees a crossing
+        worst = int(np.argmin(margins(y)))
+        raise SimulationDiverged(0.0, _name_of(worst, n, controller), float(y[worst]), float(bounds[worst]))
     ys = np.empty((t_grid.shape[0], y.shape[0]))
     pieces = []
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
@@ -360,7 +369,8 @@ def _run_continuous(closed_loop, model, controller, lam, q0, dq0, opts):
         if sol.status == 1:
             t_ev = float(sol.t_events[0][0])
             y_ev = sol.y_events[0][0]
-            raise SimulationDiverged(t_ev, _name_of(int(np.argmax(np.abs(y_ev))), n, controller), float(np.max(np.abs(y_ev))), bound)
+            worst = int(np.argmin(margins(y_ev)))
+            raise SimulationDiverged(t_ev, _name_of(worst, n, controller), float(y_ev[worst]), float(bounds[worst]))
         if sol.status != 0:
             # the last accepted step is where the solver gave up (sol.t holds only the recording grid)
             reached = float(sol.sol.t_max) if sol.sol is not None else (float(sol.t[-1]) if sol.t.size else a)

@@ -76,8 +76,19 @@ def columns(exp: Expansion) -> dict[str, str]:
     cols.update({name: "float64" for name in METRICS_SCALAR})
     for name in ("bound_enforcements", *FRACTIONS, "delta_hat_final"):
         cols.update({f"{name}{j + 1}": "float64" for j in range(n)})
+    if has_window(exp):  # the metrics over the window t >= metrics_from, and where it started
+        cols["window_start"] = "float64"
+        for name in METRICS_PER_JOINT:
+            cols.update({f"window_{name}{j + 1}": "float64" for j in range(n)})
+        cols.update({f"window_{name}": "float64" for name in METRICS_SCALAR})
     cols.update({"engine": "string", "wall_time_s": "float64", "command": "string"})
     return cols
+
+
+def has_window(exp: Expansion) -> bool:
+    """Whether the sweep's runs have a metrics window (``metrics_from`` set, varied or a point's)."""
+    return (getattr(exp.base, "metrics_from", None) is not None or "metrics_from" in exp.point_keys
+            or any(name == "metrics_from" for _, name, _ in exp.keys))
 
 
 def _row(exp: Expansion, planned: PlannedRun, out: Path | None) -> dict[str, Any]:
@@ -92,7 +103,7 @@ def _row(exp: Expansion, planned: PlannedRun, out: Path | None) -> dict[str, Any
         settings = exp.scenario.settings(planned.overrides)
         with warnings.catch_warnings():  # reported once for the whole sweep (Expansion.check_all)
             warnings.simplefilter("ignore", GainConditionWarning)
-            result = exp.scenario.run(settings, planned.controller)
+            result = exp.scenario.run(settings, planned.controller, **_no_rerun(type(exp.scenario)))
     except SimulationDiverged as exc:
         row.update(diverged=True, diverged_time=exc.time, diverged_signal=exc.signal,
                    wall_time_s=time.perf_counter() - started)
@@ -109,6 +120,12 @@ def _row(exp: Expansion, planned: PlannedRun, out: Path | None) -> dict[str, Any
     for name in FRACTIONS:
         row.update({f"{name}{j + 1}": float(v) for j, v in enumerate(summary[name])})
     row.update({f"delta_hat_final{j + 1}": float(v) for j, v in enumerate(result.delta_hat[-1])})
+    window = summary.get("metrics_window")
+    if window is not None and window.get("metrics") is not None:
+        row["window_start"] = float(window["start"])
+        for name in METRICS_PER_JOINT:
+            row.update({f"window_{name}{j + 1}": float(v) for j, v in enumerate(window["metrics"][name])})
+        row.update({f"window_{name}": float(window["metrics"][name]) for name in METRICS_SCALAR})
     row.update(engine=str(result.meta.get("engine")), wall_time_s=float(result.meta.get("wall_time_s", math.nan)))
     if out is not None and exp.spec.traces:
         trace = result.to_pandas().iloc[:: exp.spec.trace_decimation]
@@ -116,6 +133,15 @@ def _row(exp: Expansion, planned: PlannedRun, out: Path | None) -> dict[str, Any
         trace.to_parquet(buf, index=False)
         atomic_write_bytes(out / "traces" / f"run-{planned.index:07d}.parquet", buf.getvalue())
     return row
+
+
+@lru_cache(maxsize=64)
+def _no_rerun(kind: type) -> dict[str, bool]:
+    """``trace_divergence=False`` for a scenario whose ``run`` takes it (a sweep does not pay a second run per
+    divergence to say when an estimate left its bounds); nothing for a plugin's own ``run(settings, controller)``."""
+    import inspect
+
+    return {"trace_divergence": False} if "trace_divergence" in inspect.signature(kind.run).parameters else {}
 
 
 def frame(exp: Expansion, rows: list[dict[str, Any]]) -> pd.DataFrame:
@@ -577,7 +603,13 @@ def warm_up(exp: Expansion) -> None:
         planned = exp.run(exp.spec.controllers.index(c))
         try:
             settings = exp.scenario.settings(planned.overrides)
-            short = exp.scenario.settings({**planned.overrides, "t_final": 2.0 / float(getattr(settings, "rate_hz", 1000.0))})
+            t_short = 2.0 / float(getattr(settings, "rate_hz", 1000.0))
+            brief = {**planned.overrides, "t_final": t_short}
+            if getattr(settings, "t_fault", None) is not None:  # the same components, the fault inside the brief run
+                brief["t_fault"] = min(float(settings.t_fault), t_short)  # type: ignore[attr-defined]
+            if "metrics_from" in brief:  # a window does not change what is compiled
+                brief["metrics_from"] = None
+            short = exp.scenario.settings(brief)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", GainConditionWarning)
                 exp.scenario.run(short, c)

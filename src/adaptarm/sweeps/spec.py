@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, model_validator
 
 from ..errors import ParameterError
 from ..scenarios import get_scenario
@@ -157,7 +157,9 @@ class SweepSpec(BaseModel):
     traces: bool = False
     trace_decimation: int = Field(10, ge=1)
     metric: str = "ise"  # what sweep-report maps by default
-    requirement: dict[str, float] = {}  # e.g. {"max_error_deg" = 2.0}: runs that meet every bound
+    # e.g. {max_error_deg = 2.0}: runs that meet every bound on every joint (the report's share and boundary);
+    # each name a metric of the table (checked when the sweep starts), each bound >= 0 (metrics never are below)
+    requirement: dict[str, NonNegativeFloat] = {}
 
     @model_validator(mode="after")
     def _draws(self) -> SweepSpec:

@@ -95,3 +95,31 @@ class KernelDropout(Actuation):
 
     def describe(self):
         return {"kind": "kernel-dropout", "t_off": self.t_off, "t_on": self.t_on}
+
+
+@aa.kernel
+def allocating_delta_into(params, t, out):
+    """An into-form that breaks its contract: it allocates (the compiled plant half cannot take it)."""
+    out[:] = np.full(out.shape[0], params[0])
+
+
+@aa.with_into_form(allocating_delta_into)
+@aa.kernel
+def allocating_delta(params, t):
+    return np.full(2, params[0])
+
+
+class AllocatingInto(Effectiveness):
+    """A constant delta whose declared into-form allocates."""
+
+    delta_kernel = staticmethod(allocating_delta)
+
+    def __init__(self, delta):
+        self.value = float(delta)
+        self.n_joints = 2
+
+    def kernel_parameters(self):
+        return (self.value,)
+
+    def describe(self):
+        return {"kind": "allocating-into"}

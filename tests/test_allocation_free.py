@@ -106,3 +106,28 @@ def test_pwm_torque_into_equals_its_pure_kernel(rng):
         out = np.full(n, np.nan)
         into_form_of(act.torque_kernel)(params, 0.0, np.ones(n), held, dq, out)
         np.testing.assert_allclose(out, act.torque_kernel(params, 0.0, np.ones(n), held, dq), rtol=1e-15, atol=0)
+
+
+def test_an_into_form_that_allocates_is_refused_with_the_reason_and_auto_says_so():
+    """The integrating half is compiled without reference counting when all its kernels have into-forms:
+    one that allocates after all cannot be compiled so; the compiled engine refuses it, naming the
+    contract, and ``engine="auto"`` runs the Python engine and says why (never silently)."""
+    import warnings
+
+    from adaptarm.simulation import SimulationOptions, simulate
+    from adaptarm.simulation.compiled import NotCompilable, run_compiled
+
+    from . import support_components as user
+
+    sc = get_scenario("thesis-ch4")
+    setup = sc.build(sc.settings({"t_final": 0.01}), "pac")
+    eff = user.AllocatingInto(-0.5)
+    parts = LoopComponents(setup.model, setup.controller, setup.trajectory, IdealActuation(eff))
+    opts = SimulationOptions(t_final=0.01, rate_hz=1000.0)
+    with pytest.raises(NotCompilable, match="must not allocate"):
+        run_compiled(parts, np.asarray(setup.q0, float), np.asarray(setup.dq0, float), opts)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        res = simulate(setup.model, setup.controller, setup.trajectory, eff, setup.q0, setup.dq0,
+                       opts.model_copy(update={"engine": "auto"}))
+    assert res.meta["engine"] == "python" and "must not allocate" in res.meta["engine_reason"]

@@ -8,7 +8,7 @@ Sub-packages: ``models``, ``laws`` (control laws), ``actuators``, ``trajectories
 ``analysis``, ``scenarios``, ``verification``, ``reports``; ``cli`` is the command line.
 """
 
-from ._kernel import kernel
+from ._kernel import kernel, with_into_form
 from .actuators import ConstantEffectiveness, StepFault, TimeVaryingEffectiveness
 from .errors import GainConditionWarning, ParameterError, SimulationDiverged
 from .laws import BAC, PAC, PD, SAC, ComputedTorque, gain_condition_margin, projection
@@ -22,5 +22,5 @@ __all__ = [
     "BAC", "PAC", "PD", "SAC", "CallableTrajectory", "ComputedTorque", "ConstantEffectiveness",
     "GainConditionWarning", "KernelModel", "ParameterError", "SimulationDiverged", "SimulationOptions",
     "SimulationResult", "SmoothSine", "StepFault", "TimeVaryingEffectiveness", "gain_condition_margin",
-    "kernel", "projection", "simulate", "thesis_ch4_trajectory", "two_link_imi",
+    "kernel", "projection", "simulate", "thesis_ch4_trajectory", "two_link_imi", "with_into_form",
 ]

@@ -72,6 +72,21 @@ else:
 
 inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = measure_into = limit_into = regressor_into = None  # @components: bound by the engine
 
+# The integrating half allocates nothing when every kernel it calls has an allocation-free form (the
+# model's forward dynamics, the effectiveness, the actuation's torque, the joint limits) and the
+# actuation has no drivetrain: the compiled engine then compiles it without numba's reference counting
+# (``_nrt=False``), which otherwise costs more than its arithmetic.  An into-form that allocates all
+# the same cannot be compiled so, and the loop is refused with that reason.
+PLANT_WITHOUT_REFCOUNTS = (COMPILE and forward_dynamics_into is not None and effectiveness_delta_into is not None
+                           and deliver_into is not None and limit_into is not None and drive is None)
+
+if PLANT_WITHOUT_REFCOUNTS:
+
+    def _jit_plant(fn):
+        return numba.njit(cache=CACHE, _nrt=False)(fn)
+else:
+    _jit_plant = _jit
+
 
 @_jit
 def control_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd):
@@ -236,7 +251,7 @@ delta_write = effectiveness_delta_into if COMPILE and effectiveness_delta_into i
 deliver_write = deliver_into if COMPILE and deliver_into is not None else deliver_by_copy
 
 
-@_jit
+@_jit_plant
 def drive_by_deliver(act_params, t, lam, held, q, dq, w, torque):
     """The joint torque into ``torque`` for an actuation without drivetrain states; returns ``dw`` (empty)."""
     deliver_write(act_params, t, lam, held, dq, torque)
@@ -254,7 +269,7 @@ def drive_by_copy(act_params, t, lam, held, q, dq, w, torque):
 drive_write = drive_by_copy if HAS_DRIVETRAIN else drive_by_deliver
 
 
-@_jit
+@_jit_plant
 def effectiveness_into(eff_params, t, delta, lam):
     """``delta(t)`` and ``Lambda(t) = 1 + delta(t)`` (diagonals) into ``delta`` and ``lam``."""
     delta_write(eff_params, t, delta)
@@ -262,7 +277,7 @@ def effectiveness_into(eff_params, t, delta, lam):
         lam[i] = 1.0 + delta[i]
 
 
-@_jit
+@_jit_plant
 def plant_rhs_into(t, z, out, held, stage, plant_params, eff_params, act_params):
     """``out = z' = (dq, M(q)^-1 (torque - C dq - G - F), dw)`` with the actuation's torque for the held
     input (``z = (q, dq, w)``, ``w`` the actuation's drivetrain states, usually none; ``stage``, ``(4, n)``:
@@ -322,7 +337,7 @@ def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
     return sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work)
 
 
-@_jit
+@_jit_plant
 def integrate_period_into(params, schedule, t, z, held, stages, stage, on_stop):
     """The integrating half, from ``t = t_k``: the plant ``z = (q, dq, w)`` over one period under the
     held input, by ``schedule.substeps`` RK4 steps with the joint limits enforced after each, in place

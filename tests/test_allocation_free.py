@@ -131,3 +131,12 @@ def test_an_into_form_that_allocates_is_refused_with_the_reason_and_auto_says_so
         res = simulate(setup.model, setup.controller, setup.trajectory, eff, setup.q0, setup.dq0,
                        opts.model_copy(update={"engine": "auto"}))
     assert res.meta["engine"] == "python" and "must not allocate" in res.meta["engine_reason"]
+
+
+def test_the_scalar_log_odds_estimate_equals_the_array_form_bit_for_bit(rng):
+    lower, upper = np.array([-0.77, -0.5]), np.array([-0.5, 0.3])
+    for l in (rng.normal(0.0, 5.0, (50, 2)), np.array([[0.0, -0.0], [40.0, -40.0], [800.0, -800.0]])):
+        want = K.bounded_from_log_odds(l, lower, upper)
+        got = np.array([[K.bounded_from_log_odds_entry(float(v), float(lower[j]), float(upper[j]))
+                         for j, v in enumerate(row)] for row in l])
+        np.testing.assert_array_equal(got, want)

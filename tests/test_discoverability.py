@@ -32,7 +32,9 @@ def test_scenarios_is_a_short_list_of_names_and_descriptions(capsys):
     assert len(lines) <= 25 and max(len(line) for line in lines) <= 80  # was 469 lines of every setting
     for name in BUILT_IN_SHOWN:
         assert name in out
-    assert "two-link arm, 75 % actuator" in out and "chapter 5 case" in out
+    assert "two-link arm, 75 % actuator" in out and "QArm shoulder/elbow: 60 % deficiency, Table 5.4" in out
+    descriptions = [get_scenario(name).description for name in all_scenarios()]
+    assert len(set(descriptions)) == len(descriptions)  # each scenario says what it is: no two alike
     assert "gamma_phi_sac" not in out and "t_final" not in out  # the settings are for 'scenarios NAME'
     assert "controllers (every scenario): sac, bac, pac, pd, ct" in out and "adaptarm scenarios NAME" in out
 

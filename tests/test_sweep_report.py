@@ -1,15 +1,18 @@
 """The sweep report (issue 21, item 10): a colour scale per panel, the requirement's boundary, units,
 per-joint errors shown per joint, replay commands that fit the page and set the same values, paths
-relative to the sweep folder, a readable Monte-Carlo header, and ``sweep-report --json``.
+relative to the sweep folder, a readable Monte-Carlo header, and ``sweep-report --json``; and (item 11)
+the HTML's interactive maps: offline, beside their PNGs, holding the table's values.
 
 The sweep folders here are written directly (a table whose metrics are known functions of the varied
 settings), so that every figure and number of the report has a reference value; the report of real
 sweeps is tested in ``test_sweeps.py``.
 """
 
+import base64
 import json
 import math
 import os
+import re
 import shlex
 from pathlib import Path
 
@@ -220,3 +223,93 @@ def test_a_negative_requirement_is_refused_naming_it(tmp_path, capsys, bound):
     assert "--require" in err and ">= 0" in err and "Traceback" not in err
     with pytest.raises(ParameterError, match=r"requirement\.max_error_deg: .*greater than or equal to 0"):
         parse_spec({**GRID, "requirement": {"max_error_deg": float(bound)}})
+
+
+# -- the interactive maps of the HTML report (issue 21, item 11) -----------------------------------------
+
+PREFIX = "adaptarmFigure(document.currentScript, "
+
+
+def _figure(path: Path) -> dict:
+    """The plotly figure a ``.plotly.js`` data file hands to the page's loader."""
+    script = path.read_text()
+    assert script.startswith(PREFIX) and script.endswith(");\n")
+    return json.loads(script[len(PREFIX):-3])
+
+
+def _decode(values) -> np.ndarray:
+    """An array as plotly writes it: a list, or a typed array (base64 ``bdata``, ``dtype``, ``shape``)."""
+    if isinstance(values, dict):
+        array = np.frombuffer(base64.b64decode(values["bdata"]), dtype=np.dtype(values["dtype"]))
+        return array.reshape([int(n) for n in str(values.get("shape", len(array))).split(",")])
+    return np.asarray(values, dtype=float)
+
+
+def test_the_html_map_is_interactive_offline_and_the_png_stays(tmp_path):
+    folder = fake_sweep(tmp_path / "s", GRID)
+    summary = sweep_report(folder)
+    html = (folder / "report.html").read_text()
+    scripts = re.findall(r"<script src='([^']*)'>", html)
+    assert scripts == ["plotly.min.js"]  # a local file, no CDN: the page works offline
+    js = (folder / "plotly.min.js").read_bytes()
+    assert len(js) > 1_000_000 and b"plotly.js" in js[:2000]  # plotly.js itself, from the plotly package
+    boxes = re.findall(r'<div class="interactive" data-src="([^"]+)" id="[^"]+"><div class="plot"></div><img alt="map" '
+                       r'src="([^"]+)"', html)
+    assert boxes == [("fig/map.plotly.js", "fig/map.png")]  # the PNG inside its box: shown without JavaScript
+    assert (folder / "fig" / "map.plotly.js").is_file() and summary["interactive"] == [str(folder / "fig" / "map.plotly.js")]
+    md = (folder / "report.md").read_text()
+    assert "![map](fig/map.png)" in md and ".plotly.js" not in md  # the Markdown shows the PNG
+    # written once: a second report keeps the very file (the asset cache; a rewrite is a new inode)
+    before = (folder / "plotly.min.js").stat()
+    sweep_report(folder, metric="rms_error_deg")
+    after = (folder / "plotly.min.js").stat()
+    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+
+
+def test_the_interactive_map_holds_the_tables_values_with_units_in_the_hover(tmp_path):
+    def metrics(planned):  # joint 2's peak error depends on delta[1] too: a map flipped or transposed shows
+        values = _errors(planned)
+        return values | {"max_error_deg2": values["max_error_deg2"] + 0.25 * planned.varied["delta[1]"]}
+
+    folder = fake_sweep(tmp_path / "s", GRID, metrics=metrics)
+    sweep_report(folder)
+    df = pd.read_parquet(folder / "runs.parquet")
+    fig = _figure(folder / "fig" / "map.plotly.js")
+    maps = [t for t in fig["data"] if t["type"] == "heatmap"]
+    titles = [a["text"] for a in fig["layout"]["annotations"]][:len(maps)]
+    assert titles == [f"{c}, joint {j}" for j in (1, 2) for c in ("SAC", "BAC", "PAC")]  # the PNG's rows and columns
+    for trace, title in zip(maps, titles, strict=True):
+        controller, joint = title.split(", joint ")
+        table = df[df["controller"] == controller.lower()].pivot(index="delta[1]", columns="delta[0]",
+                                                                  values=f"max_error_deg{joint}")
+        np.testing.assert_allclose(_decode(trace["x"]), table.columns.to_numpy(float), rtol=0, atol=0)
+        np.testing.assert_allclose(_decode(trace["y"]), table.index.to_numpy(float), rtol=0, atol=0)
+        np.testing.assert_allclose(_decode(trace["z"]), table.to_numpy(float), rtol=1e-12)  # one draw: the run's value
+        runs = df[df["controller"] == controller.lower()].pivot(index="delta[1]", columns="delta[0]", values="run")
+        assert [[t.split(";")[0] for t in row] for row in trace["text"]] == [[f"run {r}" for r in row]
+                                                                             for row in runs.to_numpy(int)]
+        assert trace["hovertemplate"].startswith("delta[0] (joint 1) %{x:.4g}<br>delta[1] (joint 2) %{y:.4g}<br>"
+                                                 f"max_error_deg, joint {joint} [deg] %{{z:.4g}}")
+    # the requirement (max_error_deg <= 2 deg on each joint): a contour of each joint's panel at 2
+    contours = [t for t in fig["data"] if t["type"] == "contour"]
+    assert len(contours) == 6 and {(t["contours"]["start"], t["contours"]["end"]) for t in contours} == {(2.0, 2.0)}
+
+
+def test_a_random_dimension_maps_every_run_that_did_not_diverge_as_a_point(tmp_path):
+    spec = {"scenario": "thesis-ch4", "controllers": ["sac", "pac"], "seed": 5, "draws": 4, "settings": {"t_final": 1.0},
+            "grid": [{"key": "delta[0]", "values": [-0.5, 0.0, 0.5]}],
+            "random": [{"key": "rate_hz", "dist": "loguniform", "low": 200.0, "high": 1000.0}], "metric": "ise"}
+    folder = fake_sweep(tmp_path / "s", spec, metrics=lambda p: _errors(p) | {"ise1": p.varied["rate_hz"] / 1e3},
+                        diverged=lambda p: p.controller == "sac" and p.varied["delta[0]"] == 0.5)
+    sweep_report(folder)
+    df = pd.read_parquet(folder / "runs.parquet")
+    fig = _figure(folder / "fig" / "map.plotly.js")
+    points = [t for t in fig["data"] if t["type"] == "scatter"]
+    assert len(points) == 2 and fig["layout"]["yaxis"]["type"] == "log"  # rate_hz is drawn log-uniformly
+    for trace, c in zip(points, ("sac", "pac"), strict=True):
+        kept = df[(df["controller"] == c) & ~df["diverged"]]
+        assert len(kept) == (8 if c == "sac" else 12)  # SAC's 4 diverged runs are left out
+        assert trace["text"] == [f"run {r}" for r in kept["run"]]
+        np.testing.assert_allclose(_decode(trace["marker"]["color"]), kept["ise1"] + kept["ise2"], rtol=1e-12)
+        np.testing.assert_allclose(_decode(trace["y"]), kept["rate_hz"], rtol=1e-12)
+    assert "[rad^2 s]" in points[0]["marker"]["colorbar"]["title"]["text"]

@@ -89,7 +89,7 @@ def _flip(fn, index=None):
 
 def _flip_phi_update(*args):
     ORIGINAL["desired_compensation_into"](*args)
-    dphi = args[-2]
+    dphi = args[-1]
     dphi[:] = -dphi
 
 

@@ -97,13 +97,27 @@ def bac_rate(
 
 
 @kernel
+def distance_to_nearer_bound(l, width):  # type: ignore[no-untyped-def]
+    """``W e^-|l| / (1 + e^-|l|)``: how far the estimate of log-odds ``l`` lies from the bound ``l``
+    points at (floats or arrays)."""
+    g = np.exp(-np.abs(l))
+    return width * g / (1.0 + g)
+
+
+@kernel
 def bounded_from_log_odds(l: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
     """``lower + (upper - lower) sigmoid(l)`` (any leading sample axes), evaluated from the nearer
-    bound so that an estimate close to a bound keeps its full relative precision: its distance to
-    that bound is ``W e^-|l| / (1 + e^-|l|)``."""
-    g = np.exp(-np.abs(l))
-    near = (upper - lower) * g / (1.0 + g)
+    bound so that an estimate close to a bound keeps its full relative precision
+    (:func:`distance_to_nearer_bound`)."""
+    near = distance_to_nearer_bound(l, upper - lower)
     return np.where(l >= 0.0, upper - near, lower + near)
+
+
+@kernel
+def bounded_from_log_odds_entry(l: float, lower: float, upper: float) -> float:
+    """:func:`bounded_from_log_odds` of one entry (floats), for compiled code that allocates nothing."""
+    near = distance_to_nearer_bound(l, upper - lower)
+    return upper - near if l >= 0.0 else lower + near
 
 
 @kernel
@@ -142,24 +156,24 @@ def pac_rate(
 @kernel
 def desired_compensation_into(
     phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray, mu: FloatArray, kr: FloatArray,
-    kn: float, rho0: float, rho1: float, gamma_phi: FloatArray, u: FloatArray, dphi: FloatArray, r: FloatArray,
+    kn: float, rho0: float, rho1: float, gamma_phi: FloatArray, u: FloatArray, dphi: FloatArray,
 ) -> None:
-    """The part every desired-compensation law shares, written into ``u`` (3.17), ``dphi`` (3.18) and
-    ``r`` (3.3): entry by entry, so that the compiled loop allocates nothing for it."""
+    """The part every desired-compensation law shares, written into ``u`` (3.17) and ``dphi`` (3.18):
+    entry by entry, with ``r`` (3.3) taken entry by entry where it is used, so that the compiled loop
+    allocates nothing for it."""
     n, p = yd.shape
     rho = rho_value(rho0, rho1, e)
     damping = kn * rho * rho
     for i in range(n):
-        r[i] = filtered_error(e[i], de[i], mu[i])
-    for i in range(n):
+        r = filtered_error(e[i], de[i], mu[i])
         yphi = 0.0
         for j in range(p):
             yphi += yd[i, j] * phi_hat[j]
-        u[i] = yphi + kr[i] * r[i] + damping * r[i] + e[i]
+        u[i] = yphi + kr[i] * r + damping * r + e[i]
     for j in range(p):
         ytr = 0.0
         for i in range(n):
-            ytr += yd[i, j] * r[i]
+            ytr += yd[i, j] * filtered_error(e[i], de[i], mu[i])
         dphi[j] = gamma_phi[j] * ytr
 
 
@@ -171,9 +185,9 @@ def desired_compensation(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`desired_compensation_into`, returning ``(u, dphi_hat, r)``."""
     n, p = yd.shape
-    u, dphi, r = np.empty(n), np.empty(p), np.empty(n)
-    desired_compensation_into(phi_hat, e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi, u, dphi, r)
-    return u, dphi, r
+    u, dphi = np.empty(n), np.empty(p)
+    desired_compensation_into(phi_hat, e, de, yd, mu, kr, kn, rho0, rho1, gamma_phi, u, dphi)
+    return u, dphi, filtered_error(e, de, mu)
 
 
 @kernel
@@ -187,10 +201,10 @@ def sac_compensation(
 
 @kernel
 def sac_compensation_into(gains: SACGains, phi_hat: FloatArray, e: FloatArray, de: FloatArray, yd: FloatArray,
-                          u: FloatArray, dphi: FloatArray, r: FloatArray) -> None:
+                          u: FloatArray, dphi: FloatArray) -> None:
     """:func:`desired_compensation_into` with the gains of a :class:`~adaptarm.laws.controllers.SACGains`."""
     desired_compensation_into(phi_hat, e, de, yd, gains.mu, gains.kr, gains.kn, gains.rho0, gains.rho1,
-                              gains.gamma_phi, u, dphi, r)
+                              gains.gamma_phi, u, dphi)
 
 
 # -- control laws --------------------------------------------------------------------------------
@@ -211,7 +225,7 @@ def sac_law_into(params: SACGains, x: FloatArray, e: FloatArray, de: FloatArray,
                  tau: FloatArray, dx: FloatArray) -> None:
     """SAC (3.17)-(3.18) into ``tau``, ``dx``; ``params`` a :class:`~adaptarm.laws.controllers.SACGains`,
     ``x = phi_hat``."""
-    sac_compensation_into(params, x, e, de, yd, tau, dx, np.empty(e.shape[0]))
+    sac_compensation_into(params, x, e, de, yd, tau, dx)
 
 
 @with_into_form(sac_law_into)
@@ -231,11 +245,11 @@ def bac_law_into(params: BACGains, x: FloatArray, e: FloatArray, de: FloatArray,
     lower, upper = params.delta_min, params.delta_max
     p = yd.shape[1]
     n = e.shape[0]
-    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p], dx[p : p + n])  # u in tau, r in dx[p:]
-    delta_hat = bounded_from_log_odds(x[p : p + n], lower, upper)
+    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p])  # u in tau
     for i in range(n):
-        tau[i] = tau[i] / (1.0 + delta_hat[i])  # (3.31)
-        dx[p + i] = bac_log_odds_rate(lower[i], upper[i], params.gamma_delta[i], dx[p + i], tau[i], params.sign)
+        tau[i] = tau[i] / (1.0 + bounded_from_log_odds_entry(x[p + i], lower[i], upper[i]))  # (3.31)
+        r = filtered_error(e[i], de[i], params.sac.mu[i])
+        dx[p + i] = bac_log_odds_rate(lower[i], upper[i], params.gamma_delta[i], r, tau[i], params.sign)
 
 
 @with_into_form(bac_law_into)
@@ -254,11 +268,12 @@ def pac_law_into(params: PACGains, x: FloatArray, e: FloatArray, de: FloatArray,
     :class:`~adaptarm.laws.controllers.PACGains`, ``x = [phi_hat, delta_hat]``."""
     p = yd.shape[1]
     n = e.shape[0]
-    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p], dx[p : p + n])  # u in tau, r in dx[p:]
+    sac_compensation_into(params.sac, x[:p], e, de, yd, tau, dx[:p])  # u in tau
     for i in range(n):
         tau[i] = tau[i] / (1.0 + x[p + i])  # (3.31)
+        r = filtered_error(e[i], de[i], params.sac.mu[i])
         dx[p + i] = pac_rate_entry(x[p + i], params.delta_min[i], params.delta_max[i], params.epsilon,
-                                   params.gamma_delta[i], dx[p + i], tau[i], params.sign)
+                                   params.gamma_delta[i], r, tau[i], params.sign)
 
 
 @with_into_form(pac_law_into)

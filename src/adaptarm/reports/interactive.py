@@ -198,20 +198,41 @@ def result_panels(res: SimulationResult, kind: str) -> list[Panel]:
     raise ParameterError("kind", f"must be one of tracking, torque, estimates, got {kind!r}")
 
 
+def _axis_values(values: np.ndarray | Sequence[Any]) -> np.ndarray | list[str]:
+    """A map axis as plotly takes it: floats, or the labels of a setting that is not a number (categories)."""
+    array = np.asarray(values)
+    return array.astype(float) if array.dtype.kind in "biuf" else [str(v) for v in array]
+
+
+def _take(values: np.ndarray | list[str], keep: np.ndarray) -> np.ndarray | list[str]:
+    """The entries of an axis (numbers or labels) where ``keep`` is true."""
+    return values[keep] if isinstance(values, np.ndarray) else [v for v, k in zip(values, keep, strict=True) if k]
+
+
 def heatmap_figure(x: np.ndarray, y: np.ndarray, panels: Sequence[tuple[str, np.ndarray, str]], *, xlabel: str,
-                   ylabel: str, title: str, levels: Sequence[float] = ()) -> go.Figure:
+                   ylabel: str, title: str, levels: Sequence[float] = (), columns: int | None = None,
+                   hover: Sequence[np.ndarray] | None = None, log: tuple[bool, bool] = (False, False)) -> go.Figure:
     """Maps of a sweep side by side, each with its own colour scale and bar (one per controller or metric).
 
     Parameters
     ----------
     x, y : 1-D arrays
-        The grid's axes (``len(x)`` columns, ``len(y)`` rows).
+        The grid's axes (``len(x)`` columns, ``len(y)`` rows), numbers or labels (a setting that is not a
+        number).  For scattered points (a random dimension) instead: a value per point, ``len(x) == len(y)``.
     panels : sequence of (title, z, colour-bar title)
-        ``z`` of shape ``(len(y), len(x))``; NaN cells are left blank.
+        On a grid, ``z`` of shape ``(len(y), len(x))``; NaN cells are left blank.  For scattered points,
+        ``z`` of shape ``(len(x),)``, a marker per finite value (NaN points are not drawn).
     xlabel, ylabel, title : str
-        Axis titles (with units) and the figure's title.
+        Axis titles (with units) and the figure's title; the hover repeats them.
     levels : sequence of float
-        Contour levels drawn on every panel (a requirement), none by default.
+        Contour levels drawn on every panel (a requirement), none by default; a grid's only
+        (``ValueError`` with scattered points, which have no surface to contour).
+    columns : int, optional
+        Panels per row (the rest wrap to further rows); default: all in one row.
+    hover : sequence of arrays of str, optional
+        Per panel, a line per cell or point (the shape of its ``z``) added to the hover, e.g. the runs.
+    log : (bool, bool)
+        Logarithmic x and y axes (values drawn log-uniformly).
 
     Returns
     -------
@@ -220,23 +241,54 @@ def heatmap_figure(x: np.ndarray, y: np.ndarray, panels: Sequence[tuple[str, np.
     from plotly.subplots import make_subplots
 
     n = len(panels)
-    fig = make_subplots(rows=1, cols=n, subplot_titles=[p[0] for p in panels], horizontal_spacing=0.12 if n > 1 else 0.0)
-    for k, (_, z, bar) in enumerate(panels, start=1):
-        domain = fig.get_subplot(1, k).xaxis.domain
-        fig.add_trace({"type": "heatmap", "x": np.asarray(x, dtype=float), "y": np.asarray(y, dtype=float),
-                       "z": np.asarray(z, dtype=float), "colorscale": "Viridis", "hoverongaps": False,
-                       "colorbar": {"title": {"text": bar}, "x": domain[1] + 0.01, "len": 0.9, "thickness": 12},
-                       "hovertemplate": f"{xlabel} %{{x:.4g}}<br>{ylabel} %{{y:.4g}}<br>{bar} %{{z:.4g}}<extra></extra>"},
-                      row=1, col=k)
+    cols = n if columns is None else max(1, min(int(columns), n))
+    rows = -(-n // cols)
+    height = 460 if rows == 1 else 360 * rows + 100
+    fig = make_subplots(rows=rows, cols=cols, subplot_titles=[p[0] for p in panels],
+                        horizontal_spacing=0.12 if cols > 1 else 0.0, vertical_spacing=110 / height if rows > 1 else 0.0)
+    xs, ys = _axis_values(x), _axis_values(y)
+    fx = ":.4g" if isinstance(xs, np.ndarray) else ""  # a label is shown as it is
+    fy = ":.4g" if isinstance(ys, np.ndarray) else ""
+    for k, (_, z, bar) in enumerate(panels):
+        row, col = k // cols + 1, k % cols + 1
+        z = np.asarray(z, dtype=float)
+        scattered = z.ndim == 1
+        if scattered and levels:
+            raise ValueError("levels: scattered points have no surface to contour; give a grid or no levels")
+        sub = fig.get_subplot(row, col)
+        ydom = sub.yaxis.domain
+        # the bar's title along it (a title above it would run over the next panel)
+        colorbar = {"title": {"text": bar, "side": "right"}, "x": sub.xaxis.domain[1] + 0.01, "y": (ydom[0] + ydom[1]) / 2,
+                    "len": 0.9 * (ydom[1] - ydom[0]), "thickness": 12}
+        value = "%{marker.color:.4g}" if scattered else "%{z:.4g}"
+        template = f"{xlabel} %{{x{fx}}}<br>{ylabel} %{{y{fy}}}<br>{bar} {value}"
+        text = None if hover is None else np.asarray(hover[k], dtype=object)
+        if text is not None:
+            template += "<br>%{text}"
+        if scattered:
+            keep = np.isfinite(z)
+            trace = {"type": "scatter", "mode": "markers", "x": _take(xs, keep), "y": _take(ys, keep),
+                     "marker": {"color": z[keep], "colorscale": "Viridis", "size": 7, "showscale": True, "colorbar": colorbar},
+                     "showlegend": False}
+            if text is not None:
+                trace["text"] = text[keep].tolist()
+        else:
+            trace = {"type": "heatmap", "x": xs, "y": ys, "z": z, "colorscale": "Viridis", "hoverongaps": False,
+                     "colorbar": colorbar}
+            if text is not None:
+                trace["text"] = text.tolist()
+        fig.add_trace({**trace, "hovertemplate": template + "<extra></extra>"}, row=row, col=col)
         for level in levels:
-            fig.add_trace({"type": "contour", "x": np.asarray(x, dtype=float), "y": np.asarray(y, dtype=float),
-                           "z": np.asarray(z, dtype=float), "showscale": False, "contours": {
+            fig.add_trace({"type": "contour", "x": xs, "y": ys, "z": z, "showscale": False, "contours": {
                                "coloring": "none", "start": level, "end": level, "size": 1.0, "showlabels": True},
-                           "line": {"color": "white", "width": 2}, "hoverinfo": "skip", "name": f"requirement {level:g}"},
-                          row=1, col=k)
-        fig.update_xaxes(title_text=xlabel, row=1, col=k)
-    fig.update_yaxes(title_text=ylabel, row=1, col=1)
-    fig.update_layout(template="none", title={"text": title, "x": 0.5, "xanchor": "center"}, height=460,
+                           "line": {"color": "white", "width": 2}, "hoverinfo": "skip", "name": f"requirement {level:g}",
+                           "showlegend": False},
+                          row=row, col=col)
+        fig.update_xaxes(title_text=xlabel, row=row, col=col, type="log" if log[0] else None)
+        fig.update_yaxes(type="log" if log[1] else None, row=row, col=col)
+        if col == 1:
+            fig.update_yaxes(title_text=ylabel, row=row, col=col)
+    fig.update_layout(template="none", title={"text": title, "x": 0.5, "xanchor": "center"}, height=height,
                       margin={"l": 70, "r": 60, "t": 80, "b": 60}, font={"family": "system-ui, sans-serif", "size": 12})
     return fig
 

@@ -55,6 +55,15 @@ CASES: dict[str, dict[str, Any]] = {
     "deficiency60": {"delta": -0.6, "delta_min": -0.9, "delta_max": -0.4, "delta_hat0": -0.5},
     "deficiency80": {"delta": -0.8, "delta_min": -0.9, "delta_max": -0.4, "delta_hat0": -0.5},
 }
+# what each case is, as ``adaptarm scenarios`` lists it: the actuator's error (delivered torque
+# (1 + delta) times the commanded) and the thesis table it reproduces
+CASE_DESCRIPTIONS: dict[str, str] = {
+    "overdrive40": "QArm shoulder/elbow: 40 % overdrive, Table 5.1",
+    "deficiency20": "QArm shoulder/elbow: 20 % deficiency, Table 5.2",
+    "deficiency40": "QArm shoulder/elbow: 40 % deficiency, Table 5.3",
+    "deficiency60": "QArm shoulder/elbow: 60 % deficiency, Table 5.4",
+    "deficiency80": "QArm shoulder/elbow: 80 % deficiency, Table 5.5",
+}
 
 
 class QArmSettings(SimulationBlock, EffectivenessBlock, ControllerBlock):
@@ -208,13 +217,14 @@ class QArmScenario(Scenario):
     settings_model = QArmSettings
     parameter_aliases: ClassVar[dict[str, str]] = {"amplitude": "amplitude_deg", "q0": "q0_deg", "limit": "pwm_limit",
                                                    "rate": "pwm_rate", "scale": "pwm_scale"}
-    description: ClassVar[str] = "QArm shoulder/elbow, chapter 5 case"
+    description: ClassVar[str] = "QArm shoulder/elbow, chapter 5 case"  # each case its own (CASE_DESCRIPTIONS)
 
     def __init__(self, case: str) -> None:
         if case not in CASES:
             raise ParameterError("case", f"must be one of {', '.join(CASES)}, got {case!r}")
         self.case = case
         self.name = f"qarm-{case}"  # type: ignore[misc]
+        self.description = CASE_DESCRIPTIONS[case]  # type: ignore[misc]
 
     def fixed_settings(self) -> dict[str, Any]:
         return {"case": self.case}

@@ -269,10 +269,10 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
         names = ", ".join(f"{alias} {getattr(fn, '__qualname__', fn)!s}" for alias, fn in kernels.items())
-        uncounted = (" The integrating half was compiled without reference counting, because every kernel it "
-                     "calls has an allocation-free form (forward_dynamics_into and the *_into kernels of the "
-                     "effectiveness, actuation torque and joint limits): such a kernel must not allocate an array."
-                     if getattr(module, "PLANT_WITHOUT_REFCOUNTS", False) else "")
+        uncounted = (" Where a kernel has an allocation-free form (a *_into kernel or forward_dynamics_into) the loop "
+                     "compiles the code that calls it without reference counting: such a kernel must not allocate "
+                     "an array." if getattr(module, "PLANT_WITHOUT_REFCOUNTS", False)
+                     or getattr(module, "CONTROL_WITHOUT_REFCOUNTS", False) else "")
         _FAILED[key] = (f"one of the kernels cannot be compiled by numba (model {components.model.name!r}, controller "
                         f"model {components.controller.model.name!r}; kernels: {names}): {first.strip()[:300]}.{uncounted}")
         raise NotCompilable(_FAILED[key]) from None

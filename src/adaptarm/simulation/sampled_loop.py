@@ -80,12 +80,20 @@ inertia = coriolis = gravity = friction = bias = forward_dynamics_into = referen
 PLANT_WITHOUT_REFCOUNTS = (COMPILE and forward_dynamics_into is not None and effectiveness_delta_into is not None
                            and deliver_into is not None and limit_into is not None and drive is None)
 
-if PLANT_WITHOUT_REFCOUNTS:
+# The same for the control law and its update, where the controller gives both in allocation-free form
+# and its model an allocation-free regressor.
+CONTROL_WITHOUT_REFCOUNTS = (COMPILE and controller_law_into is not None and controller_advance_into is not None
+                             and regressor_into is not None)
 
-    def _jit_plant(fn):
-        return numba.njit(cache=CACHE, _nrt=False)(fn)
-else:
-    _jit_plant = _jit
+
+def _jit_uncounted(uncounted):
+    if not uncounted:
+        return _jit
+    return lambda fn: numba.njit(cache=CACHE, _nrt=False)(fn)
+
+
+_jit_plant = _jit_uncounted(PLANT_WITHOUT_REFCOUNTS)
+_jit_control = _jit_uncounted(CONTROL_WITHOUT_REFCOUNTS)
 
 
 @_jit
@@ -114,7 +122,7 @@ if COMPILE and regressor_into is not None:
         """The columns of the controller model's regressor: the workspace's ``Yd`` is that wide."""
         return regressor(ctrl_params.theta, q, q, q).shape[1]
 
-    @_jit
+    @_jit_control
     def regressor_at(theta, qd, dqd, ddqd, y):
         regressor_into(theta, qd, dqd, ddqd, y)
         return y
@@ -129,7 +137,7 @@ else:
         return regressor(theta, qd, dqd, ddqd)
 
 
-@_jit
+@_jit_control
 def control_into_by_kernels(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
     """The law by its allocation-free kernel, into ``work.tau``, ``work.dx`` (``work.errors``: e, de)."""
     e, de = work.errors[0], work.errors[1]
@@ -148,7 +156,7 @@ def control_into_by_copy(ctrl_params, x, t, q, dq, qd, dqd, ddqd, work):
     work.dx[:] = dx
 
 
-@_jit
+@_jit_control
 def advance_into_by_kernel(ctrl_params, x, h, n_bounded, work):
     controller_advance_into(ctrl_params.gains, x, work.dx, h, n_bounded, work.x_next, work.hits)
 

@@ -6,7 +6,10 @@
   per-joint error metric) and the share of runs that meet the requirement;
 * a map of the metric over two swept settings per controller (and per joint for a per-joint error
   metric), each panel with its own colour scale, diverged points crossed out and the requirement's
-  boundary drawn where the spec (``requirement``) or ``--require`` states one;
+  boundary drawn where the spec (``requirement``) or ``--require`` states one; in the HTML, the map's
+  interactive twin (plotly, :func:`adaptarm.reports.interactive.heatmap_figure`: zoom, and a hover with
+  the swept values, the metric and the runs), drawn offline from ``plotly.min.js`` beside the report and
+  ``fig/map.plotly.js`` beside the PNG, which stays for the Markdown and for a browser without JavaScript;
 * the distribution of the metric per controller;
 * the diverged runs, and the worst runs with the commands that replay them (wrapped to fit the page,
   paths relative to the sweep folder).
@@ -33,7 +36,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .._io import atomic_write_bytes
 from ..errors import ParameterError
+from ..reports.artifacts import ArtifactCache
+from ..reports.common import plotly_asset
+from ..reports.interactive import figure_script
 from ..reports.render import save_figure, table_md, write_report
 from .execute import load_runs, read_sweep_json
 
@@ -293,7 +300,8 @@ def sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None
     Returns
     -------
     dict
-        ``report``, ``html`` and ``figures`` (paths), ``scenario`` (a URDF path relative to the folder),
+        ``report``, ``html`` and ``figures`` (paths), ``interactive`` (the paths of the interactive maps'
+        data files; none without a two-setting map), ``scenario`` (a URDF path relative to the folder),
         ``runs``, ``controllers``, ``varied``, ``metric`` (``name``, ``unit``, ``per_joint``,
         ``aggregate``: ``sum``, ``max`` or ``column``), ``requirement``, ``per_controller`` (``runs``,
         ``diverged``, ``diverged_fraction``, ``meets_requirement_fraction``, ``median``, ``p90``,
@@ -352,6 +360,7 @@ def sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None
     figdir = out / "fig"
     figdir.mkdir(exist_ok=True)
     figures: list[str] = []
+    twins: dict[str, str] = {}  # PNG -> its interactive twin's script, as the report links them
 
     # -- header: what was swept, in words
     draws = int(spec.get("draws", 1))
@@ -430,6 +439,17 @@ def sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None
         if met is not None:
             how += (" Black line: the requirement's boundary (half the draws at a point meet it); the side that meets "
                     "it is hatched." if on_grid else " Circles: runs that meet the requirement; triangles: runs that do not.")
+        # its interactive twin in the HTML; the bound is a contour of the mapped value only where that
+        # value is what the requirement bounds (a joint's column, or the metric's own column)
+        level = float(requirement[metric]) if metric in requirement and (split or not per_joint) else None
+        figure = _interactive_map(df, panels, controllers, x, y, grid_keys, spec, units, metric, per_joint, met, level,
+                                  f"{metric} over {key_label(x, units, unit=False)} x {key_label(y, units, unit=False)}")
+        atomic_write_bytes(figdir / "map.plotly.js", figure_script(figure))
+        twins["fig/map.png"] = "fig/map.plotly.js"
+        how += (" In report.html the map is interactive (drag to zoom, double-click to zoom out, hover for the "
+                "values and the runs" + ("; white line: the contour of the metric at the requirement's bound" if level is not None
+                                         else "") + "); its colour scales are linear and it leaves diverged runs out"
+                + (" (a blank cell: every draw there diverged)." if on_grid else "."))
         lines += [f"## Map of `{metric}` over `{key_label(x, units, unit=False)}` x `{key_label(y, units, unit=False)}`",
                   "", how, "", "![map](fig/map.png)", ""]
     elif x is not None:
@@ -482,8 +502,11 @@ def sweep_report(folder: str | Path, *, metric: str | None = None, x: str | None
                               "command": command})
     lines += ["```", ""]
     md = out / "report.md"
-    write_report("\n".join(lines), md, out / "report.html", f"Sweep report: {shown}")
+    # plotly.js beside the report, written once per plotly version (the main report's asset cache)
+    scripts = (plotly_asset(ArtifactCache(out)),) if twins else ()
+    write_report("\n".join(lines), md, out / "report.html", f"Sweep report: {shown}", interactive=twins, scripts=scripts)
     return {"report": str(md), "html": str(out / "report.html"), "figures": [str(out / f) for f in figures],
+            "interactive": [str(out / f) for f in twins.values()],
             "scenario": shown, "runs": len(df), "controllers": controllers, "varied": varied,
             "metric": {"name": metric, "unit": unit, "per_joint": bool(per_joint),
                        "aggregate": "column" if not per_joint else "sum" if additive(metric) else "max"},
@@ -523,6 +546,80 @@ def _log_keys(spec: dict[str, Any]) -> set[str]:
     return {r["key"] for r in spec.get("random", []) if r["dist"] == "loguniform"}
 
 
+def _grid_cells(df: pd.DataFrame, sel: np.ndarray, xs: np.ndarray, ys: np.ndarray, panel: np.ndarray,
+                met: pd.Series | None) -> pd.DataFrame:
+    """One panel of a grid map, a row per grid point (``x``, ``y``): the median of the metric over its
+    draws (``value``; a diverged run has no metric values), the share that diverged (``diverged``) and that meet the
+    requirement (``met``), and its runs (``runs``, a tuple of run ids); the PNG and the interactive map
+    both draw these."""
+    diverged = df["diverged"].to_numpy(bool)[sel]
+    cell = pd.DataFrame({"x": xs, "y": ys, "value": panel, "diverged": diverged,
+                         "met": met.to_numpy(float)[sel] if met is not None else 0.0,
+                         "run": df["run"].to_numpy(int)[sel]})
+    return cell.groupby(["y", "x"]).agg(value=("value", "median"), diverged=("diverged", "mean"), met=("met", "mean"),
+                                        runs=("run", tuple)).reset_index()
+
+
+def _cell_hover(runs: tuple[int, ...], diverged: float, met: float | None) -> str:
+    """A grid point's hover line: its runs (the first five of more), how many diverged, the requirement."""
+    n = len(runs)
+    if n == 1:
+        text = f"run {runs[0]}" + ("; diverged" if diverged > 0 else "")
+        return text + ("" if met is None else "; meets the requirement" if met > 0 else "; misses the requirement")
+    text = f"runs {', '.join(map(str, runs[:5]))}{', ...' if n > 5 else ''} ({n} draws)"
+    if diverged > 0:
+        text += f"; {round(diverged * n)} of {n} diverged"
+    return text + ("" if met is None else f"; requirement met by {round(met * n)} of {n}")
+
+
+def _interactive_map(df: pd.DataFrame, panels: list[tuple[int | None, pd.Series]], controllers: list[str], x: str, y: str,
+                     grid_keys: list[str], spec: dict[str, Any], units: dict[str, str], metric: str, per_joint: list[str],
+                     met: pd.Series | None, level: float | None, title: str) -> Any:
+    """The map's interactive twin (:func:`adaptarm.reports.interactive.heatmap_figure`): the same panels,
+    rows and columns as the PNG, the same values (the grid's medians, or every run as a point), the
+    requirement's bound as a contour of the metric (``level``, on a grid), the runs in the hover."""
+    from ..reports.interactive import heatmap_figure
+
+    axis = {key: _axis(df[key]) for key in (x, y)}
+
+    def shown(key: str, positions: np.ndarray) -> np.ndarray:  # a setting that is no number: its labels
+        labels = axis[key][1]
+        return positions if labels is None else np.asarray(labels, dtype=object)[positions.astype(int)]
+
+    entries, hover = [], []
+    if x in grid_keys and y in grid_keys:
+        gx, gy = np.unique(axis[x][0]), np.unique(axis[y][0])
+        for joint, series in panels:
+            for c in controllers:
+                sel = (df["controller"] == c).to_numpy()
+                cell = _grid_cells(df, sel, axis[x][0][sel], axis[y][0][sel], series.to_numpy(float)[sel], met)
+                z = cell.pivot(index="y", columns="x", values="value").reindex(index=gy, columns=gx).to_numpy(float)
+                text = np.full(z.shape, "", dtype=object)
+                for row in cell.itertuples():
+                    i, j = np.searchsorted(gy, row.y), np.searchsorted(gx, row.x)
+                    text[i, j] = _cell_hover(row.runs, row.diverged, row.met if met is not None else None)
+                entries.append((c.upper() if joint is None else f"{c.upper()}, joint {joint}", z,
+                                _metric_label(metric, joint, per_joint)))
+                hover.append(text)
+        xs, ys, levels, logs = shown(x, gx), shown(y, gy), [] if level is None else [level], (False, False)
+    else:  # a random dimension: every run that did not diverge as a point, a panel holding its controller's
+        ok = ~df["diverged"].to_numpy(bool)
+        runs = df["run"].to_numpy(int)
+        good = met.to_numpy(bool) if met is not None else None
+        for joint, series in panels:
+            for c in controllers:
+                z = np.where((df["controller"] == c).to_numpy() & ok, series.to_numpy(float), np.nan)
+                entries.append((c.upper() if joint is None else f"{c.upper()}, joint {joint}", z,
+                                _metric_label(metric, joint, per_joint)))
+                hover.append(np.array([f"run {r}" + ("" if good is None else "; meets the requirement" if g else
+                                                     "; misses the requirement")
+                                       for r, g in zip(runs, good if good is not None else ok, strict=True)], dtype=object))
+        drawn_log = _log_keys(spec)
+        xs, ys, levels, logs = shown(x, axis[x][0]), shown(y, axis[y][0]), [], (x in drawn_log, y in drawn_log)
+    return heatmap_figure(xs, ys, entries, xlabel=key_label(x, units), ylabel=key_label(y, units), title=title,
+                          levels=levels, columns=len(controllers), hover=hover, log=logs)
+
+
 def _map_figure(df: pd.DataFrame, panels: list[tuple[int | None, pd.Series]], controllers: list[str], x: str, y: str,
                 grid_keys: list[str], spec: dict[str, Any], units: dict[str, str], metric: str, per_joint: list[str],
                 met: pd.Series | None, path: Path) -> None:
@@ -547,10 +644,7 @@ def _map_figure(df: pd.DataFrame, panels: list[tuple[int | None, pd.Series]], co
             norm = _norm(panel[~diverged[sel]])
             mesh = None
             if on_grid:
-                cell = pd.DataFrame({"x": xs, "y": ys, "value": panel, "diverged": diverged[sel],
-                                     "met": met.to_numpy(float)[sel] if met is not None else 0.0})
-                cell = cell.groupby(["y", "x"]).agg(value=("value", "median"), diverged=("diverged", "mean"),
-                                                    met=("met", "mean")).reset_index()
+                cell = _grid_cells(df, sel, xs, ys, panel, met)
                 piv = cell.pivot(index="y", columns="x", values="value")
                 gx, gy = piv.columns.to_numpy(float), piv.index.to_numpy(float)
                 if np.isfinite(piv.to_numpy(float)).any():

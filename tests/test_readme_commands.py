@@ -204,7 +204,7 @@ def _check_hw_run(folder: str) -> Check:
     def check(ws: Path, ran: Ran) -> None:
         info = json.loads((ws / folder / "run.json").read_text())
         status = {0: "completed", 4: "completed_late"}[ran.code]  # exit 4 is completed late, the log complete
-        assert info["outcome"]["status"] == status, info["outcome"]
+        assert info["status"] == status, (info["status"], info["trip"])
         assert re.search(rf"\b{status}: \d+ samples logged in {folder}\b", ran.words), ran.stdout
         from adaptarm.hardware import load_log
 
@@ -255,9 +255,19 @@ def _check_verify_ch4(ws: Path, ran: Ran) -> None:
     assert "||X|| / ||z|| = 1.58 against rho = 0.35" in checks["bounding_function_3_29"]["detail"]
 
 
+def _verdicts(table: str) -> dict[str, bool]:
+    """check name -> passed, from the rows of `verify`'s table (``│ name │ yes │ ...``)."""
+    return {m[1]: m[2] == "yes" for m in re.finditer(r"^│ (\w+)\s+│ (yes|NO)\s+│", table, re.M)}
+
+
 def _check_verify_urdf(ws: Path, ran: Ran) -> None:
-    # the README: on urdf:PATH with the generic gains (3.29) fails, so verify exits 1 and says so
-    assert re.search(r"bounding_function_3_29 \S* ?FAIL", ran.words) or "(3.29) fails" in ran.words, ran.stdout
+    verdicts = _verdicts(ran.stdout)
+    # the README: urdf:PATH keeps the generic gains, so (3.29) fails and verify exits 1 and says so; the
+    # model's identities hold on every shipped file
+    assert verdicts.get("bounding_function_3_29") is False, verdicts
+    model = ("inertia_symmetric", "inertia_positive_definite", "skew_symmetry", "regressor_identity",
+             "forward_inverse_dynamics")
+    assert all(verdicts.get(name) for name in model), verdicts
 
 
 def _check_identify(ws: Path, ran: Ran) -> None:
@@ -285,9 +295,9 @@ def _check_reproduce(ws: Path, ran: Ran) -> None:
 
 
 def _check_scenarios(ws: Path, ran: Ran) -> None:
-    from adaptarm.scenarios import scenario_names
+    from adaptarm.scenarios.registry import all_scenarios
 
-    missing = [name for name in scenario_names() if name not in ran.stdout]
+    missing = [name for name in all_scenarios() if name not in ran.stdout]
     assert not missing, f"scenarios does not list {missing}"
     assert re.search(r"controllers \(every scenario\): sac, bac, pac, pd, ct", ran.words), ran.stdout
 

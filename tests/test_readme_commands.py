@@ -24,6 +24,7 @@ files and output it describes.
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import json
 import os
@@ -286,9 +287,12 @@ def _check_reproduce(ws: Path, ran: Ran) -> None:
     for chapter in ("ch4", "ch5"):
         assert list((ws / "out" / chapter / "figures").glob("*.png")), f"no figures under out/{chapter}/figures"
         runs = [p for p in (ws / "out" / chapter / "runs").iterdir() if p.is_dir()]
-        assert runs and all((p / "trace.parquet").is_file() and (p / "summary.json").is_file() for p in runs), chapter
+        assert runs, f"no runs under out/{chapter}/runs"
+        for run in runs:  # trace.parquet + summary.json; a run that diverged keeps its summary only (its message)
+            summary = json.loads((run / "summary.json").read_text())
+            assert summary.get("diverged") is True or (run / "trace.parquet").is_file(), f"{run.name} lacks its trace"
     # the README: run again with nothing new, it reads the runs, renders nothing and says so on stderr
-    again = run_command(ran.command, ws, os.environ.copy(), timeout=1800)
+    again = run_command(ran.command, ws, _environment(ws), timeout=1800)
     assert again.code == 0, again.stderr[-2000:]
     said = " ".join(again.stderr.split())
     assert re.search(r"runs: \d+ loaded from the store, 0 computed; figures: \d+ reused, 0 made", said), said[-2000:]
@@ -309,7 +313,8 @@ def _check_scenario_settings(ws: Path, ran: Ran) -> None:
 
 def _check_fit_install(ws: Path, ran: Ran) -> None:
     installed = ws / "_package" / "adaptarm" / "scenarios" / "qarm_hardware_fit.json"
-    assert f"installed as the 'hardware' fidelity: {installed}" in ran.words, ran.stdout[-1000:]
+    said = "".join(ran.stdout.split())  # the console may fold a long path anywhere
+    assert "".join(f"installed as the 'hardware' fidelity: {installed}".split()) in said, ran.stdout[-1000:]
     assert installed.read_bytes() == (ws / "out" / "fit-ch5" / "fit.json").read_bytes()
     assert _sha256(CHECKOUT_FIT) == FIT_BEFORE, "fit-ch5 --install wrote into the checkout, not its copy"
 
@@ -416,18 +421,6 @@ NORMAL: dict[str, Outcome] = {
     'adaptarm sweep-report out/sweep-urdf-deficiency --x "delta[0]" --y "delta[1]"': Outcome(
         "the robustness report", files=("out/sweep-urdf-deficiency/report.md", "out/sweep-urdf-deficiency/report.html")),
     "adaptarm hw check examples/qarm-pac-60.toml": Outcome("pre-flight only: nothing moves", check=_check_hw_check),
-    "adaptarm hw run examples/qarm-pac-60.toml --backend sim": Outcome(
-        "the simulated QArm paced to the wall clock: completed, or completed_late with exit 4 (a busy machine)",
-        exit=frozenset({0, 4}), files=("out/hw-qarm-pac-60/log.arrow",), check=_check_hw_run("out/hw-qarm-pac-60"),
-        wallclock=True),
-    "adaptarm hw emulate examples/dynamixel-2dof.toml": Outcome(
-        "prints the pseudo-terminal (e.g. /dev/pts/3) and emulates the bus until Ctrl-C or SIGTERM, then exit 130",
-        exit=frozenset({130}), background=True, wallclock=True),
-    DYNAMIXEL_RUN: Outcome(
-        "the Dynamixel backend against the emulator (the port it printed): completed, or completed_late (exit 4); "
-        "then load_log('out/hw-dynamixel-2dof') gives the run",
-        exit=frozenset({0, 4}), files=("out/hw-dynamixel-2dof/log.arrow",), check=_check_hw_run("out/hw-dynamixel-2dof"),
-        emulator_port=True, wallclock=True),
     "adaptarm run thesis-ch4 --controller bac --set t_final=20 --set delta_hat0=-0.6 --out runs/bac": Outcome(
         "--out DIR writes DIR/trace.parquet and DIR/summary.json", files=("runs/bac/trace.parquet", "runs/bac/summary.json"),
         output=(r"wrote runs/bac/trace\.parquet and runs/bac/summary\.json",), check=_check_run_out),
@@ -436,9 +429,6 @@ NORMAL: dict[str, Outcome] = {
         '{"checks": [...]}; on the thesis\'s settings bounding_function_3_29 fails (1.58 against rho = 0.35): exit 1',
         exit=frozenset({1}), check=_check_verify_ch4),
     "adaptarm run qarm-deficiency80 --controller bac --set fidelity=limits": Outcome("a QArm run with joint limits"),
-    "adaptarm identify out/hw-qarm-pac-60 --out fit": Outcome(
-        "parameters, friction, effectiveness from the hw run's log (its gaps split into stretches)",
-        files=("fit/identify.md", "fit/identify.json", "fit/identify.csv"), check=_check_identify),
     "adaptarm validate lab.mat --map lab-map.toml": Outcome(
         "a log beside its closed- and open-loop replays", before=_lab_recording,
         files=("out/validate-lab/validate.md", "out/validate-lab/validate.html"),
@@ -450,6 +440,27 @@ NORMAL: dict[str, Outcome] = {
 
 #: Run in ``make test-slow``: command -> what the README says it does.
 SLOW: dict[str, Outcome] = {
+    # The paced runs are here, not in make test: paced to the wall clock, a run on a shared 2-core machine can
+    # miss 10 deadlines in a row and trip (seen at load 1, compute p99 0.45 ms of a 2 ms period), which is the
+    # runner doing its job, not a README error; identify reads the log of the first
+    "adaptarm hw run examples/qarm-pac-60.toml --backend sim": Outcome(
+        "the simulated QArm paced to the wall clock: completed, or completed_late with exit 4 (a busy machine)",
+        exit=frozenset({0, 4}), files=("out/hw-qarm-pac-60/log.arrow",), check=_check_hw_run("out/hw-qarm-pac-60"),
+        wallclock=True),
+    "adaptarm identify out/hw-qarm-pac-60 --out fit": Outcome(
+        "parameters, friction, effectiveness from the hw run's log (its gaps split into stretches)",
+        files=("fit/identify.md", "fit/identify.json", "fit/identify.csv"), check=_check_identify),
+    # The Dynamixel flow is here, not in make test: the emulator steps its plant in Python and still falls
+    # behind a 2 ms cycle when the machine is busy (5 of 7 runs tripped missed_deadlines at load 1.5-2.3),
+    # so on a shared CI machine it fails for reasons that are not the code's (issue 21 item 1, open)
+    "adaptarm hw emulate examples/dynamixel-2dof.toml": Outcome(
+        "prints the pseudo-terminal (e.g. /dev/pts/3) and emulates the bus until Ctrl-C or SIGTERM, then exit 130",
+        exit=frozenset({130}), background=True, wallclock=True),
+    DYNAMIXEL_RUN: Outcome(
+        "the Dynamixel backend against the emulator (the port it printed): completed, or completed_late (exit 4); "
+        "then load_log('out/hw-dynamixel-2dof') gives the run",
+        exit=frozenset({0, 4}), files=("out/hw-dynamixel-2dof/log.arrow",), check=_check_hw_run("out/hw-dynamixel-2dof"),
+        emulator_port=True, wallclock=True),
     "adaptarm sweep examples/ch4-deficiency-map.toml": Outcome(
         "SAC, BAC, PAC over delta_1 x delta_2 (675 runs of 20 s)", files=("out/sweep-ch4-deficiency-map/runs.parquet",),
         output=(r"\b675 runs\b",), check=_check_ch4_sweep, timeout=3600),
@@ -497,10 +508,19 @@ def run_command(command: str, ws: Path, env: dict[str, str], *, timeout: float) 
         out, err = proc.communicate(timeout=timeout)
         code: int | None = proc.returncode
     except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
+        _kill_group(proc)
         out, err = proc.communicate()
         code = None
+    except BaseException:  # Ctrl-C or an error in the test: leave nothing running behind it
+        _kill_group(proc)
+        proc.wait()
+        raise
     return Ran(command, code, out, err, time.monotonic() - start)
+
+
+def _kill_group(proc: subprocess.Popen[str]) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 def _judge(outcome: Outcome, ws: Path, ran: Ran) -> None:

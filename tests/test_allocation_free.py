@@ -140,3 +140,56 @@ def test_the_scalar_log_odds_estimate_equals_the_array_form_bit_for_bit(rng):
         got = np.array([[K.bounded_from_log_odds_entry(float(v), float(lower[j]), float(upper[j]))
                          for j, v in enumerate(row)] for row in l])
         np.testing.assert_array_equal(got, want)
+
+
+def test_pwm_sample_equals_an_independent_numpy_chain_with_every_stage_acting(rng):
+    """The PWM chain's sample (its into-form, which the pure kernel calls) against the chain written with
+    numpy's ``clip``: (2.10), the saturation and the rate limiter, each acting somewhere in the draws,
+    and a NaN torque flagged by both clipping stages; in Python and compiled."""
+    import numba
+
+    from adaptarm.actuators.chain import pwm_sample, pwm_sample_into
+
+    sc = get_scenario("qarm-deficiency60")
+    act = sc.build(sc.settings({}), "pac").effectiveness
+    params, n, h = act.kernel_parameters(), act.n_joints, 0.002
+    conv = params.conversion
+    enable_numba()
+    compiled_into = numba.njit(lambda *a: pwm_sample_into(*a))
+    acted = np.zeros(2)
+    for k in range(60):
+        lam, tau, prev = rng.uniform(0.2, 1.2, n), rng.uniform(-60.0, 60.0, n), rng.uniform(-0.5, 0.5, n)
+        if k == 0:
+            tau[0] = np.nan
+        lam_tau = lam * tau
+        duty = conv.scale * lam_tau * conv.resistance / (conv.servos * conv.kt * conv.supply)
+        sat = np.clip(duty, -params.pwm_limit, params.pwm_limit)
+        step = params.pwm_rate * h
+        held = np.clip(sat, prev - step, prev + step)
+        held[np.isnan(sat)] = np.nan
+        want_flags = np.array([~(sat == duty), ~(held == sat)], dtype=float)
+        got = pwm_sample(params, prev, 0.0, lam, tau, h)
+        np.testing.assert_array_equal(got[0], held)
+        np.testing.assert_array_equal(got[1], held)
+        np.testing.assert_array_equal(got[2], np.array([lam_tau, duty, sat]))
+        np.testing.assert_array_equal(got[3], want_flags)
+        out = (np.empty(n), np.empty(n), np.empty((3, n)), np.empty((2, n)))
+        compiled_into(params, prev, 0.0, lam, tau, h, *out)
+        for a, b in zip(out, got, strict=True):
+            np.testing.assert_array_equal(a, b)
+        acted += want_flags.sum(axis=1)
+    assert np.all(acted > 0), acted  # the draws exercised both clipping stages
+
+
+def test_the_qarm_loop_samples_without_reference_counts():
+    """QArm PAC through the PWM chain: every kernel of the sampling half has an allocation-free form (the
+    generated regressor in the hardware's angles, the chain's sample), so the engine compiles that half
+    without reference counting; a PWM kind without a sample into-form keeps the counted path."""
+    from adaptarm.simulation.compiled import loop_module
+
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings({"t_final": 0.01}), "pac")
+    parts = LoopComponents(setup.model, setup.controller, setup.trajectory, setup.effectiveness)
+    module, _ = loop_module(parts)
+    assert module.SAMPLE_WITHOUT_REFCOUNTS and module.PLANT_WITHOUT_REFCOUNTS
+    assert into_form_of(setup.effectiveness.sample_kernel) is not None

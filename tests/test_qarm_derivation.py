@@ -54,3 +54,55 @@ def test_generated_file_is_up_to_date():
     from adaptarm.models.qarm_derivation import GENERATED, generate
 
     assert generate() == GENERATED.read_text()
+
+
+@pytest.mark.parametrize("joints", [2, 4])
+def test_regressor_into_form_matches_the_dh_kernel(joints, rng):
+    """``qarm*_regressor_into`` (hardware angles, nothing allocated) equals the DH-angle kernel at the DH
+    angles of the same state, in Python and compiled; it is the allocation-free form of the model's
+    regressor that the compiled loop calls."""
+    import importlib
+
+    from adaptarm._kernel import into_form_of
+
+    qarm_module = importlib.import_module("adaptarm.models.qarm")
+    model = qarm_module.qarm_shoulder_elbow() if joints == 2 else qarm_module.qarm()
+    pure = model.kernels.regressor
+    into = getattr(gen, f"qarm{joints}_regressor_into")
+    assert into_form_of(pure) is into
+    dh = getattr(qarm_module, f"_dh{joints}")
+    theta = np.asarray(model.theta, float)
+    for _ in range(10):
+        q, dq, ddq = rng.uniform(-2, 2, joints), rng.uniform(-2, 2, joints), rng.uniform(-5, 5, joints)
+        ref = getattr(gen, f"qarm{joints}_regressor")(theta, dh(theta, q), dq, ddq)
+        for fn in (into, into.py_func if hasattr(into, "py_func") else into):
+            y = np.full(ref.shape, np.nan)
+            fn(theta, q, dq, ddq, y)
+            np.testing.assert_allclose(y, ref, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(pure(theta, q, dq, ddq), ref, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("joints", [2, 4])
+def test_inertia_into_form_is_the_dh_kernel_plus_the_rotor_inertias(joints, rng):
+    """``M(q)`` in the hardware's angles, into an array (the form the loop records with), equals the DH-angle
+    kernel at the DH angles plus the reflected rotor inertias on the diagonal; the model's pure kernel too."""
+    import importlib
+
+    from adaptarm._kernel import into_form_of
+
+    qarm_module = importlib.import_module("adaptarm.models.qarm")
+    model = qarm_module.qarm_shoulder_elbow(rotor_inertia=True) if joints == 2 else qarm_module.qarm(rotor_inertia=True)
+    theta = np.asarray(model.theta, float)
+    names = qarm_module.THETA_NAMES_2 if joints == 2 else qarm_module.THETA_NAMES_4
+    ids = (2, 3) if joints == 2 else (1, 2, 3, 4)
+    jr = np.array([theta[names.index(f"jr{j}")] for j in ids])
+    assert np.any(jr > 0)  # the diagonal terms are exercised
+    into = into_form_of(model.kernels.inertia)
+    dh = getattr(qarm_module, f"_dh{joints}")
+    for _ in range(10):
+        q = rng.uniform(-2, 2, joints)
+        ref = getattr(gen, f"qarm{joints}_inertia")(theta, dh(theta, q)) + np.diag(jr)
+        out = np.full((joints, joints), np.nan)
+        into(theta, q, out)
+        np.testing.assert_allclose(out, ref, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(model.kernels.inertia(theta, q), ref, rtol=1e-14, atol=1e-15)

@@ -113,17 +113,45 @@ def linear_duty(tau: FloatArray, scale: FloatArray, servos: FloatArray, kt: floa
 
 
 @kernel
+def clip_entry(u: float, lower: float, upper: float) -> tuple[float, float]:
+    """``u`` clipped to ``[lower, upper]``, and 1.0 where that changed it (a NaN stays NaN, flagged)."""
+    out = u
+    if u > upper:
+        out = upper
+    elif u < lower:
+        out = lower
+    return out, 1.0 if out != u else 0.0
+
+
+@kernel
+def saturate_entry(u: float, limit: float) -> tuple[float, float]:
+    """One duty of :func:`saturate`."""
+    return clip_entry(u, -limit, limit)
+
+
+@kernel
+def rate_limit_entry(previous: float, u: float, step: float) -> tuple[float, float]:
+    """One duty of :func:`rate_limit`."""
+    return clip_entry(u, previous - step, previous + step)
+
+
+@kernel
 def saturate(u: FloatArray, limit: float) -> tuple[FloatArray, FloatArray]:
-    """``clip(u, -limit, limit)`` and 1 where it clipped."""
-    out = np.minimum(np.maximum(u, -limit), limit)
-    return out, (out != u).astype(np.float64)
+    """``clip(u, -limit, limit)`` and 1 where it clipped (:func:`saturate_entry`, joint by joint)."""
+    out, acted = np.empty(u.shape[0]), np.empty(u.shape[0])
+    for i in range(u.shape[0]):
+        out[i], acted[i] = saturate_entry(u[i], limit)
+    return out, acted
 
 
 @kernel
 def rate_limit(previous: FloatArray, u: FloatArray, step: float) -> tuple[FloatArray, FloatArray]:
-    """Simulink Rate Limiter: ``clip(u, previous - step, previous + step)`` and 1 where it acted."""
-    out = np.minimum(np.maximum(u, previous - step), previous + step)
-    return out, (out != u).astype(np.float64)
+    """Simulink Rate Limiter: ``clip(u, previous - step, previous + step)`` and 1 where it acted
+    (:func:`rate_limit_entry`, joint by joint)."""
+    out, acted = np.empty(u.shape[0]), np.empty(u.shape[0])
+    for i in range(u.shape[0]):
+        out[i], acted[i] = rate_limit_entry(previous[i], u[i], step)
+    return out, acted
 
 
 @kernel
@@ -142,10 +170,21 @@ def motor_torque(duty: FloatArray, dq: FloatArray, servos: FloatArray, kt: float
 
 
 @kernel
+def ideal_sample_into(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float,
+                      held: FloatArray, state_next: FloatArray, outputs: FloatArray, flags: FloatArray) -> None:
+    """:func:`ideal_sample` into ``held`` (the other outputs are empty)."""
+    for i in range(tau.shape[0]):
+        held[i] = tau[i]
+
+
+@with_into_form(ideal_sample_into)
+@kernel
 def ideal_sample(params, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
     """:class:`IdealActuation`: the commanded torque is held; no stages."""
     n = tau.shape[0]
-    return tau.copy(), state, np.zeros((0, n)), np.zeros((0, n))
+    held = np.empty(n)
+    ideal_sample_into(params, state, t, lam, tau, h, held, state, np.zeros((0, n)), np.zeros((0, n)))
+    return held, state, np.zeros((0, n)), np.zeros((0, n))
 
 
 @kernel
@@ -165,6 +204,25 @@ def ideal_torque(params, t: float, lam: FloatArray, held: FloatArray, dq: FloatA
 
 
 @kernel
+def pwm_sample_into(params: PWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float,
+                    held: FloatArray, state_next: FloatArray, outputs: FloatArray, flags: FloatArray) -> None:
+    """:func:`pwm_sample` into ``held``, ``state_next`` (not ``state`` itself), ``outputs`` (3, n) and
+    ``flags`` (2, n): the same stage kernels, joint by joint with floats."""
+    conv = params.conversion
+    step = params.pwm_rate * h
+    for i in range(tau.shape[0]):
+        lam_tau = lam[i] * tau[i]
+        duty = linear_duty(lam_tau, conv.scale[i], conv.servos[i], conv.kt, conv.resistance, conv.supply)
+        saturated, flags[0, i] = saturate_entry(duty, params.pwm_limit)
+        held[i], flags[1, i] = rate_limit_entry(state[i], saturated, step)
+        state_next[i] = held[i]
+        outputs[0, i] = lam_tau
+        outputs[1, i] = duty
+        outputs[2, i] = saturated
+
+
+@with_into_form(pwm_sample_into)
+@kernel
 def pwm_sample(params: PWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray, h: float):
     """:class:`PWMActuation` with the linear torque-to-PWM law: Lambda, (2.10), saturation, rate limiter.
 
@@ -172,15 +230,10 @@ def pwm_sample(params: PWMParameters, state: FloatArray, t: float, lam: FloatArr
     the rate limiter's previous output.  Outputs: ``lambda_tau``, ``duty_command``,
     ``duty_saturated``; flags: saturation, rate limit.
     """
-    conv = params.conversion
     n = tau.shape[0]
-    outputs = np.empty((3, n))
-    flags = np.empty((2, n))
-    outputs[0] = lam * tau
-    outputs[1] = linear_duty(outputs[0], conv.scale, conv.servos, conv.kt, conv.resistance, conv.supply)
-    outputs[2], flags[0] = saturate(outputs[1], params.pwm_limit)
-    held, flags[1] = rate_limit(state, outputs[2], params.pwm_rate * h)
-    return held, held.copy(), outputs, flags
+    held, state_next, outputs, flags = np.empty(n), np.empty(n), np.empty((3, n)), np.empty((2, n))
+    pwm_sample_into(params, state, t, lam, tau, h, held, state_next, outputs, flags)
+    return held, state_next, outputs, flags
 
 
 @kernel
@@ -204,6 +257,14 @@ def pwm_torque_into(params: PWMParameters, t: float, lam: FloatArray, held: Floa
 with_into_form(pwm_torque_into)(pwm_torque)
 
 
+@kernel
+def backlash_sample_into(params: BacklashPWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray,
+                         h: float, held: FloatArray, state_next: FloatArray, outputs: FloatArray, flags: FloatArray) -> None:
+    """:func:`backlash_sample` into the given arrays: :func:`pwm_sample_into` with the PWM chain's parameters."""
+    pwm_sample_into(params.pwm, state, t, lam, tau, h, held, state_next, outputs, flags)
+
+
+@with_into_form(backlash_sample_into)
 @kernel
 def backlash_sample(params: BacklashPWMParameters, state: FloatArray, t: float, lam: FloatArray, tau: FloatArray,
                     h: float):

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from .._kernel import kernel
+from .._kernel import kernel, with_into_form
 from .._validation import FloatArray
 from ..errors import ParameterError
 from . import _qarm_generated as gen
@@ -75,10 +75,19 @@ def _dh2(theta: FloatArray, q: FloatArray) -> FloatArray:
 
 
 @kernel
+def qarm2_inertia_into(theta: FloatArray, q: FloatArray, out: FloatArray) -> None:
+    """``M(q)`` into ``out``: the rigid body's (generated, in the hardware's angles) plus the reflected rotor
+    inertias on the diagonal."""
+    gen.qarm2_inertia_into(theta, q, out)
+    out[0, 0] += theta[_P + 6]
+    out[1, 1] += theta[_P + 7]
+
+
+@with_into_form(qarm2_inertia_into)
+@kernel
 def qarm2_inertia(theta: FloatArray, q: FloatArray) -> FloatArray:
-    m = gen.qarm2_inertia(theta, _dh2(theta, q))
-    m[0, 0] += theta[_P + 6]
-    m[1, 1] += theta[_P + 7]
+    m = np.empty((2, 2))
+    qarm2_inertia_into(theta, q, m)
     return m
 
 
@@ -98,9 +107,14 @@ def qarm2_friction(theta: FloatArray, dq: FloatArray) -> FloatArray:
                              theta[_P + 10], dq)
 
 
+@with_into_form(gen.qarm2_regressor_into)
 @kernel
 def qarm2_regressor(theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
-    return gen.qarm2_regressor(theta, _dh2(theta, q), dq, ddq)
+    """The regressor in the hardware's angles: ``gen.qarm2_regressor_into`` (the derivation's expression with
+    the DH offsets substituted; the tests hold it to ``gen.qarm2_regressor`` at ``_dh2(theta, q)``), returned."""
+    y = np.empty((2, 6))
+    gen.qarm2_regressor_into(theta, q, dq, ddq, y)
+    return y
 
 
 @kernel
@@ -156,10 +170,18 @@ def _dh4(theta: FloatArray, q: FloatArray) -> FloatArray:
 
 
 @kernel
-def qarm4_inertia(theta: FloatArray, q: FloatArray) -> FloatArray:
-    m = gen.qarm4_inertia(theta, _dh4(theta, q))
+def qarm4_inertia_into(theta: FloatArray, q: FloatArray, out: FloatArray) -> None:
+    """``M(q)`` into ``out`` (see :func:`qarm2_inertia_into`)."""
+    gen.qarm4_inertia_into(theta, q, out)
     for i in range(4):
-        m[i, i] += theta[_P + 10 + i]
+        out[i, i] += theta[_P + 10 + i]
+
+
+@with_into_form(qarm4_inertia_into)
+@kernel
+def qarm4_inertia(theta: FloatArray, q: FloatArray) -> FloatArray:
+    m = np.empty((4, 4))
+    qarm4_inertia_into(theta, q, m)
     return m
 
 
@@ -179,9 +201,14 @@ def qarm4_friction(theta: FloatArray, dq: FloatArray) -> FloatArray:
                              theta[_P + 18], dq)
 
 
+@with_into_form(gen.qarm4_regressor_into)
 @kernel
 def qarm4_regressor(theta: FloatArray, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
-    return gen.qarm4_regressor(theta, _dh4(theta, q), dq, ddq)
+    """The regressor in the hardware's angles: ``gen.qarm4_regressor_into`` (the derivation's expression with
+    the DH offsets substituted; the tests hold it to ``gen.qarm4_regressor`` at ``_dh4(theta, q)``), returned."""
+    y = np.empty((4, 11))
+    gen.qarm4_regressor_into(theta, q, dq, ddq, y)
+    return y
 
 
 @kernel

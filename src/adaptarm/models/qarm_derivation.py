@@ -193,7 +193,9 @@ def printed_regressor(theta1: sp.Expr = sp.Integer(0)) -> tuple[sp.Matrix, QArmS
 GENERATED = Path(__file__).with_name("_qarm_generated.py")
 
 
-def _kernel_source(name: str, args: str, exprs: sp.Matrix, subs: dict[sp.Symbol, str]) -> str:
+def _kernel_source(name: str, args: str, exprs: sp.Matrix, subs: dict[sp.Symbol, str], *, into: bool = False) -> str:
+    """Scalar source of ``name(args)`` computing ``exprs``: returned in a new array, or, with ``into``,
+    written into the argument ``out`` (nothing allocated)."""
     from sympy.printing.numpy import NumPyPrinter
 
     printer = NumPyPrinter()
@@ -204,12 +206,14 @@ def _kernel_source(name: str, args: str, exprs: sp.Matrix, subs: dict[sp.Symbol,
     for sym, expr in replacements:
         lines.append(f"    {sym} = {printer.doprint(expr)}")
     rows, cols = exprs.shape
-    lines.append(f"    out = np.empty(({rows}, {cols}))" if cols > 1 else f"    out = np.empty({rows})")
+    if not into:
+        lines.append(f"    out = np.empty(({rows}, {cols}))" if cols > 1 else f"    out = np.empty({rows})")
     for k, expr in enumerate(reduced):
         i, j = divmod(k, cols)
         target = f"out[{i}, {j}]" if cols > 1 else f"out[{i}]"
         lines.append(f"    {target} = {printer.doprint(expr)}")
-    lines.append("    return out")
+    if not into:
+        lines.append("    return out")
     return "\n".join(lines).replace("numpy.", "np.")
 
 
@@ -236,7 +240,33 @@ def generate() -> str:
         ):
             parts += ["", "@kernel", _kernel_source(name, args, expr, _used_symbols(expr, maps)), ""]
         parts += ["", "@kernel", _forward_dynamics_source(joints), ""]
+        parts += ["", "@kernel", _hardware_into_source(joints, "inertia", "theta, q, out"), ""]
+        parts += ["", "@kernel", _hardware_into_source(joints, "regressor", "theta, q, dq, ddq, out"), ""]
     return "\n".join(parts).rstrip() + "\n"
+
+
+def _hardware_angles(joints: int, s: QArmSymbolic, beta: str) -> dict[sp.Symbol, str]:
+    """Each DH angle as source text in the hardware's angles ``q`` (``beta``: the offset's source)."""
+    joint_ids = (2, 3) if joints == 2 else (1, 2, 3, 4)
+    offsets = {2: f" + {beta} - 0.5 * np.pi", 3: f" - {beta}"}  # DH angle = hardware angle + offset
+    return {angle: f"q[{k}]" + offsets.get(j, "") for k, (j, angle) in enumerate(zip(joint_ids, s.theta, strict=True))}
+
+
+def _hardware_into_source(joints: int, label: str, args: str) -> str:
+    """``qarm<joints>_<label>_into(args)``: the rigid body's ``inertia`` or ``regressor`` of the DH-angle
+    kernels above in the hardware's angles ``q`` (the model's whole ``theta``), written into ``out``: the
+    same expression, with the DH offsets of :func:`adaptarm.models.qarm._dh2` / ``_dh4`` substituted."""
+    from .qarm import THETA_NAMES_2, THETA_NAMES_4
+
+    s = qarm_symbolic(joints)
+    index = {name: i for i, name in enumerate(THETA_NAMES_2 if joints == 2 else THETA_NAMES_4)}
+    params = {sym: f"theta[{i}]" for i, sym in enumerate(s.params.values())}
+    angle = _hardware_angles(joints, s, f"theta[{index['beta']}]")
+    rate = {v: f"dq[{i}]" for i, v in enumerate(s.dtheta)}
+    acc = {v: f"ddq[{i}]" for i, v in enumerate(s.ddtheta)}
+    expr = getattr(s, label)
+    return _kernel_source(f"qarm{joints}_{label}_into", args, expr, _used_symbols(expr, (params, angle, rate, acc)),
+                          into=True)
 
 
 def _forward_dynamics_source(joints: int) -> str:
@@ -251,14 +281,12 @@ def _forward_dynamics_source(joints: int) -> str:
     names = THETA_NAMES_2 if joints == 2 else THETA_NAMES_4
     index = {name: i for i, name in enumerate(names)}
     joint_ids = (2, 3) if joints == 2 else (1, 2, 3, 4)
-    offsets = {2: " + theta[{beta}] - 0.5 * np.pi", 3: " - theta[{beta}]"}  # DH angle = hardware angle + offset
     jr = sp.symbols(" ".join(f"jr{j}" for j in joint_ids), real=True)
     tau = sp.symbols(" ".join(f"tau{j}" for j in joint_ids), real=True)
     inertia = s.inertia + sp.diag(*jr)
     bias = s.coriolis * sp.Matrix(s.dtheta) + s.gravity
     subs: dict[sp.Symbol, str] = {sym: f"theta[{i}]" for i, sym in enumerate(s.params.values())}
-    for k, (j, angle) in enumerate(zip(joint_ids, s.theta, strict=True)):
-        subs[angle] = f"q[{k}]" + offsets.get(j, "").format(beta=index["beta"])
+    subs.update(_hardware_angles(joints, s, f"theta[{index['beta']}]"))
     subs.update({rate: f"dq[{k}]" for k, rate in enumerate(s.dtheta)})
     subs.update({sym: f"theta[{index[f'jr{j}']}]" for sym, j in zip(jr, joint_ids, strict=True)})
     for k, (sym, j) in enumerate(zip(tau, joint_ids, strict=True)):

@@ -30,13 +30,20 @@ THESIS_VALUES = {"p1": 3.473, "p2": 0.193, "p3": 0.242, "fd1": 5.3, "fd2": 1.1}
 
 
 @kernel
-def two_link_inertia(theta: FloatArray, q: FloatArray) -> FloatArray:
+def two_link_inertia_into(theta: FloatArray, q: FloatArray, m: FloatArray) -> None:
+    """``M(q)`` into ``m``."""
     c2 = np.cos(q[1])
-    m = np.empty((2, 2))
     m[0, 0] = theta[0] + 2.0 * theta[2] * c2
     m[0, 1] = theta[1] + theta[2] * c2
     m[1, 0] = m[0, 1]
     m[1, 1] = theta[1]
+
+
+@with_into_form(two_link_inertia_into)
+@kernel
+def two_link_inertia(theta: FloatArray, q: FloatArray) -> FloatArray:
+    m = np.empty((2, 2))
+    two_link_inertia_into(theta, q, m)
     return m
 
 

@@ -33,7 +33,7 @@ PLACEHOLDER = ("inertia = coriolis = gravity = friction = bias = forward_dynamic
                "advance = effectiveness_delta = "
                "actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = "
                "controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = measure_into = "
-               "limit_into = regressor_into = None  # @components: bound by the engine")
+               "limit_into = regressor_into = actuate_into = inertia_into = None  # @components: bound by the engine")
 
 # Per role: the kernel attributes a kind provides, the methods that wrap one of them (a class may
 # override such a method only where it also sets the kernel it wraps: there the two are the author's
@@ -108,6 +108,8 @@ class LoopComponents:
             "measure_into": into_form(self.sensor.measure_kernel if self.sensor is not None else PL.exact_measure),
             "limit_into": into_form(self.limits.limits_kernel if self.limits is not None else PL.free_joints),
             "regressor_into": into_form(self.controller.model.kernels.regressor),
+            "actuate_into": into_form(self.actuation.sample_kernel),
+            "inertia_into": into_form(k.inertia),
             "effectiveness_delta": self.effectiveness.delta_kernel,
             "actuate": self.actuation.sample_kernel, "deliver": self.actuation.torque_kernel,
             "drive": getattr(self.actuation, "drive_kernel", None),  # None: the template's (deliver, no states)
@@ -159,7 +161,7 @@ class LoopComponents:
                # the Python engine calls the pure methods: no allocation-free kernel stands in for them
                "reference_into": None, "controller_law_into": None, "controller_advance_into": None,
                "effectiveness_delta_into": None, "deliver_into": None, "measure_into": None, "limit_into": None,
-               "regressor_into": None}
+               "regressor_into": None, "actuate_into": None, "inertia_into": None}
         return out
 
 

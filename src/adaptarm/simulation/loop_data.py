@@ -100,7 +100,8 @@ class Workspace(NamedTuple):
     errors ``(e, de)`` the law reads, ``delta(t_k)`` and ``Lambda(t_k)``, the joint torque at ``t_k``, the
     reference ``(qd, dqd, ddqd)``, the measured ``(q, dq)``, the regressor ``Yd``, the integrator's five
     stages, delta, ``Lambda``, the joint torque and the stop flags at an integrator stage (rows of
-    ``stage``), and the joints' stop flags over the period."""
+    ``stage``), and the joints' stop flags over the period; the actuation's held input, its next state, its
+    stage outputs and its flags (one row per name)."""
 
     tau: np.ndarray
     dx: np.ndarray
@@ -116,6 +117,10 @@ class Workspace(NamedTuple):
     stages: np.ndarray
     stage: np.ndarray
     on_stop: np.ndarray
+    held: np.ndarray
+    a_next: np.ndarray
+    outputs: np.ndarray
+    flags: np.ndarray
 
 
 class Sizes(NamedTuple):

@@ -29,6 +29,30 @@ RUNNING_SUMS = SUM_ROWS[:RECORDED_SUMS]  # ("ise", "ist", "ist_applied", "max_ab
 MATRIX_SIGNALS = ("q", "dq", "qd", "dqd", "e", "r", "tau", "tau_applied", "delta", "phi_hat", "delta_hat", "bound_hits")
 
 
+class LazyArray:
+    """A dataclass field that may be given as a zero-argument callable, called on first read and kept.
+
+    The Lyapunov function along a run costs as much as assembling the rest of the result, and sweeps
+    never read it: the simulator hands a function, and ``result.lyapunov`` evaluates it once when asked.
+    Given an array (or None), the field is that value.
+    """
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = f"_{name}_value"
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return None  # the dataclass's default
+        value = obj.__dict__.get(self.slot)
+        if callable(value):
+            value = value()
+            obj.__dict__[self.slot] = value
+        return value
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__[self.slot] = value
+
+
 @dataclass
 class SimulationResult:
     """Signals sampled at ``t`` (controller instants in sampled mode, ``record_dt`` in continuous mode).
@@ -51,7 +75,7 @@ class SimulationResult:
         ``output_names``, each (N, n) (PWM chain: ``lambda_tau``, ``duty_command``, ``duty_saturated``)
     stage_flags : per actuator stage (``saturation``, ``rate_limit``) and ``joint_limit``, (N, n):
         1 where it acted
-    lyapunov : (N,) Lyapunov function with the true parameters, or None
+    lyapunov : (N,) Lyapunov function with the true parameters, or None (computed on first read)
     meta : scenario, controller, settings, mode, ...
     """
 
@@ -68,7 +92,7 @@ class SimulationResult:
     phi_hat: FloatArray
     delta_hat: FloatArray
     bound_hits: FloatArray
-    lyapunov: FloatArray | None = None
+    lyapunov: FloatArray | None = LazyArray()  # type: ignore[assignment]
     meta: dict[str, Any] = field(default_factory=dict)
     parameter_names: tuple[str, ...] = ()
     dense: Any = field(default=None, repr=False)  # continuous mode: callable t -> ODE state

@@ -70,7 +70,7 @@ else:
         return fn
 
 
-inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = measure_into = limit_into = regressor_into = None  # @components: bound by the engine
+inertia = coriolis = gravity = friction = bias = forward_dynamics_into = reference = measure = control = advance = effectiveness_delta = actuate = deliver = drive = limit = regressor = controller_law = controller_advance = reference_into = controller_law_into = controller_advance_into = effectiveness_delta_into = deliver_into = measure_into = limit_into = regressor_into = actuate_into = inertia_into = None  # @components: bound by the engine
 
 # The integrating half allocates nothing when every kernel it calls has an allocation-free form (the
 # model's forward dynamics, the effectiveness, the actuation's torque, the joint limits) and the
@@ -85,6 +85,9 @@ PLANT_WITHOUT_REFCOUNTS = (COMPILE and forward_dynamics_into is not None and eff
 CONTROL_WITHOUT_REFCOUNTS = (COMPILE and controller_law_into is not None and controller_advance_into is not None
                              and regressor_into is not None)
 
+# And the whole sampling half, where the effectiveness and the actuation's sample give them as well.
+SAMPLE_WITHOUT_REFCOUNTS = CONTROL_WITHOUT_REFCOUNTS and effectiveness_delta_into is not None and actuate_into is not None
+
 
 def _jit_uncounted(uncounted):
     if not uncounted:
@@ -94,6 +97,7 @@ def _jit_uncounted(uncounted):
 
 _jit_plant = _jit_uncounted(PLANT_WITHOUT_REFCOUNTS)
 _jit_control = _jit_uncounted(CONTROL_WITHOUT_REFCOUNTS)
+_jit_sample = _jit_uncounted(SAMPLE_WITHOUT_REFCOUNTS)
 
 
 @_jit
@@ -200,12 +204,35 @@ reference_write = reference_into if COMPILE and reference_into is not None else 
 
 
 @_jit
-def workspace(n, n_x, n_bounded, n_z, n_phi):
+def actuate_by_copy(act_params, a, t, lam, tau, h, held, a_next, outputs, flags):
+    """The actuation's sample by its pure kernel, copied into the workspace's arrays."""
+    held_t, a_t, outputs_t, flags_t = actuate(act_params, a, t, lam, tau, h)
+    held[:] = held_t
+    a_next[:] = a_t
+    outputs[:] = outputs_t
+    flags[:] = flags_t
+
+
+actuate_write = actuate_into if COMPILE and actuate_into is not None else actuate_by_copy
+
+
+@_jit
+def inertia_by_copy(theta, q, out):
+    out[:, :] = inertia(theta, q)
+
+
+inertia_write = inertia_into if COMPILE and inertia_into is not None else inertia_by_copy
+
+
+@_jit
+def workspace(n, n_x, n_bounded, n_z, n_phi, n_a, n_outputs, n_flags):
     """A :class:`~.loop_data.Workspace` for ``n`` joints, a controller state of ``n_x`` (``n_bounded``
-    of them bounded), a plant state of ``n_z`` and a regressor of ``n_phi`` columns."""
+    of them bounded), a plant state of ``n_z``, a regressor of ``n_phi`` columns, and an actuation of
+    ``n_a`` states, ``n_outputs`` stage outputs and ``n_flags`` flags."""
     return Workspace(np.empty(n), np.empty(n_x), np.empty(n_x), np.empty(n_bounded), np.empty((2, n)), np.empty(n),
                      np.empty(n), np.empty(n), np.empty((3, n)), np.empty((2, n)), np.empty((n, n_phi)),
-                     np.empty((5, n_z)), np.empty((4, n)), np.empty(n))
+                     np.empty((5, n_z)), np.empty((4, n)), np.empty(n), np.empty(n), np.empty(n_a),
+                     np.empty((n_outputs, n)), np.empty((n_flags, n)))
 
 
 @_jit
@@ -322,27 +349,38 @@ def continuous_rhs(t, y, n, params):
 plant_step_into = rk4_into_for(plant_rhs_into) if COMPILE else rk4_into(plant_rhs_into)
 
 
-@_jit
+@_jit_sample
 def sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work):
     """The sampling half of a period, at ``t = t_k``: the law at the measured ``(q, dq)`` and the
     reference, ``delta(t_k)``, the actuation (whose held input stays until ``t_{k+1}``) and the
-    controller's update.  Returns a :class:`~.loop_data.Sample` whose torque, next controller state and
-    hits are ``work``'s arrays (a :class:`~.loop_data.Workspace`: valid until the next call with it)."""
+    controller's update, into ``work`` (a :class:`~.loop_data.Workspace`): the torque, delta and
+    Lambda, the held input, the actuation's next state, outputs and flags, the next controller state
+    and its hits.  ``x`` and ``a`` are only read."""
     h = schedule.period
     control_into(params.control, x, t, q, dq, qd, dqd, ddqd, work)
     effectiveness_into(params.effectiveness, t, work.delta, work.lam)
-    held, a_next, outputs, flags = actuate(params.actuation, a, t, work.lam, work.tau, h)
+    actuate_write(params.actuation, a, t, work.lam, work.tau, h, work.held, work.a_next, work.outputs, work.flags)
     advance_into(params.control, x, h, schedule.n_bounded, work)
-    return Sample(work.tau, work.delta, held, a_next, outputs, flags, work.x_next, work.hits)
+
+
+@_jit
+def actuation_rows(act_params, a, t, n, h):
+    """How many stage outputs and flags the actuation gives (from its pure kernel, at zero torque)."""
+    _, _, outputs, flags = actuate(act_params, a, t, np.ones(n), np.zeros(n), h)
+    return outputs.shape[0], flags.shape[0]
 
 
 @_jit
 def sample_period(params, schedule, t, x, a, q, dq, qd, dqd, ddqd):
-    """:func:`sample_period_into` with arrays of its own: the hardware runner and the sim backend's caller
-    call this; nothing is changed in place."""
+    """:func:`sample_period_into` with arrays of its own, returned as a :class:`~.loop_data.Sample`: the
+    hardware runner and the sim backend's caller call this; nothing is changed in place.  (Its
+    workspace's rows of stage outputs and flags are sized by one call of the actuation's pure kernel.)"""
     n = q.shape[0]
-    work = workspace(n, x.shape[0], schedule.n_bounded, 0, regressor_columns(params.control, q))
-    return sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work)
+    n_outputs, n_flags = actuation_rows(params.actuation, a, t, n, schedule.period)
+    work = workspace(n, x.shape[0], schedule.n_bounded, 0, regressor_columns(params.control, q), a.shape[0],
+                     n_outputs, n_flags)
+    sample_period_into(params, schedule, t, x, a, q, dq, qd, dqd, ddqd, work)
+    return Sample(work.tau, work.delta, work.held, work.a_next, work.outputs, work.flags, work.x_next, work.hits)
 
 
 @_jit_plant
@@ -402,10 +440,11 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
     # and the plant, controller state and work arrays this call allocates, whose owners are kept to the end.
     params, records, tallies = borrow(params), borrow(records), borrow(tallies)
     sums, counts, hit_count = tallies
-    z_owned, x_owned = state.z.copy(), state.x.copy()
-    z, x, s, a = borrow(z_owned), borrow(x_owned), state.s.copy(), state.a.copy()
+    z_owned, x_owned, a_owned = state.z.copy(), state.x.copy(), state.a.copy()
+    z, x, s, a = borrow(z_owned), borrow(x_owned), state.s.copy(), borrow(a_owned)
     n = records.z.shape[1] // 2  # z = (q, dq, w): w, an actuation's drivetrain states, after the joints
-    work_owned = workspace(n, x.shape[0], schedule.n_bounded, z.shape[0], regressor_columns(params.control, z[:n]))
+    work_owned = workspace(n, x.shape[0], schedule.n_bounded, z.shape[0], regressor_columns(params.control, z[:n]),
+                           a.shape[0], records.outputs.shape[1], records.flags.shape[1])
     work = borrow(work_owned)
     qd, dqd, ddqd = work.reference[0], work.reference[1], work.reference[2]
     n_flags = counts.shape[0] - 1
@@ -417,18 +456,20 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
             records.z[row] = z[:2 * n]
             records.x[row] = x
             if schedule.record_inertia:
-                records.inertia[row] = inertia(params.plant, z[:n])  # the plant's M(q_k), for the Lyapunov function
+                inertia_write(params.plant, z[:n], records.inertia[row])  # the plant's M(q_k), for the Lyapunov function
         q_m, dq_m = work.measured[0], work.measured[1]
         s = measure_write(params.measure, s, z[:n], z[n:2 * n], h, q_m, dq_m)
         reference_write(params.reference, tk, qd, dqd, ddqd)
-        out = sample_period_into(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd, work)
+        sample_period_into(params, schedule, tk, x, a, q_m, dq_m, qd, dqd, ddqd, work)
+        tau = work.tau
         for i in range(n):
-            value = out.tau[i]  # read before the branch: a return frees the owners of the borrowed arrays
+            value = tau[i]  # read before the branch: a return frees the owners of the borrowed arrays
             if not np.isfinite(value):
                 return k, "tau", i, value
-        a = out.a
-        applied = work.applied
-        drive_write(params.actuation, tk, work.lam, out.held, z[:n], z[n:2 * n], z[2 * n:], applied)  # at t_k
+        for i in range(a.shape[0]):
+            a[i] = work.a_next[i]
+        applied, held, flags = work.applied, work.held, work.flags
+        drive_write(params.actuation, tk, work.lam, held, z[:n], z[n:2 * n], z[2 * n:], applied)  # at t_k
         e2sum = 0.0
         for i in range(n):
             e = qd[i] - z[i]
@@ -443,35 +484,36 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
         sums[6, 0] = norm
         for j in range(n_flags):
             for i in range(n):
-                counts[j, i] += out.flags[j, i]
+                counts[j, i] += flags[j, i]
         if row >= 0:
             records.reference[row, 0] = qd
             records.reference[row, 1] = dqd
-            records.tau[row] = out.tau
-            records.delta[row] = out.delta
-            records.held[row] = out.held
+            records.tau[row] = tau
+            records.delta[row] = work.delta
+            records.held[row] = held
             records.delivered[row] = applied
-            records.outputs[row] = out.outputs
-            records.flags[row] = out.flags
+            records.outputs[row] = work.outputs
+            records.flags[row] = flags
             records.running[row] = sums[:5]  # the integrals, peaks and counts over [0, t_k]: a truncation stays exact
             records.running_counts[row] = counts
             records.running_hits[row] = hit_count
         if k == n_samples:
             break
         for i in range(n):
-            sums[1, i] += h * out.tau[i] * out.tau[i]
+            sums[1, i] += h * tau[i] * tau[i]
             sums[2, i] += h * applied[i] * applied[i]
         for i in range(x.shape[0]):
-            x[i] = out.x[i]  # a copy: out.x is the workspace's, written again at the next sample
+            x[i] = work.x_next[i]  # a copy: x_next is the workspace's, written again at the next sample
+        hits = work.hits
         for i in range(hit_count.shape[0]):
-            hit_count[i] += out.hits[i]
+            hit_count[i] += hits[i]
         on_stop = work.on_stop
-        integrate_period_into(params, schedule, tk, z, out.held, work.stages, work.stage, on_stop)
+        integrate_period_into(params, schedule, tk, z, held, work.stages, work.stage, on_stop)
         for i in range(n):
             counts[n_flags, i] += on_stop[i]
         following = record_row(k + 1, n_samples, every)
         if following >= 0:
-            records.bound_hits[following] = out.hits
+            records.bound_hits[following] = hits
             records.joint_stops[following] = on_stop
         for i in range(n):
             value = z[i]
@@ -489,6 +531,6 @@ def loop(params, schedule, state, records, tallies, k_first, k_last):
     state.z[:] = z_owned  # the owners, used last: alive for as long as their borrowed views
     state.x[:] = x_owned
     state.s[:] = s
-    state.a[:] = a
+    state.a[:] = a_owned
     work_owned.stages[0, 0] = 0.0
     return -1, "", -1, 0.0

@@ -410,7 +410,8 @@ def _result(model, controller, trajectory, act, info, t, q, dq, qd, dqd, tau, ta
     labels, truth, units = model.parameter_names, model.parameter_dict(), getattr(model, "parameter_units", ()) or ()
     if isinstance(controller, AdaptiveController):
         true_phi = parameters_in(controller.model, model)
-        lyap = controller.lyapunov(x, inertia, e, r, true_phi, delta)
+        def lyap() -> FloatArray:  # on first read of result.lyapunov (sweeps never read it)
+            return controller.lyapunov(x, inertia, e, r, true_phi, delta)
         if tuple(controller.model.parameter_names) != tuple(model.parameter_names):
             labels = controller.model.parameter_names
             truth = dict(zip(labels, (float(v) for v in true_phi), strict=True))

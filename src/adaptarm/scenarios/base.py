@@ -215,8 +215,12 @@ class Scenario(ABC):
 
         return controller_names()
 
-    def settings(self, overrides: dict[str, Any] | None = None) -> BaseModel:
-        """Default settings with ``overrides`` applied; unknown keys list the valid ones."""
+    def settings(self, overrides: dict[str, Any] | None = None, *, check: bool = True) -> BaseModel:
+        """Default settings with ``overrides`` applied; unknown keys list the valid ones.
+
+        ``check`` (default): also build the run with every built-in controller (:meth:`check_settings`).
+        Only a caller that has checked these very overrides already passes False (a sweep's workers,
+        whose runs :meth:`adaptarm.sweeps.spec.Expansion.check_all` checked before any work)."""
         overrides = overrides or {}
         fixed = self.fixed_settings()
         valid = [k for k in self.settings_model.model_fields if k not in fixed]
@@ -234,7 +238,8 @@ class Scenario(ABC):
             defaults = {k: v for k, v in defaults.items()
                         if not (k.startswith("gamma_phi_") and k not in overrides)}
         settings = parse_model(self.settings_model, {**fixed, **defaults, **overrides}, "settings")
-        self.check_settings(settings)
+        if check:
+            self.check_settings(settings)
         return settings
 
     # constructor argument -> the setting it comes from, where the names differ (QArm: amplitude_deg)

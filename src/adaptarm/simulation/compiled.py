@@ -208,8 +208,13 @@ def first_call(module: Any, name: str, components: B.LoopComponents, *args: Any)
     fn = getattr(module, name)
     if not hasattr(fn, "compile") or not hasattr(fn, "overloads"):
         return
+    structure = _structure(args)
+    seen = _CALLED_WITH.setdefault(fn, set())
+    if structure in seen:  # the same argument types as a call that found its code: numba.typeof costs ~1 ms
+        return
     signature = tuple(numba.typeof(a) for a in args)
     if signature in fn.overloads:
+        seen.add(structure)
         return
     key = (getattr(module, "__name__", "?"), name)
     announce = key not in _ANNOUNCED and not _on_disk(module, name)
@@ -236,6 +241,23 @@ def first_call(module: Any, name: str, components: B.LoopComponents, *args: Any)
         raise failure[0]
     if announce or sum(fn.stats.cache_misses.values()) > misses:
         log.info("compiled %s in %.1f s", what, time.perf_counter() - started)
+    seen.add(structure)
+
+
+# per compiled function, the argument structures (:func:`_structure`) it has code for
+_CALLED_WITH: dict[Any, set[Any]] = {}
+
+
+def _structure(value: Any) -> Any:
+    """What numba's type of ``value`` depends on, cheaply: an array's dtype, dimensions, layout, and
+    whether it is writeable and aligned; a tuple's type (a named tuple's class) and its members'; any
+    other value's type."""
+    if isinstance(value, np.ndarray):
+        flags = value.flags
+        return (value.dtype.str, value.ndim, flags.c_contiguous, flags.f_contiguous, flags.writeable, flags.aligned)
+    if isinstance(value, tuple):
+        return (type(value), tuple(_structure(v) for v in value))
+    return type(value)
 
 
 _WHAT = {"loop": "the sampled-data loop", "sample_period": "the loop's sampling half",

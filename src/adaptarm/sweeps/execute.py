@@ -100,7 +100,8 @@ def _row(exp: Expansion, planned: PlannedRun, out: Path | None) -> dict[str, Any
         row[key] = value if isinstance(value, (int, float)) and not isinstance(value, bool) else json.dumps(value)
     started = time.perf_counter()
     try:
-        settings = exp.scenario.settings(planned.overrides)
+        # checked before any work (run_sweep: Expansion.check_all), so not built with every controller again
+        settings = exp.scenario.settings(planned.overrides, check=not exp.checked(planned.index))
         with warnings.catch_warnings():  # reported once for the whole sweep (Expansion.check_all)
             warnings.simplefilter("ignore", GainConditionWarning)
             result = exp.scenario.run(settings, planned.controller, **_no_rerun(type(exp.scenario)))

@@ -52,6 +52,7 @@ from ..scenarios.base import Scenario, parse_model, read_toml
 
 _KEY = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(\[(?P<index>0|[1-9][0-9]*)\])?$")
 MAX_RUNS = 5_000_000
+CHECKED_RUNS = 100_000  # runs Expansion.check_all validates before any work (the rest are checked as they run)
 
 
 class Grid(BaseModel):
@@ -400,7 +401,11 @@ class Expansion:
             return int(value)
         return value
 
-    def check_all(self, limit: int = 100_000) -> list[str]:
+    def checked(self, index: int) -> bool:
+        """Whether :meth:`check_all` covers run ``index`` (it checks the first :data:`CHECKED_RUNS`)."""
+        return 0 <= index < min(self.n_runs, CHECKED_RUNS)
+
+    def check_all(self, limit: int = CHECKED_RUNS) -> list[str]:
         """Validate and build every run (the first ``limit``) before any work: a bad point is an error
         naming the setting and the run, not a failure half-way through.  Returns the gain-condition
         warnings, one line per distinct message (with the number of runs it concerns), so that a
@@ -410,12 +415,15 @@ class Expansion:
         from ..errors import GainConditionWarning
 
         seen: dict[str, list[int]] = {}
+        settings, of = None, None
         for i in range(min(self.n_runs, limit)):
             planned = self.run(i)
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", GainConditionWarning)
                 try:
-                    self.scenario.build(self.scenario.settings(planned.overrides), planned.controller)
+                    if (planned.point, planned.draw) != of:  # the controllers of one point and draw share its settings
+                        settings, of = self.scenario.settings(planned.overrides), (planned.point, planned.draw)
+                    self.scenario.build(settings, planned.controller)
                 except ParameterError as exc:
                     raise ParameterError(exc.parameter, f"{exc.message} (run {i}: {planned.varied})") from None
             for w in caught:

@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: all venv demo test test-slow bench lint clean
+.PHONY: all venv demo test test-slow bench bench-sweeps lint clean
 
 all: demo
 
@@ -31,6 +31,10 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench.py --out bench-out
+
+# the engine issue's sweeps actually run (a 10,050-run sweep: minutes), not projected from a short one
+bench-sweeps: $(STAMP)
+	$(BIN)/python benchmarks/bench.py --only sweeps-full --out bench-out/sweeps
 
 clean:
 	rm -rf $(VENV) $(OUT) bench-out .pytest_cache .hypothesis

@@ -1,28 +1,29 @@
 """Benchmarks (``make bench``): adaptarm's engine against references timed in the same process.
 
-Workloads (engine issue, targets for the 2-core development machine):
+Workloads, with the targets of the engine's second step (issue 19) for the 2-core development machine:
 
 1. thesis-ch4 PAC, 20 s at 1 kHz: adaptarm's compiled engine (with result assembly, and the bare
    loop), the hand-written scalar numba loop of ``benchmarks/handwritten_ch4.py`` (the reference for
    the loop's limit; the test-suite checks it is the same system), adaptarm's Python engine (a plain
    NumPy per-step loop) and ``scipy.integrate.solve_ivp`` (adaptarm's continuous mode).
-   Targets: >= 3000x real time with result assembly (< 6.7 ms), within 2x of the hand-written loop.
-2. The QArm 60 % deficiency case, 100 s, fidelity ``motor``: target < 30 ms.
-3. The 15 runs of the chapter 5 campaign after compilation (no I/O): target < 1 s.
+   Target: with result assembly, at most 8x the hand-written loop (stretch: 2x).
+2. The QArm 60 % deficiency case, 100 s, fidelity ``motor``: target <= 120 ms.
+3. The 15 runs of the chapter 5 campaign after compilation (no I/O).
 4. ``adaptarm run thesis-ch4`` in a fresh process, with an empty compilation cache and then with it
-   warm: targets < 15 s and < 3 s.
+   warm: targets <= 8 s and <= 1 s.
 5. One QArm PAC controller step plus the actuator chain, called from Python (what a real-time loop
    calls each sample), through the controller objects and through the compiled step
-   (:func:`adaptarm.simulation.compiled.controller_step_function`): target 99th percentile < 50 us.
-
-6. The seven-joint URDF arm (URDF issue): inverse dynamics, mass matrix and regressor per call in
-   compiled code against Pinocchio's per call from Python (target: no slower); a 20 s, 1 kHz PAC
-   run (target >= 300x real time).  ``--only tree`` runs this group alone.
-
-7. Sweeps (sweep issue): a thesis-ch4 sweep of 300 runs of 20 s on all cores, on local processes and
-   on a Dask ``LocalCluster`` (target: within 1.5x of local); the 10,000-run target (< 20 s) projected
-   from its rate; 30 QArm runs of 100 s (motor fidelity, model error), the 1,000-run target (< 60 s)
-   projected; the sweep process's peak RSS at 1,000 and 10,000 short runs (flat).
+   (:func:`adaptarm.simulation.compiled.controller_step_function`): target 99th percentile <= 50 us.
+6. The seven-joint URDF arm: inverse dynamics, mass matrix and regressor per call in compiled code
+   against Pinocchio's per call from Python (target: no slower); a 20 s, 1 kHz PAC run (target
+   >= 150x real time).  ``--only tree`` runs this group alone.
+7. Sweeps: a thesis-ch4 sweep of 300 runs of 20 s on all cores, on local processes and on a Dask
+   ``LocalCluster`` (target: within 1.5x of local); the 10,000-run target (<= 150 s) projected from
+   its rate; 30 QArm runs of 100 s (motor fidelity, model error), 1,000 runs projected; the sweep
+   process's peak RSS at 1,000 and 10,000 short runs (flat).
+8. ``--only sweeps-full`` (``make bench-sweeps``, minutes): the README's 675-run chapter 4 map, warm,
+   in this process and by the command line (target <= 10 s), and a 10,050-run chapter 4 sweep
+   actually run (target: 10,000 runs <= 150 s).
 
 Timings are medians of interleaved repeats; ratios are against the reference of the same workload
 measured in this process.  Results go to ``<out>/bench.json``.
@@ -103,7 +104,7 @@ def ch4(repeats: int, t_final: float) -> list[dict[str, Any]]:
     for name, wall in {**times, **slow}.items():
         target = None
         if name == "adaptarm compiled, with result assembly":
-            target = {"what": ">= 3000x real time and <= 2x the reference", "met": bool(t_final / wall >= 3000 and wall <= 2 * ref)}
+            target = {"what": "<= 8x the reference (stretch 2x)", "met": bool(wall <= 8 * ref)}
         rows.append({"workload": f"thesis-ch4 PAC {t_final:g} s", "variant": name, "wall_s": wall,
                      "ratio_to_reference": wall / ref, "real_time_factor": t_final / wall, "target": target})
     return rows
@@ -117,7 +118,7 @@ def qarm(repeats: int) -> list[dict[str, Any]]:
     t_final = float(s.t_final)
     return [{"workload": "qarm-deficiency60 PAC, 100 s, motor", "variant": "adaptarm compiled, with result assembly",
              "wall_s": wall, "real_time_factor": t_final / wall,
-             "target": {"what": "< 30 ms", "met": bool(wall < 0.030)}}]
+             "target": {"what": "<= 120 ms", "met": bool(wall <= 0.120)}}]
 
 
 def campaign() -> list[dict[str, Any]]:
@@ -141,12 +142,12 @@ def cold_start() -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, ADAPTARM_CACHE_DIR=cache)
         cmd = [sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--controller", "pac", "--json"]
-        for label, limit in (("first time (empty cache)", 15.0), ("second time (warm cache)", 3.0)):
+        for label, limit in (("first time (empty cache)", 8.0), ("second time (warm cache)", 1.0)):
             start = time.perf_counter()
             subprocess.run(cmd, env=env, capture_output=True, check=True)
             wall = time.perf_counter() - start
             rows.append({"workload": "adaptarm run thesis-ch4 --controller pac, fresh process", "variant": label,
-                         "wall_s": wall, "target": {"what": f"< {limit:g} s", "met": bool(wall < limit)}})
+                         "wall_s": wall, "target": {"what": f"<= {limit:g} s", "met": bool(wall <= limit)}})
     return rows
 
 
@@ -224,7 +225,8 @@ def sweeps() -> list[dict[str, Any]]:
         local = timings["local processes"]
         rows.append({"workload": f"sweep thesis-ch4, 3 controllers x 100 points of 20 s ({n} runs), {workers} workers",
                      "variant": f"local processes: {n / local:.1f} runs/s, 10,000 runs projected {10_000 * local / n:.0f} s",
-                     "wall_s": local, "target": {"what": "10,000 runs < 20 s", "met": bool(10_000 * local / n < 20)}})
+                     "wall_s": local, "target": {"what": "10,000 runs <= 150 s (projected; make bench-sweeps runs them)",
+                                                 "met": bool(10_000 * local / n <= 150)}})
         dask = timings["Dask LocalCluster"]
         rows.append({"workload": f"sweep thesis-ch4 ({n} runs), {workers} workers", "variant": "Dask LocalCluster",
                      "wall_s": dask, "ratio_to_reference": dask / local,
@@ -246,6 +248,42 @@ def sweeps() -> list[dict[str, Any]]:
                  "variant": f"{rss[1_000]:.0f} MiB vs {rss[10_000]:.0f} MiB", "wall_s": 0.0,
                  "ratio_to_reference": rss[10_000] / rss[1_000],
                  "target": {"what": "flat in the number of runs (< 1.2x)", "met": bool(rss[10_000] < 1.2 * rss[1_000])}})
+    return rows
+
+
+def full_sweeps(workers: int) -> list[dict[str, Any]]:
+    """``make bench-sweeps``: the sweeps of the engine issue actually run, not projected: the README's
+    675-run chapter 4 map (``examples/ch4-deficiency-map.toml``) in this process and by the command
+    line, and a 10,050-run chapter 4 sweep (3 controllers x 50 x 67 deficiencies of 20 s); every
+    controller compiled first, so the figures are warm."""
+    from adaptarm.sweeps import load_spec, parse_spec, run_sweep
+
+    rows = []
+    example = HERE.parent / "examples" / "ch4-deficiency-map.toml"
+    big = parse_spec({**SWEEP_CH4, "chunk_size": 50, "grid": [{"key": "delta[0]", "linspace": [-0.9, 0.5, 50]},
+                                                              {"key": "delta[1]", "linspace": [-0.9, 0.5, 67]}]})
+    with tempfile.TemporaryDirectory() as tmp:
+        run_sweep(parse_spec({**SWEEP_CH4, "settings": {**SWEEP_CH4["settings"], "t_final": 0.01}}), Path(tmp) / "warm",
+                  workers=1)  # compile every controller first
+        start = time.perf_counter()
+        _, stats = run_sweep(load_spec(example), Path(tmp) / "map", workers=workers)
+        wall = time.perf_counter() - start
+        rows.append({"workload": f"examples/ch4-deficiency-map.toml ({stats['runs']} runs), {workers} workers, warm",
+                     "variant": "run_sweep in this process", "wall_s": wall,
+                     "target": {"what": "<= 10 s", "met": bool(wall <= 10.0)}})
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "adaptarm", "sweep", str(example), "--out", str(Path(tmp) / "map-cli"),
+                        "--workers", str(workers)], capture_output=True, check=True)
+        wall = time.perf_counter() - start
+        rows.append({"workload": f"adaptarm sweep examples/ch4-deficiency-map.toml, {workers} workers, warm cache",
+                     "variant": "fresh process, with its start-up", "wall_s": wall,
+                     "target": {"what": "<= 10 s", "met": bool(wall <= 10.0)}})
+        start = time.perf_counter()
+        _, stats = run_sweep(big, Path(tmp) / "big", workers=workers)
+        wall = time.perf_counter() - start
+        rows.append({"workload": f"sweep thesis-ch4, {stats['runs']:,} runs of 20 s, {workers} workers, actually run",
+                     "variant": f"local processes: {stats['runs'] / wall:.1f} runs/s", "wall_s": wall,
+                     "target": {"what": "10,000 runs <= 150 s", "met": bool(wall * 10_000 / stats["runs"] <= 150.0)}})
     return rows
 
 
@@ -318,7 +356,7 @@ def tree(repeats: int, calls: int = 20000) -> list[dict[str, Any]]:
     run_t = median_time({"pac": lambda: sc.run(settings, "pac")}, max(1, repeats // 2))["pac"]
     rows.append({"workload": "seven-joint arm, PAC 20 s at 1 kHz", "variant": "compiled, with result assembly",
                  "wall_s": run_t, "real_time_factor": 20.0 / run_t,
-                 "target": {"what": ">= 300x real time", "met": bool(20.0 / run_t >= 300.0)}})
+                 "target": {"what": ">= 150x real time", "met": bool(20.0 / run_t >= 150.0)}})
     return rows
 
 
@@ -330,10 +368,12 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--skip-cold-start", action="store_true")
     parser.add_argument("--skip-sweeps", action="store_true")
-    parser.add_argument("--only", choices=("tree",), help="run one workload group only")
+    parser.add_argument("--only", choices=("tree", "sweeps-full"), help="run one workload group only")
     args = parser.parse_args()
     if args.only == "tree":
         rows = tree(args.repeats)
+    elif args.only == "sweeps-full":
+        rows = full_sweeps(os.cpu_count() or 1)
     else:
         rows = ch4(args.repeats, args.t_final) + qarm(args.repeats) + campaign() + python_step(args.calls) + tree(args.repeats)
     if not args.skip_cold_start and args.only is None:

@@ -141,6 +141,9 @@ def cold_start() -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, ADAPTARM_CACHE_DIR=cache)
+        # Python's default: the process writes and reuses .pyc files (this development machine's shell
+        # sets PYTHONDONTWRITEBYTECODE, which would recompile every module from source at each start)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
         cmd = [sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--controller", "pac", "--json"]
         for label, limit in (("first time (empty cache)", 8.0), ("second time (warm cache)", 1.0)):
             start = time.perf_counter()

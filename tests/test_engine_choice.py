@@ -333,3 +333,28 @@ def test_stale_compiled_effectiveness_is_caught_by_the_first_samples_guard(arm):
         assert res.meta["engine"] == "python" and "first samples differs" in res.meta["engine_reason"]
     finally:
         user.SCALE = 1.0
+
+
+def test_compiled_controller_step_takes_any_float_vectors_and_refuses_a_wrong_length():
+    """The step calls the compiled code without numba's dispatch, so it converts what it is given
+    (a strided view, integers) to the types that code was compiled for, and refuses a vector of the
+    wrong length, naming it (the compiled code would read past its end)."""
+    pytest.importorskip("numba")
+    from adaptarm.scenarios import get_scenario
+    from adaptarm.simulation.compiled import controller_step_function
+
+    sc = get_scenario("qarm-deficiency60")
+    setup = sc.build(sc.settings(), "pac")
+    ctrl, act = setup.controller, setup.effectiveness
+    step = controller_step_function(ctrl, act)
+    x, state = ctrl.init(), act.init()
+    qd, dqd, ddqd = setup.trajectory.evaluate(0.3)
+    q = np.array([0.1, 0.0, -0.2, 0.0])[::2]  # a strided view
+    want = step(x, np.array([0.1, -0.2]), np.zeros(2), qd, dqd, ddqd, 0.002, 0.3, state)
+    got = step(x, q, np.zeros(2, dtype=int), qd, dqd, ddqd, 0.002, 0.3, state)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ParameterError, match=r"^dq: must be a vector of 2 entries, got shape \(3,\)"):
+        step(x, q, np.zeros(3), qd, dqd, ddqd, 0.002, 0.3, state)
+    with pytest.raises(ParameterError, match="^x: must be a vector"):
+        step(x[:-1], q, np.zeros(2), qd, dqd, ddqd, 0.002, 0.3, state)

@@ -366,11 +366,11 @@ def controller_step_function(controller: Controller, actuation: Any = None) -> A
             raise ParameterError("actuation", f"cannot compile its step: {reason}")
     components = B.LoopComponents(controller.model, controller, SmoothSine([0.0] * n, 1.0, 1.0), act)
     module, _where = loop_module(components)
-    sample = module.sample_period
     params = components.kernel_parameters()
-    z = np.zeros(n)  # compile (or load) it now, not in the first real call
-    first_call(module, "sample_period", components, params, D.Schedule.of_period(1e-3, 1, controller.n_delta), 0.0,
-               np.asarray(controller.init(), float), np.asarray(act.init(), float), z, z, z, z, z)
+    x0, a0, z = np.asarray(controller.init(), float), np.asarray(act.init(), float), np.zeros(n)
+    first = (params, D.Schedule.of_period(1e-3, 1, controller.n_delta), 0.0, x0, a0, z, z, z, z, z)
+    first_call(module, "sample_period", components, *first)  # compile (or load) it now, not in the first real call
+    sample = _entry_point(module.sample_period, first)
     schedules: dict[float, D.Schedule] = {}
 
     def schedule_of(h: float) -> D.Schedule:
@@ -378,11 +378,24 @@ def controller_step_function(controller: Controller, actuation: Any = None) -> A
             schedules[h] = D.Schedule.of_period(h, 1, controller.n_delta)
         return schedules[h]
 
+    sizes = {"x": x0.shape[0], "state": a0.shape[0], "q": n, "dq": n, "qd": n, "dqd": n, "ddqd": n}
+
+    def vectors(**given: Any) -> list[np.ndarray]:
+        """The arrays as the compiled call takes them (float64, contiguous), each of its length, or a
+        ParameterError naming it: the compiled code does not check lengths."""
+        out = []
+        for name, value in given.items():
+            arr = np.ascontiguousarray(value, dtype=np.float64)
+            if arr.shape != (sizes[name],):
+                raise ParameterError(name, f"must be a vector of {sizes[name]} entries, got shape {arr.shape}")
+            out.append(arr)
+        return out
+
     if actuation is None:
-        a0 = act.init()
 
         def run(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
                 h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            x, q, dq, qd, dqd, ddqd = vectors(x=x, q=q, dq=dq, qd=qd, dqd=dqd, ddqd=ddqd)
             out = sample(params, schedule_of(float(h)), 0.0, x, a0, q, dq, qd, dqd, ddqd)
             return out.tau, out.x, out.hits
 
@@ -390,7 +403,20 @@ def controller_step_function(controller: Controller, actuation: Any = None) -> A
 
     def run_with_actuation(x: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                            ddqd: np.ndarray, h: float, t: float, state: np.ndarray) -> tuple[np.ndarray, ...]:
+        x, q, dq, qd, dqd, ddqd, state = vectors(x=x, q=q, dq=dq, qd=qd, dqd=dqd, ddqd=ddqd, state=state)
         out = sample(params, schedule_of(float(h)), float(t), x, state, q, dq, qd, dqd, ddqd)
         return out.tau, out.x, out.hits, out.held, out.a, out.outputs, out.flags
 
     return run_with_actuation
+
+
+def _entry_point(dispatcher: Any, args: tuple[Any, ...]) -> Any:
+    """The compiled code of ``dispatcher`` for the types of ``args``, called without numba's dispatch (which
+    types every argument, the nested parameter tuples included, at each call: about half of a step's
+    time); the dispatcher itself where numba does not expose it.  The caller passes arguments of
+    exactly those types."""
+    import numba
+
+    compiled = getattr(dispatcher, "overloads", {}).get(tuple(numba.typeof(a) for a in args))
+    entry = getattr(compiled, "entry_point", None)
+    return entry if callable(entry) else dispatcher

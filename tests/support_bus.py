@@ -31,10 +31,12 @@ def patient_sdk(monkeypatch: pytest.MonkeyPatch, latency_ms: float = PATIENT_LAT
 
 
 @contextmanager
-def simulated_bus(config: Any, monkeypatch: pytest.MonkeyPatch, clock: FakeClock | None = None) -> Iterator[tuple[FakeClock, Any]]:
+def simulated_bus(config: Any, monkeypatch: pytest.MonkeyPatch, clock: FakeClock | None = None,
+                  identify: bool = True) -> Iterator[tuple[FakeClock, Any]]:
     """``(clock, emulator)``: the emulator of ``config`` in lockstep with ``clock`` (a new one by
     default), the SDK patient, and the clock's every move waiting for the emulator to handle what
-    the SDK sent it first."""
+    the SDK sent it first.  ``identify=False``: its servos do not carry the emulator's marker, so the
+    backend takes them for an arm's."""
     sdk = pytest.importorskip("dynamixel_sdk")
     from adaptarm.hardware.emulator import BusEmulator
 
@@ -49,7 +51,7 @@ def simulated_bus(config: Any, monkeypatch: pytest.MonkeyPatch, clock: FakeClock
         return written
 
     monkeypatch.setattr(sdk.PortHandler, "writePort", counted)
-    with BusEmulator(config, clock=clock.peek, lockstep=True) as emulator:
+    with BusEmulator(config, clock=clock.peek, lockstep=True, identify=identify) as emulator:
         clock.before_move.append(lambda: emulator.settle(sent[0]))
         try:
             yield clock, emulator

@@ -24,6 +24,10 @@ class BackendError(RuntimeError):
     """The arm did not answer, answered wrongly, or reported a fault (the message says which)."""
 
 
+class WatchdogExpired(BackendError):
+    """The arm stopped driving by itself: its watchdog heard no command for longer than its time."""
+
+
 @dataclass
 class Reading:
     """One sample of the arm: angles [rad], speeds [rad/s], currents [A], the PWM the servos apply,
@@ -36,6 +40,29 @@ class Reading:
     temperature: FloatArray
     error_bits: FloatArray
     stamp: float = field(default_factory=time.perf_counter)
+
+
+_MULTI_PERIOD: dict[int, tuple[Any, Any]] = {}  # id of a loop module -> (the module, its multi-period advance)
+
+
+def _compile_multi_period(fn: Any) -> Any:
+    """A compiled function that runs ``len(held)`` periods of ``fn``'s integrating half and sensor, the
+    ``i``-th under ``held[i]``, without the GIL: ``(params, schedule, t, h, z, held, work, sensor_state)
+    -> (q_m, dq_m, sensor_state)`` after the last, ``z`` advanced in place."""
+    import numba
+
+    integrate, measure = fn.integrate_period, fn.measure
+
+    @numba.njit(nogil=True)
+    def advance(params, schedule, t, h, z, held, work, sensor_state):  # type: ignore[no-untyped-def]
+        n = held.shape[1]
+        q_m, dq_m = z[:n].copy(), z[n:2 * n].copy()
+        for i in range(held.shape[0]):
+            integrate(params, schedule, t + i * h, z, held[i], work)
+            q_m, dq_m, sensor_state = measure(params.measure, sensor_state, z[:n], z[n:2 * n], h)
+        return q_m, dq_m, sensor_state
+
+    return advance
 
 
 class Backend(ABC):
@@ -67,6 +94,11 @@ class Backend(ABC):
 
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name}
+
+    def emulator_report(self) -> dict[str, Any] | None:
+        """On adaptarm's bus emulator (once open): its own lateness since the open (``late``: how many
+        times, ``worst_ms``) and the machine's load (``load``); None on an arm (the default)."""
+        return None
 
     def __enter__(self) -> Backend:
         try:
@@ -165,6 +197,74 @@ class SimBackend(Backend):
         else:
             self.k = 1
         q_m, dq_m, self.sensor_state = self._fn.measure(p.measure, self.sensor_state, self.z[:n], self.z[n:2 * n], h)
+        return self._reading(q_m, dq_m)
+
+    def advance_many(self, duties: FloatArray) -> Reading | None:
+        """What ``write(duties[i]); read()`` does for each row ``i`` in turn, in one call: ``len(duties)``
+        periods of the plant, the ``i``-th under ``duties[i]`` (zero while the torque is off), the sensor
+        sampled after each; the reading after the last (None for no rows).  After the first read only.
+
+        On the compiled engine the periods run in one compiled call that releases the GIL, so that a
+        thread beside it (the bus emulator's) answers meanwhile; the result is the same, bit for bit, as
+        the Python loop, which the Python engine runs.
+        """
+        if not self.is_open or self.k < 1:
+            raise BackendError("sim backend advanced while closed or before its first read")
+        rows = np.array(duties, dtype=float).reshape(-1, self.n_joints)
+        if not self.torque_on:
+            rows[:] = 0.0
+        if rows.shape[0] == 0:
+            return None
+        n, h = self.n_joints, self.h
+        advance = self._multi_period()
+        if advance is None:  # the Python engine: the loop itself
+            for row in rows:
+                self.held = row.copy()
+                self._advance()
+                q_m, dq_m, self.sensor_state = self._fn.measure(self._params.measure, self.sensor_state, self.z[:n],
+                                                                self.z[n:2 * n], h)
+        else:
+            q_m, dq_m, self.sensor_state = advance(self._params, self._schedule, (self.k - 1) * h, h, self.z, rows,
+                                                   self._work, self.sensor_state)
+            self.k += rows.shape[0]
+            self.held = rows[-1].copy()
+        if self.record:
+            self.writes.extend(row.copy() for row in rows)
+        return self._reading(q_m, dq_m)
+
+    def _multi_period(self) -> Any:
+        """The compiled multi-period advance for this backend's loop functions (compiled on first use,
+        once per process and loop module: it calls them, so it is not cached on disk, where it would
+        outlive a change of theirs), or None on the Python engine."""
+        if self.engine != "compiled":
+            return None
+        key = id(self._fn)
+        if key not in _MULTI_PERIOD:
+            _MULTI_PERIOD[key] = (self._fn, _compile_multi_period(self._fn))  # the module kept: its id stays its own
+        return _MULTI_PERIOD[key][1]
+
+    def prepare_advance(self) -> None:
+        """Compile :meth:`advance_many` now (on copies: the plant does not move), so that its first call
+        in a real-time thread does not stall."""
+        advance = self._multi_period()
+        if advance is None or not self.is_open:
+            return
+        args = (self._params, self._schedule, 0.0, self.h, self.z.copy(), np.zeros((1, self.n_joints)),
+                self._work.copy(), self.sensor_state.copy())
+        if advance.signatures:  # compiled already in this process
+            advance(*args)
+            return
+        import logging
+
+        log = logging.getLogger("adaptarm.compile")  # the CLI prints its INFO lines on stderr
+        log.info("compiling the plant's multi-period advance (once per process: it calls the loop's own code) ...")
+        started = time.perf_counter()
+        advance(*args)
+        log.info("compiled the plant's multi-period advance in %.1f s", time.perf_counter() - started)
+
+    def _reading(self, q_m: FloatArray, dq_m: FloatArray) -> Reading:
+        """The reading of the present state, from the sensor's ``q_m`` and ``dq_m``."""
+        n = self.n_joints
         motor = self.act.motor
         servos = np.asarray(motor.servos, float)
         speed = self.act.motor_speed(self.z) if hasattr(self.act, "motor_speed") else self.z[n:2 * n]

@@ -35,6 +35,10 @@ class SupervisorConfig(BaseModel):
     pwm_cap: float = Field(0.4, gt=0, le=1)  # |duty| above it trips (the chain's saturation keeps below)
     frozen_cycles: int | None = Field(100, ge=2)  # identical readings in a row while driving; None: off
     max_missed_in_row: int | None = Field(10, ge=1)  # consecutive missed deadlines; None: off
+    # against adaptarm's bus emulator (its marker read at open), where the arm is software and the lateness
+    # is this machine's: "warn" counts max_missed_in_row being reached (run.json, a warning) instead of
+    # tripping; "trip" trips as on an arm.  A real arm always trips
+    missed_on_emulator: Literal["warn", "trip"] = "warn"
     # a run that completes with more of its deadlines missed (late or skipped) than this fraction is
     # "completed_late" (exit 4): it did not run at its rate, and its log has the gaps; None: off
     max_missed_fraction: float | None = Field(0.01, ge=0, le=1)

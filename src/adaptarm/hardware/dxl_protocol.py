@@ -20,6 +20,7 @@ ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_ACCESS = 0x02, 0x03, 0x04, 0x07
 
 # XM540-W270 control table (e-manual): address, size
 MODEL_NUMBER, XM540_W270 = (0, 2), 1120
+MODEL_INFORMATION = (2, 4)  # vendor-defined; adaptarm's emulator puts EMULATOR_MARKER here
 FIRMWARE_VERSION = (6, 1)
 ID = (7, 1)
 OPERATING_MODE = (11, 1)  # 16: PWM control mode
@@ -42,6 +43,15 @@ HW_OVERHEATING, HW_OVERLOAD = 0x04, 0x20
 WATCHDOG_UNIT = 0.020  # s per Bus Watchdog unit
 WATCHDOG_MAX = 127
 WATCHDOG_EXPIRED = 0xFF  # the register's -1: the servo stopped, its goal values are read-only until 0 is written
+
+# adaptarm's bus emulator identifies itself, so that a runner can tell its lateness (this machine's) from an
+# arm's: Model Information reads "AEMU", and the reserved EEPROM bytes 14-19 (no XM540 field; read only
+# once the marker was seen) hold the emulator's own count of the times it ran late since the count was last
+# cleared (a write of zeros, torque off), and the worst of those [0.1 ms, saturating]
+EMULATOR_MARKER = int.from_bytes(b"AEMU", "little")
+EMULATOR_LATE_COUNT = (14, 4)
+EMULATOR_WORST_LATE = (18, 2)
+EMULATOR_LATE_UNIT = 1e-4  # s per unit of EMULATOR_WORST_LATE
 
 
 def crc16(data: bytes) -> int:

@@ -12,11 +12,19 @@ each servo Torque Enable 0, Bus Watchdog 0 and Goal PWM 0 (torque off first: a s
 expired refuses goal values until it is cleared).  Angles, speeds and currents are
 converted with each joint's direction, offset and gear ratio (servo turns per joint turn); a joint driven by several servos (the QArm
 shoulder) sends them the same duty and reads its angle from the first.
+
+At open, the first servo's Model Information (address 2) tells adaptarm's bus emulator
+(:data:`~.dxl_protocol.EMULATOR_MARKER`) from servos: only then does the backend clear and read the
+emulator's own lateness count (:meth:`DynamixelBackend.emulator_report`), so that the runner can say
+whose lateness a late run's was.  The backend waits for a reply blocked on the port (``select``), not
+in the SDK's busy loop, leaving the processor to the rest of the machine (the emulator, on this one).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import select
 from typing import Any
 
 import numpy as np
@@ -24,7 +32,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..errors import ParameterError
 from . import dxl_protocol as P
-from .backends import Backend, BackendError, Reading
+from .backends import Backend, BackendError, Reading, WatchdogExpired
 from .config import DynamixelConfig
 
 SPAN = (P.PRESENT_PWM[0], P.PRESENT_TEMPERATURE[0] + 1 - P.PRESENT_PWM[0])  # 124, 23 bytes
@@ -37,6 +45,34 @@ def _sdk() -> Any:
         raise ParameterError("--backend", "the dynamixel backend needs ROBOTIS' dynamixel-sdk: "
                                           "pip install 'adaptarm[dynamixel]'") from None
     return dynamixel_sdk
+
+
+_WAITING_PORTS: dict[type, type] = {}
+
+
+def waiting_port(sdk: Any) -> type:
+    """The SDK's ``PortHandler`` whose ``readPort`` first waits (``select``, up to the packet's timeout)
+    for bytes when none have arrived, instead of returning at once: the SDK's reply loop calls it until
+    the reply is complete, so it no longer spins a processor that the machine's other work (an emulator
+    on the same machine above all) needs meanwhile.  What it reads, and its timeouts, are the SDK's."""
+    base = sdk.PortHandler
+    if base not in _WAITING_PORTS:
+
+        class WaitingPortHandler(base):  # type: ignore[misc, valid-type]
+            def readPort(self, length: int) -> Any:  # noqa: N802 - the SDK's name
+                serial = getattr(self, "ser", None)
+                fileno = getattr(serial, "fileno", None)
+                if fileno is not None and getattr(self, "packet_timeout", 0) > 0:
+                    left_ms = self.packet_timeout - self.getTimeSinceStart()
+                    if left_ms > 0:
+                        try:  # returns at once when bytes are there
+                            select.select([fileno()], [], [], min(left_ms, 1000.0) / 1000.0)
+                        except (OSError, ValueError):  # a port gone: the SDK's read says so
+                            pass
+                return super().readPort(length)
+
+        _WAITING_PORTS[base] = WaitingPortHandler
+    return _WAITING_PORTS[base]
 
 
 def bus_watchdog_units(setting: int | str, period: float) -> int:
@@ -76,6 +112,7 @@ class DynamixelBackend(Backend):
         self.port: Any = None
         self.is_open = False
         self.stop_failures: list[str] = []
+        self.emulator = False  # the bus is adaptarm's emulator (its marker, read at open)
 
     def _check(self, result: int, error: int, dxl_id: int, what: str) -> None:
         if result != self.sdk.COMM_SUCCESS:
@@ -85,7 +122,7 @@ class DynamixelBackend(Backend):
 
     def open(self) -> None:
         sdk = self.sdk
-        self.port = sdk.PortHandler(self.port_name)
+        self.port = waiting_port(sdk)(self.port_name)
         try:
             opened = self.port.openPort()
         except Exception as exc:  # pyserial raises for a missing device
@@ -105,6 +142,11 @@ class DynamixelBackend(Backend):
             if model != P.XM540_W270:
                 pass  # other X-series models share these addresses; the model is recorded in describe()
             self._write(i, P.TORQUE_ENABLE, 0)
+            if i == self.ids[0]:
+                self.emulator = self._is_emulator(i)
+                if self.emulator:  # its lateness count from this run's start (reserved EEPROM: torque off)
+                    self._write(i, P.EMULATOR_LATE_COUNT, 0)
+                    self._write(i, P.EMULATOR_WORST_LATE, 0)
             self._write(i, P.BUS_WATCHDOG, 0)  # clear an expiry (goal values are read-only until then)
             self._write(i, P.OPERATING_MODE, P.MODE_PWM)
             self._write(i, P.PWM_LIMIT, self.pwm_limit)
@@ -118,6 +160,40 @@ class DynamixelBackend(Backend):
         self.reader = sdk.GroupSyncRead(self.port, self.ph, *SPAN)
         for i in self.ids:
             self.reader.addParam(i)
+
+    def _is_emulator(self, dxl_id: int) -> bool:
+        """Whether servo ``dxl_id``'s Model Information is the emulator's marker (a servo that does not
+        answer this read is taken for a servo: a real arm runs as it always has)."""
+        value, result, error = self.ph.read4ByteTxRx(self.port, dxl_id, P.MODEL_INFORMATION[0])
+        return result == self.sdk.COMM_SUCCESS and not error & 0x7F and value == P.EMULATOR_MARKER
+
+    def emulator_report(self) -> dict[str, Any] | None:
+        """On adaptarm's emulator: how often it ran late itself since this run's open and by how much at
+        worst (``late``, ``worst_ms``), with this machine's one-minute load average (``load``); None on
+        servos.  ``late`` is None when the emulator did not answer the read (a bus fault)."""
+        if not self.emulator:
+            return None
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+        # from the marker on, so that a late reply to an earlier request (after a timeout) is not taken for this one
+        addr = P.MODEL_INFORMATION[0]
+        size = P.EMULATOR_WORST_LATE[0] + P.EMULATOR_WORST_LATE[1] - addr
+        self.port.is_using = False  # after a transfer cut short (the runner asks on its way out of an error)
+        try:
+            serial = getattr(self.port, "ser", None)
+            if serial is not None:
+                serial.reset_input_buffer()
+            data, result, error = self.ph.readTxRx(self.port, self.ids[0], addr, size)
+        except OSError:
+            result, data = None, []
+        raw = bytes(data)
+        if result != self.sdk.COMM_SUCCESS or len(raw) != size or int.from_bytes(raw[:4], "little") != P.EMULATOR_MARKER:
+            return {"late": None, "worst_ms": None, "load": load}
+
+        def field(f: tuple[int, int]) -> int:
+            return int.from_bytes(raw[f[0] - addr:f[0] - addr + f[1]], "little")
+
+        late, worst = field(P.EMULATOR_LATE_COUNT), field(P.EMULATOR_WORST_LATE) * P.EMULATOR_LATE_UNIT
+        return {"late": late, "worst_ms": 1e3 * worst, "load": load}
 
     def _write(self, dxl_id: int, field: tuple[int, int], value: int) -> None:
         addr, size = field
@@ -182,7 +258,7 @@ class DynamixelBackend(Backend):
                 value, result, error = self.ph.read1ByteTxRx(self.port, i, P.BUS_WATCHDOG[0])
                 self._check(result, error, i, "read Bus Watchdog")
                 if value == P.WATCHDOG_EXPIRED:
-                    raise BackendError(self._expired(i))
+                    raise WatchdogExpired(self._expired(i))
 
     def write(self, duty: FloatArray) -> None:
         try:
@@ -210,7 +286,7 @@ class DynamixelBackend(Backend):
                 value, result, error = self.ph.read1ByteTxRx(self.port, i, P.BUS_WATCHDOG[0])
                 self._check(result, error, i, "read Bus Watchdog")
                 if value == P.WATCHDOG_EXPIRED:
-                    raise BackendError(self._expired(i))
+                    raise WatchdogExpired(self._expired(i))
 
     def _expired(self, dxl_id: int) -> str:
         return (f"servo {dxl_id}: its Bus Watchdog expired (no instruction for more than {20 * self.watchdog_units} "
@@ -257,7 +333,10 @@ class DynamixelBackend(Backend):
     def describe(self) -> dict[str, Any]:
         return {"backend": self.name, "port": self.port_name, "ids": self.joints, "baudrate": self.cfg.baudrate,
                 "bus_watchdog_ms": 20 * self.watchdog_units if self.watchdog_units else "off",
-                "emulated": emulated_port(self.port_name)}
+                "emulated": EMULATOR if self.emulator else emulated_port(self.port_name)}
+
+
+EMULATOR = "adaptarm's bus emulator (hw emulate)"  # describe()'s "emulated" once the marker was read
 
 
 def emulated_port(port: str) -> str | None:

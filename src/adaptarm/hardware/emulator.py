@@ -22,6 +22,11 @@ plus one step however loaded the machine is.
 Faults can be injected (:meth:`BusEmulator.inject`): no reply, corrupted CRC, frozen position,
 a hardware-error bit (overload, overheating: the servo also drops its torque, as a real one does),
 slow replies.  ``adaptarm hw emulate CONFIG`` runs it in the foreground and prints the port.
+
+The plant steps that are due run in one compiled call without the GIL
+(:meth:`~adaptarm.hardware.backends.SimBackend.advance_many`).  The emulator identifies itself (Model
+Information reads "AEMU") and counts the times it ran more than :data:`LATE` late in its servos'
+reserved bytes 14-19, so that a runner can tell its lateness (this machine's) from an arm's.
 """
 
 from __future__ import annotations
@@ -42,14 +47,22 @@ FAULTS = ("no_reply", "bad_crc", "frozen", "overload", "overheating", "slow", "c
 # the goal values a watchdog expiry makes read-only: Goal PWM, Goal Current, Goal Velocity, Goal Position
 GOALS = (P.GOAL_PWM, (102, 2), (104, 4), (116, 4))
 MAX_CATCH_UP = 20  # plant steps per pass of the plant thread before it publishes and looks again
+# [s] the emulator counts itself late when its plant thread wakes this long after it was due, or a reply
+# goes out this long after its request was read (half a 500 Hz control period)
+LATE = 0.001
+# [s] the switch interval ``hw emulate`` gives its process (CPython's default is 5 ms): a thread that
+# wants the GIL (the bus thread, with a request to answer) waits at most about this long for it
+SWITCH_INTERVAL = 0.0002
 
 
 class Servo:
     """One XM540-W270's control table."""
 
-    def __init__(self, dxl_id: int) -> None:
+    def __init__(self, dxl_id: int, marker: bool = True) -> None:
         self.table = bytearray(256)
         self.set(P.MODEL_NUMBER, P.XM540_W270)
+        if marker:  # adaptarm's emulator (dxl_protocol.EMULATOR_MARKER): its lateness is this machine's, not an arm's
+            self.set(P.MODEL_INFORMATION, P.EMULATOR_MARKER)
         self.set(P.FIRMWARE_VERSION, 46)
         self.set(P.ID, dxl_id)
         self.set(P.OPERATING_MODE, 3)  # factory default: position control
@@ -129,10 +142,17 @@ class BusEmulator:
         :meth:`state` and :meth:`joints_state`.  For a simulated clock that a test drives, which does
         not move by itself: what the servos do between two packets is then decided by the clock alone,
         not by when a thread happened to run.  With the wall clock, answers would wait on the physics.
+    sleep : what the plant thread sleeps with (a test's fake clock: a late wake-up is that clock moved on).
+    identify : the servos' Model Information reads :data:`~.dxl_protocol.EMULATOR_MARKER`, so that the
+        ``dynamixel`` backend knows it drives this emulator (True; False: plain servos, as a real arm).
+
+    The emulator counts the times it ran late itself (:data:`LATE`: its plant thread woke late, or a
+    reply went out late), whatever the cause (a busy machine, the GIL): ``late_count`` and
+    ``worst_late`` [s], also in every servo's reserved bytes 14-19 (:data:`~.dxl_protocol.EMULATOR_LATE_COUNT`).
     """
 
     def __init__(self, config: HwConfig, *, step: float = 0.001, clock: Any = time.perf_counter,
-                 lockstep: bool = False) -> None:
+                 lockstep: bool = False, identify: bool = True, sleep: Any = time.sleep) -> None:
         from .backends import SimBackend
         from .runner import build_setup
 
@@ -144,9 +164,11 @@ class BusEmulator:
         self.directions = np.asarray(dxl.directions, float)
         self.offsets = np.asarray(dxl.offsets, float)
         self.gear = np.asarray(dxl.gear, float)
-        self.servos = {i: Servo(i) for ids in self.joints for i in ids}
+        self.identify = bool(identify)
+        self.servos = {i: Servo(i, marker=self.identify) for ids in self.joints for i in ids}
         self.step = step
         self.clock = clock
+        self.sleep = sleep
         self.lockstep = bool(lockstep)
         self.lock = threading.Lock()
         self._stop = threading.Event()
@@ -163,6 +185,8 @@ class BusEmulator:
         self.thread: threading.Thread | None = None
         self.requests = 0
         self.handled = 0  # bytes read from the port and answered (settle)
+        self.late_count = 0  # the times the emulator ran late by more than LATE (since it started)
+        self.worst_late = 0.0  # [s] the most it was late
 
     # -- physics ---------------------------------------------------------------------------------
     def _duty(self) -> tuple[np.ndarray, np.ndarray]:
@@ -211,14 +235,18 @@ class BusEmulator:
 
     def _steps(self, due: int, duty: np.ndarray, cut: np.ndarray, t0: float) -> Any:
         """Plant steps up to step ``due`` under ``duty`` (zero from each joint's cut-off); the last
-        reading, or None when no step was due."""
-        reading = None
-        while self.plant.k <= due:
-            start = t0 + (self.plant.k - 1) * self.step  # the step's start on the clock
-            applied = np.where(start >= cut, 0.0, duty)
-            self.plant.write(applied)
-            reading = self.plant.read()
-            self.driven_until[applied != 0.0] = start + self.step
+        reading, or None when no step was due.  The steps run in one call (compiled, without the GIL,
+        on the compiled engine: :meth:`~.backends.SimBackend.advance_many`), so the bus thread answers
+        meanwhile."""
+        k = np.arange(self.plant.k, due + 1)
+        if k.size == 0:
+            return None
+        start = t0 + (k - 1) * self.step  # each step's start on the clock
+        applied = np.where(start[:, None] >= cut, 0.0, duty)
+        reading = self.plant.advance_many(applied)
+        driven = applied != 0.0
+        last = k.size - 1 - np.argmax(driven[::-1], axis=0)  # each joint's last driven step
+        self.driven_until = np.where(driven.any(axis=0), start[last] + self.step, self.driven_until)
         return reading
 
     def _catch_up(self, now: float) -> None:
@@ -257,7 +285,23 @@ class BusEmulator:
         while not self._stop.is_set():
             self._plant_pass()
             left = self.t0 + self.plant.k * self.step - self.clock()  # when the next step is due
-            time.sleep(min(max(left, 0.0002), 0.01))
+            nap = min(max(left, 0.0002), 0.01)
+            due = self.clock() + nap
+            self.sleep(nap)
+            self._late(self.clock() - due)  # the process (or this thread) was not run in time
+
+    def _late(self, seconds: float) -> None:
+        """Count ``seconds`` of the emulator's own lateness if it exceeds :data:`LATE`, and show the count
+        in every servo's reserved bytes (read by the ``dynamixel`` backend once it saw the marker)."""
+        if not seconds > LATE:
+            return
+        with self.lock:
+            self.late_count += 1
+            self.worst_late = max(self.worst_late, float(seconds))
+            units = min(round(seconds / P.EMULATOR_LATE_UNIT), 0xFFFF)
+            for s in self.servos.values():
+                s.set(P.EMULATOR_LATE_COUNT, min(s.get(P.EMULATOR_LATE_COUNT) + 1, 0xFFFFFFFF))
+                s.set(P.EMULATOR_WORST_LATE, max(s.get(P.EMULATOR_WORST_LATE), units))
 
     # -- faults ----------------------------------------------------------------------------------
     def inject(self, kind: str, dxl_id: int, *, delay: float = 0.01) -> None:
@@ -358,6 +402,7 @@ class BusEmulator:
                 break
             arrived = self.clock()  # as close to the bytes' arrival as the emulator sees it
             for item in reader.feed(data):
+                deliberate = False  # a slow fault's delay is the fault, not the emulator's lateness
                 with self.lock:
                     self.requests += 1
                     self._catch_up(arrived)  # lockstep: what happened on the simulated clock before it arrived
@@ -369,10 +414,13 @@ class BusEmulator:
                         self._hear(item, arrived)  # heard first: it arrived before the emulator looked
                         self._watch(arrived)
                         self._present_pwm()
+                        deliberate = any(s.delay for s in self.servos.values())
                         reply = self._answer(item)
                         self._present_pwm()
                 if reply:
                     os.write(self.master, reply)
+                    if not (deliberate or self.lockstep):  # lockstep: the simulated clock does not move here
+                        self._late(self.clock() - arrived)
             self.handled += len(data)
 
     def settle(self, sent: int, timeout: float = 30.0) -> None:
@@ -390,6 +438,7 @@ class BusEmulator:
         """Load the plant (and its compiled code) first, so that the bus answers from the first packet."""
         self.plant.open()
         self.reading = self.plant.read()
+        self.plant.prepare_advance()  # compiled now, not in the plant thread's first pass
         self._publish()
         self.t0 = self.clock()
         for s in self.servos.values():

@@ -25,6 +25,7 @@ import math
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -39,10 +40,16 @@ from ..laws.controllers import AdaptiveController
 from ..scenarios import get_scenario
 from ..simulation.binding import first_call
 from ..trajectories.trajectories import soft_start_reference
-from .backends import Backend, BackendError, SimBackend
+from .backends import Backend, BackendError, SimBackend, WatchdogExpired
 from .config import HwConfig
+from .emulator import LATE
 from .log import LogWriteError, RunLog, columns
 from .supervisor import Supervisor, Trip
+
+
+class EmulatorLateWarning(UserWarning):
+    """Against adaptarm's bus emulator, ``max_missed_in_row`` was reached and, as
+    ``supervisor.missed_on_emulator = "warn"`` asks, the run went on (an arm would have tripped)."""
 
 
 class StopRequested(Exception):
@@ -222,6 +229,9 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
             if requested:
                 raise StopRequested(requested[0])
             backend.open()
+            if backend.emulator_report() is not None:  # adaptarm's emulator: its lateness is this machine's
+                sup.on_missed = cfg.supervisor.missed_on_emulator
+                sup.late_cause = lambda: emulator_cause(backend.emulator_report())
             duty = zero
             t0 = clock()
             q_start = None
@@ -300,12 +310,17 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
             sup.external(max(k, 0) * h, "log", str(exc))
         except BackendError as exc:
             status = "tripped"
-            sup.external(max(k, 0) * h, "communication", str(exc))
+            detail = str(exc)
+            report = _final_report(backend)  # against the emulator: how late it was itself
+            if report is not None:
+                detail += f"; the bus is adaptarm's emulator: {_emulator_note(report, isinstance(exc, WatchdogExpired))}"
+            sup.external(max(k, 0) * h, "communication", detail)
         except Exception as exc:
             status = "error"
             sup.external(max(k, 0) * h, "exception", f"{type(exc).__name__}: {exc}")
             raise
         finally:
+            emulator = _final_report(backend)  # before the stop: it asks the emulator
             # zero PWM on every joint, torque off, close: on every path, each step tried whatever the
             # previous one did, and what failed is reported (signals only set the flag meanwhile)
             for what, fn in (("stop", backend.stop), ("close", backend.close)):
@@ -320,6 +335,8 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
                     status = "log_failed"
                     sup.external(max(k, 0) * h, "log", log.error)
             timing = stats.timing(n_skipped)
+            if emulator is not None:
+                timing["emulator"] = {**emulator, "missed_in_row_waived": dict(sup.waived)}
             late_limit = cfg.supervisor.max_missed_fraction
             if status == "completed" and late_limit is not None and timing["missed_fraction"] > late_limit:
                 status = "completed_late"  # ran to the end, but not at its rate: a script must be able to tell
@@ -331,6 +348,14 @@ def run(cfg: HwConfig, backend: Backend, out: str | Path | None, *, setup: Any =
             if log is not None:
                 log.close(outcome)  # never raises an OSError: log.error, log.info_error say what failed
                 status = log.info["status"]  # log_failed where the file's close failed too
+    waived = sup.waived
+    if waived["times"]:
+        warnings.warn(EmulatorLateWarning(
+            f"{cfg.supervisor.max_missed_in_row} or more deadlines were missed in a row "
+            f"{'once' if waived['times'] == 1 else str(waived['times']) + ' times'} (first at "
+            f"t = {waived['first_time']:.3f} s, at most {waived['most_in_row']} in a row): {waived['why'] or 'cause unknown'}. "
+            "Not tripped: the bus is adaptarm's emulator (supervisor.missed_on_emulator = \"warn\"); an arm trips here"),
+            stacklevel=2)
     return RunOutcome(status, sup.trip, log.total if log is not None else k, timing, out, stop_errors,
                       log_error=log.error if log is not None else None,
                       log_incomplete=log is not None and log.info_error is not None)
@@ -411,10 +436,54 @@ class CycleStats:
                 "missed": n_missed, "skipped": n_skipped, "missed_fraction": n_missed / max(self.ran + n_skipped, 1)}
 
 
+def _final_report(backend: Backend) -> dict[str, Any] | None:
+    """The emulator's lateness report at the run's end (None on an arm); a failed read says so."""
+    try:
+        return backend.emulator_report()
+    except Exception as exc:  # noqa: BLE001 - the stop must follow whatever this does
+        return {"late": None, "worst_ms": None, "load": None, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def emulator_cause(report: dict[str, Any] | None) -> str | None:
+    """Whose lateness it was, against adaptarm's emulator (``report``: :meth:`Backend.emulator_report`):
+    the emulator's (it counted itself late) or the controller's process (the emulator kept up), both on
+    this machine, with its load; None on an arm."""
+    if report is None:
+        return None
+    load = report.get("load")
+    busy = f"machine busy: load {load:.2f}" if load is not None else "machine busy"
+    late = report.get("late")
+    if late is None:
+        return f"the emulator did not report its own lateness ({busy})"
+    if late > 0:
+        times = "once" if late == 1 else f"{late} times"
+        return (f"the emulator fell behind ({busy}): it ran more than {1e3 * LATE:g} ms late {times}, by up to "
+                f"{report.get('worst_ms') or 0.0:.3g} ms")
+    return f"the controller's process ran late ({busy}); the emulator kept up"
+
+
+def _emulator_note(report: dict[str, Any], silence: bool) -> str:
+    """A communication error against the emulator: the machine's load and how late the emulator itself
+    was.  ``silence`` (a watchdog expiry: the controller was silent for longer than the watchdog): both
+    processes run on this machine, so it is this machine's lateness, not the arm's."""
+    load = report.get("load")
+    loaded = f"load {load:.2f}" if load is not None else "load unknown"
+    late = report.get("late")
+    if late is None:
+        itself = "the emulator did not report its own lateness"
+    else:
+        itself = (f"the emulator itself ran more than {1e3 * LATE:g} ms late {'once' if late == 1 else f'{late} times'}"
+                  + (f", by up to {report.get('worst_ms') or 0.0:.3g} ms" if late else ""))
+    if silence:
+        return f"this machine's lateness (machine busy: {loaded}), not the arm's; {itself}"
+    return f"on this machine ({loaded}): {itself}"
+
+
 def lateness(timing: dict[str, Any], backend: dict[str, Any], period: float) -> str | None:
     """Why a run's cycles were late, in a sentence, and whose lateness it was: the arm's bus, the
     controller's computer, or (the port is a pseudo-terminal, or the arm simulated) an emulator on
-    this machine that could not keep up; None when no cycle was late."""
+    this machine that could not keep up; None when no cycle was late.  Against adaptarm's emulator
+    (``timing["emulator"]``: its report) it says whether the emulator counted itself late."""
     late_by = timing.get("late_by") or {}
     n_late = sum(late_by.values())
     if not n_late and not timing.get("skipped"):
@@ -422,10 +491,13 @@ def lateness(timing: dict[str, Any], backend: dict[str, Any], period: float) -> 
     cause = max(late_by, key=lambda k: late_by[k]) if n_late else "wake-up"
     share = f"{late_by.get(cause, 0)} of {n_late} late cycles" if n_late else f"{timing.get('skipped', 0)} skipped cycles"
     ms = 1e3 * period
+    own = emulator_cause(timing.get("emulator"))
     if cause == "bus I/O":
         where = (f"mostly waiting on the bus ({share}; read + write p99 {timing.get('io_p99_us', 0.0) / 1e3:.3g} ms "
                  f"of a {ms:.3g} ms period)")
-        if backend.get("emulated"):
+        if own is not None:
+            whose = f"{own}; the bus is adaptarm's emulator, on this machine: it is not the arm's lateness"
+        elif backend.get("emulated"):
             whose = (f"the port {backend.get('port')} is {backend.get('emulated')}: the emulator, which runs on this "
                      "machine, answered late (a busy machine; it is not the arm's lateness)")
         else:
@@ -438,6 +510,8 @@ def lateness(timing: dict[str, Any], backend: dict[str, Any], period: float) -> 
         where = (f"mostly waking late ({share}; wake-up jitter p99 {timing.get('jitter_p99_us', 0.0) / 1e3:.3g} ms "
                  f"of a {ms:.3g} ms period)")
         whose = "the operating system ran the controller late (a busy machine)"
+    if own is not None and cause != "bus I/O":
+        whose += f"; against adaptarm's emulator: {own}"
     return f"{where}: {whose}"
 
 
@@ -472,13 +546,14 @@ def _check_skips(skip: Mapping[int, int] | None, paced: bool) -> dict[int, int]:
 
 def _sleep_until(deadline: float, clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], Any] = time.sleep) -> None:
-    """Sleep most of the way, then spin the last fraction of a millisecond (sleep overshoots)."""
+    """Sleep until ``deadline``, without spinning: a process that spins through the end of each period
+    is always runnable, and on a busy machine the scheduler makes it wait its turn, for up to tens of
+    ms (a woken sleeper runs at once); the sleep's overshoot is tens of microseconds."""
     while True:
         left = deadline - clock()
         if left <= 0:
             return
-        if left > 0.0015:
-            sleep(left - 0.001)
+        sleep(left)
 
 
 def make_backend(name: str, cfg: HwConfig, setup: Any, port: str | None = None) -> Backend:

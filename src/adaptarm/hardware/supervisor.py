@@ -9,6 +9,7 @@ trip says which rule, which joint, when and with what value.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -61,6 +62,12 @@ class Supervisor:
         self._moved = np.zeros(n_joints)  # what the speed channel says the joint moved meanwhile [rad]
         self._missed_in_row = 0
         self.trip: Trip | None = None
+        # consecutive missed deadlines: "trip" (an arm), or "warn" (adaptarm's emulator, when the runner
+        # knows it drives one): counted in ``waived`` instead; ``late_cause`` (set by the runner) says
+        # whose lateness it was, appended to the trip's detail or kept in ``waived["why"]``
+        self.on_missed: str = "trip"
+        self.late_cause: Callable[[], str | None] | None = None
+        self.waived: dict[str, Any] = {"times": 0, "first_time": None, "most_in_row": 0, "why": None}
 
     def _trip(self, rule: str, joint: int | None, t: float, value: float, detail: str) -> Trip:
         if self.trip is None:
@@ -127,13 +134,26 @@ class Supervisor:
 
     def check_timing(self, t: float, missed: bool, skipped: int = 0) -> Trip | None:
         """After a cycle: ``skipped`` cycles were skipped before it (each a missed deadline), and the
-        cycle itself ``missed`` its deadline or not (on time: the count in a row starts again)."""
+        cycle itself ``missed`` its deadline or not (on time: the count in a row starts again).
+
+        With ``on_missed = "warn"`` reaching ``max_missed_in_row`` does not trip: ``waived`` counts the
+        times it was reached (once per run of misses), the first time, the longest run, and why."""
         limit = self.config.max_missed_in_row
         for miss in (skipped, int(missed)):
+            before = self._missed_in_row
             self._missed_in_row += miss
             if limit is not None and self._missed_in_row >= limit:
-                return self._trip("missed_deadlines", None, t, float(self._missed_in_row),
-                                  f"{self._missed_in_row} deadlines missed in a row")
+                if self.on_missed != "warn":
+                    why = self.late_cause() if self.late_cause is not None else None
+                    return self._trip("missed_deadlines", None, t, float(self._missed_in_row),
+                                      f"{self._missed_in_row} deadlines missed in a row" + (f": {why}" if why else ""))
+                w = self.waived
+                w["most_in_row"] = max(w["most_in_row"], self._missed_in_row)
+                if before < limit:  # this run of misses reached the limit now
+                    w["times"] += 1
+                    if w["first_time"] is None:
+                        w["first_time"] = float(t)
+                        w["why"] = self.late_cause() if self.late_cause is not None else None
         if not missed:
             self._missed_in_row = 0
         return None

@@ -377,12 +377,20 @@ def _scaled_gamma(settings: Any, factor: float) -> Any:
     return float(value) if value.ndim == 0 else value.tolist()
 
 
+NEAR_BOUND = 0.05  # where update_path_check starts the estimate, as a fraction of the bounds' width inside each end
+
+
 def update_path_check(scenario: Scenario, settings: Any, controller: str, horizon: float) -> Check:
     """Every discrete update path the sampled-data controller can take is taken, and each step is right.
 
     The run uses the scenario's gains with ``gamma_delta`` raised (x1, x10, ..., x1e6, the first
-    that exercises every path within the horizon), the ideal actuator and exact sensing.  Each recorded
-    step is compared with an independent computation from the recorded ``r``, ``tau`` and state:
+    that exercises every path within the horizon), the ideal actuator and exact sensing.  Where a
+    raised gain makes the sampled loop diverge before every path was taken (``planar3`` at x5: its
+    estimate, from the bounds' midpoint, never reaches a bound at x1-x3), the gain is not raised
+    further: the gains below it are run again with the estimate starting :data:`NEAR_BOUND` of the
+    bounds' width inside the upper end, then the lower end, which takes the bound paths at the
+    scenario's own gain (a start whose run diverges is skipped and named).  Each recorded step is
+    compared with an independent computation from the recorded ``r``, ``tau`` and state:
 
     - phi_hat: ``phi_hat_{k+1} - phi_hat_k = h Gamma Yd^T r_k`` (3.18);
     - BAC: the step of delta_hat equals a tight ODE solution of (3.33) *in delta_hat itself* with
@@ -391,62 +399,115 @@ def update_path_check(scenario: Scenario, settings: Any, controller: str, horizo
     - PAC: ``delta_hat_{k+1} = clip(delta_hat_k + h s gamma Proj(delta_hat_k, -s tau_k r_k))``; the run
       must have the projection acting and the clip enforcing a bound.
     """
-    from ..laws.kernels import bac_rate
-
     name = "update_paths"
-    for factor in 10.0 ** np.arange(7):
-        trial = settings.model_copy(update={"gamma_delta": _scaled_gamma(settings, factor)}) if controller in ("bac", "pac") else settings
-        setup = ideal_plant(scenario.build(trial, controller))
-        setup = replace(setup, options=setup.options.model_copy(update={"record_every": 1, "record_dt": None}))
-        ctrl = setup.controller
-        assert isinstance(ctrl, AdaptiveController)
-        opts = setup.options.model_copy(update={"t_final": horizon, "mode": "sampled", "state_bound": 1e9})
+    adaptive = controller in ("bac", "pac")
+    factors = 10.0 ** np.arange(7)
+    trial: tuple[float, Any, dict[str, float], dict[str, int]] | None = None
+    diverged: tuple[float, SimulationDiverged] | None = None
+    for factor in factors:
         try:
-            res = simulate(setup.model, ctrl, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts)
+            trial = (factor, None, *_update_path_trial(scenario, settings, controller, horizon, factor, None))
         except SimulationDiverged as exc:
-            return Check(name, False, float("nan"), 0.0, f"the update-path run (gamma_delta x{factor:g}) diverged: {exc}")
-        h = float(res.t[1] - res.t[0])
-        ddqd = setup.trajectory.evaluate_many(res.t)[2]
-        yd = np.array([ctrl.model.regressor(a, b, c) for a, b, c in zip(res.qd, res.dqd, ddqd, strict=True)])
-        phi_step = np.diff(res.phi_hat, axis=0) - h * ctrl.gamma_phi * np.einsum("kij,ki->kj", yd[:-1], res.r[:-1])
-        errors = {"phi_hat": float(np.max(np.abs(phi_step))) / max(1.0, float(np.max(np.abs(res.phi_hat))))}
-        counts: dict[str, int] = {}
-        if isinstance(ctrl, BAC):
-            l = res.states["delta_log_odds"]
-            width = ctrl.upper - ctrl.lower
-            c = res.r * res.tau
-            near = np.abs(l) > np.log(width / 1e-6)  # within 1e-6 of a bound
-            counts["steps within 1e-6 of a bound"] = int(near[:-1].any(axis=1).sum())
-            inside = np.nonzero(np.all(np.abs(l[:-1]) < 10.0, axis=1))[0]
-            pick = inside[np.linspace(0, inside.size - 1, min(40, inside.size)).astype(int)] if inside.size else inside
-            worst = 0.0
-            for k in pick:  # (3.33) in delta_hat coordinates, r tau held over the sample
-                sol = solve_ivp(lambda _t, d, k=k: bac_rate(d, ctrl.lower, ctrl.upper, ctrl.gamma_delta, res.r[k], res.tau[k], ctrl.sign),  # noqa: B023 - solved at once
-                                (0.0, h), res.delta_hat[k], method="DOP853", rtol=1e-12, atol=1e-14)
-                worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - res.delta_hat[k + 1]) / width)))
-            far = np.nonzero(near[:-1].any(axis=1))[0]
-            for k in far[:: max(1, far.size // 200)]:  # next to a bound: exact solution in log-odds, kh = -s gamma W r tau h
-                exact = l[k] - ctrl.sign * ctrl.gamma_delta * width * c[k] * h
-                worst = max(worst, float(np.max(np.abs(exact - l[k + 1]) / np.maximum(1.0, np.abs(exact)))))
-            errors["delta_hat (3.33) step"] = worst
-        elif isinstance(ctrl, PAC):
-            dh = res.delta_hat
-            y = -ctrl.sign * res.tau * res.r
-            proj = projection_reference(dh, y, ctrl.lower, ctrl.upper, ctrl.eps)  # not the kernel: no shared bug
-            want = np.clip(dh[:-1] + h * ctrl.sign * ctrl.gamma_delta * proj[:-1], ctrl.lower, ctrl.upper)
-            errors["delta_hat projection step"] = float(np.max(np.abs(want - dh[1:])))
-            counts["samples with the projection acting"] = int(np.any(proj[:-1] != y[:-1], axis=1).sum())
-            counts["bound enforcements (clip)"] = int(sum(res.bound_enforcements))
-        if all(v > 0 for v in counts.values()):
+            diverged = (factor, exc)
             break
+        if _all_taken(trial[3]):
+            break
+    skipped: list[str] = []
+    if adaptive and diverged is not None and (trial is None or not _all_taken(trial[3])):
+        # the gain cannot be raised further: reach the bounds from a start next to them instead
+        ctrl = scenario.build(settings, controller).controller
+        assert isinstance(ctrl, _EffectivenessEstimating)
+        width = np.asarray(ctrl.upper - ctrl.lower, dtype=float)
+        near = {"upper": np.asarray(ctrl.upper) - NEAR_BOUND * width, "lower": np.asarray(ctrl.lower) + NEAR_BOUND * width}
+        for factor in factors[factors < diverged[0]]:
+            for end, start in near.items():
+                try:
+                    found = (factor, end, *_update_path_trial(scenario, settings, controller, horizon, factor, start))
+                except SimulationDiverged as exc:
+                    skipped.append(f"x{factor:g} from next to the {end} bound diverged at t = {exc.time:.3g} s")
+                    continue
+                trial = found  # none so far took every path
+                if _all_taken(found[3]):
+                    break
+            if trial is not None and _all_taken(trial[3]):
+                break
+    if trial is None:
+        assert diverged is not None
+        return Check(name, False, float("nan"), 0.0,
+                     f"the update-path run (gamma_delta x{diverged[0]:g}) diverged: {diverged[1]}"
+                     + (f"; {'; '.join(skipped)}" if skipped else ""))
+    factor, end, errors, counts = trial
     worst = max(errors.values())
     tol = 1e-9
     taken = ", ".join(f"{k}: {v}" for k, v in counts.items())
+    started = ""
+    if diverged is not None and adaptive:
+        started = (f"; gamma_delta x{diverged[0]:g} diverged at t = {diverged[1].time:.3g} s"
+                   + (f", so the estimate started {100 * NEAR_BOUND:g} % of its bounds' width inside the {end} bound"
+                      if end is not None else "") + (f" ({'; '.join(skipped)})" if skipped else ""))
     detail = (f"max step error vs independent computation ({', '.join(f'{k} {v:.1e}' for k, v in errors.items())}); "
-              f"sampled run at gamma_delta x{factor:g}, {horizon:.3g} s" + (f"; {taken}" if taken else ""))
-    if counts and not all(v > 0 for v in counts.values()):
-        return Check(name, False, worst, tol, "vacuous: a path was never taken even at gamma_delta x1e6; " + detail)
+              f"sampled run at gamma_delta x{factor:g}, {horizon:.3g} s" + (f"; {taken}" if taken else "") + started)
+    if counts and not _all_taken(counts):
+        return Check(name, False, worst, tol, "vacuous: a path was never taken even at gamma_delta "
+                     f"x{factors[-1] if diverged is None else factor:g}; " + detail)
     return Check(name, worst <= tol, worst, tol, detail)
+
+
+def _all_taken(counts: dict[str, int]) -> bool:
+    return all(v > 0 for v in counts.values())
+
+
+def _update_path_trial(scenario: Scenario, settings: Any, controller: str, horizon: float, factor: float,
+                       start: FloatArray | None) -> tuple[dict[str, float], dict[str, int]]:
+    """One run of :func:`update_path_check`: ``gamma_delta`` times ``factor``, the estimate from ``start``
+    (None: the scenario's own); the step errors and the paths' counts.  Raises SimulationDiverged."""
+    from ..laws.kernels import bac_rate
+
+    update: dict[str, Any] = {}
+    if controller in ("bac", "pac"):
+        update["gamma_delta"] = _scaled_gamma(settings, factor)
+        if start is not None:
+            update["delta_hat0"] = [float(v) for v in start]
+    trial = settings.model_copy(update=update) if update else settings
+    setup = ideal_plant(scenario.build(trial, controller))
+    setup = replace(setup, options=setup.options.model_copy(update={"record_every": 1, "record_dt": None}))
+    ctrl = setup.controller
+    assert isinstance(ctrl, AdaptiveController)
+    opts = setup.options.model_copy(update={"t_final": horizon, "mode": "sampled", "state_bound": 1e9})
+    res = simulate(setup.model, ctrl, setup.trajectory, setup.effectiveness, setup.q0, setup.dq0, opts)
+    h = float(res.t[1] - res.t[0])
+    ddqd = setup.trajectory.evaluate_many(res.t)[2]
+    yd = np.array([ctrl.model.regressor(a, b, c) for a, b, c in zip(res.qd, res.dqd, ddqd, strict=True)])
+    phi_step = np.diff(res.phi_hat, axis=0) - h * ctrl.gamma_phi * np.einsum("kij,ki->kj", yd[:-1], res.r[:-1])
+    errors = {"phi_hat": float(np.max(np.abs(phi_step))) / max(1.0, float(np.max(np.abs(res.phi_hat))))}
+    counts: dict[str, int] = {}
+    if isinstance(ctrl, BAC):
+        l = res.states["delta_log_odds"]
+        width = ctrl.upper - ctrl.lower
+        c = res.r * res.tau
+        near = np.abs(l) > np.log(width / 1e-6)  # within 1e-6 of a bound
+        counts["steps within 1e-6 of a bound"] = int(near[:-1].any(axis=1).sum())
+        inside = np.nonzero(np.all(np.abs(l[:-1]) < 10.0, axis=1))[0]
+        pick = inside[np.linspace(0, inside.size - 1, min(40, inside.size)).astype(int)] if inside.size else inside
+        worst = 0.0
+        for k in pick:  # (3.33) in delta_hat coordinates, r tau held over the sample
+            sol = solve_ivp(lambda _t, d, k=k: bac_rate(d, ctrl.lower, ctrl.upper, ctrl.gamma_delta, res.r[k], res.tau[k], ctrl.sign),  # noqa: B023 - solved at once
+                            (0.0, h), res.delta_hat[k], method="DOP853", rtol=1e-12, atol=1e-14)
+            worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - res.delta_hat[k + 1]) / width)))
+        far = np.nonzero(near[:-1].any(axis=1))[0]
+        for k in far[:: max(1, far.size // 200)]:  # next to a bound: exact solution in log-odds, kh = -s gamma W r tau h
+            exact = l[k] - ctrl.sign * ctrl.gamma_delta * width * c[k] * h
+            worst = max(worst, float(np.max(np.abs(exact - l[k + 1]) / np.maximum(1.0, np.abs(exact)))))
+        errors["delta_hat (3.33) step"] = worst
+    elif isinstance(ctrl, PAC):
+        dh = res.delta_hat
+        y = -ctrl.sign * res.tau * res.r
+        proj = projection_reference(dh, y, ctrl.lower, ctrl.upper, ctrl.eps)  # not the kernel: no shared bug
+        want = np.clip(dh[:-1] + h * ctrl.sign * ctrl.gamma_delta * proj[:-1], ctrl.lower, ctrl.upper)
+        errors["delta_hat projection step"] = float(np.max(np.abs(want - dh[1:])))
+        counts["samples with the projection acting"] = int(np.any(proj[:-1] != y[:-1], axis=1).sum())
+        counts["bound enforcements (clip)"] = int(sum(res.bound_enforcements))
+    return errors, counts
 
 
 def bounds_check(setup: Setup, horizon: float) -> Check:

@@ -226,3 +226,34 @@ def spectral_norm_upper(entries: Sequence[Sequence[arb]]) -> float:
 def sigma_max(matrix: FloatArray) -> float:
     """The largest singular value of a float matrix (not rigorous: heuristics and sampled bounds)."""
     return float(np.linalg.norm(matrix, 2))
+
+
+def lower(x: arb) -> float:
+    """A float <= every point of ``x`` (the mirror of :func:`upper`)."""
+    return -upper(-x)
+
+
+def symmetric_min_eigen_lower(entries: Sequence[Sequence[arb]]) -> float:
+    """A float <= ``lambda_min(A)`` for every symmetric matrix ``A`` inside the ball matrix ``entries`` (n x n).
+
+    Only the upper triangle is read (``A`` is symmetric).  ``A = C + D`` with ``C`` the exact midpoints
+    and ``D`` symmetric, ``|D_ij| <= rad_ij``, so by Weyl's inequality ``lambda_min(A) >= lambda_min(C) -
+    ||D||_2 >= lambda_min(C) - ||rad||_F``.  ``lambda_min(C) >= t`` is proved by showing ``C - t I``
+    positive definite (:func:`_cholesky_positive`) for a ``t`` just below NumPy's estimate; if no such
+    ``t`` is proved, ``-inf`` (no claim) is returned.
+    """
+    n = len(entries)
+    mids = [[entries[min(i, j)][max(i, j)].mid() for j in range(n)] for i in range(n)]
+    rad2 = arb(0)
+    for i in range(n):
+        for j in range(n):
+            r = entries[min(i, j)][max(i, j)].rad()
+            rad2 += r * r
+    c = np.array([[float(x) for x in row] for row in mids])  # midpoints are 53-bit: exact
+    estimate = float(np.linalg.eigvalsh(c)[0])
+    for factor in (1e-12, 1e-9, 1e-6, 1e-3):
+        t = arb(estimate - factor * max(abs(estimate), 1e-300) - 1e-300)
+        shifted = [[mids[i][j] - (t if i == j else arb(0)) for j in range(n)] for i in range(n)]
+        if _cholesky_positive(shifted):
+            return lower(t - rad2.sqrt())
+    return -math.inf

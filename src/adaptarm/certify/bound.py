@@ -324,6 +324,19 @@ def sampled_lower(
     return best_value, at
 
 
+def residual_at_zero_error(model: KernelModel, mu: FloatArray, region: Region, rng: np.random.Generator, points: int) -> float:
+    """The largest ``||X(w, 0)||`` (``auxiliary_term`` on the trajectory itself) at ``points`` seeded desired
+    states of the region: 0 up to rounding when the regressor covers the plant."""
+    lo, hi = _region_arrays(region)
+    n = region.n_joints
+    worst = 0.0
+    for _ in range(points):
+        v = rng.uniform(lo, hi)
+        qd, dqd, ddqd = v[:n], v[n : 2 * n], v[2 * n : 3 * n]
+        worst = max(worst, float(np.linalg.norm(auxiliary_term(model, qd, dqd, qd, dqd, ddqd, mu))))
+    return worst
+
+
 def check_against_reference(form: TwoLinkForm, region: Region, rng: np.random.Generator, points: int) -> float:
     """The largest ``|X_balls - auxiliary_term|`` at ``points`` seeded points of the region (point balls);
     a :class:`CertificationError` above :data:`POINT_TOLERANCE`, or where a ball misses the reference by more."""
@@ -411,6 +424,10 @@ def ratio_bound(
         reason = f"{dims} coordinates exceed max_dims = {max_dims}: bisection is intractable"
     if reason:
         lower, at = sampled_lower(model, mu, region, rng, samples=samples, starts=starts)
+        residual = residual_at_zero_error(model, mu, region, rng, points=check_points)
+        if residual > POINT_TOLERANCE:
+            reason += (f"; X(w, 0) is not 0 at sampled desired states (largest ||X|| = {residual:.3g} N m at z = 0): the "
+                       "regressor does not cover the plant, so ||X|| / ||z|| is unbounded near z = 0 and no rho bounds it")
         return RatioBound(status=SAMPLED, upper=None, lower=lower, gap=None, lower_at=at, jacobian_lower=None, boxes=0,
                           converged=False, rel_tol=float(rel_tol), method=f"sampled: {samples} points, {starts} L-BFGS-B "
                           f"maximisations (seed {seed})", reason=reason + "; the figure is sampled, not certified",

@@ -24,6 +24,8 @@ from ..errors import SimulationDiverged
 from ..scenarios import get_scenario
 from ..simulation.result import SimulationResult
 from .artifacts import ArtifactCache
+from .ch4_certified import certified_column, certified_gains, table_values
+from .ch4_certified import markdown as certified_markdown
 from .common import ROWS, derived_key, perfect_tracking_for, perfect_tracking_rows, run_figure
 from .render import table_md
 from .store import RunOutcome, run_or_load
@@ -44,16 +46,24 @@ TABLE_4_1_ROWS = (
 )
 
 
-def _table_4_1(results: dict[str, SimulationResult], perfect: TorqueIntegrals) -> pd.DataFrame:
+def _table_4_1(results: dict[str, SimulationResult], perfect: TorqueIntegrals,
+               certified: dict[str, list[float] | None] | None = None) -> pd.DataFrame:
+    """Table 4.1: ours beside the thesis's per law, and with ``certified`` (law -> the four figures under
+    its best certified gains, None: not certifiable) a "certified gains" column per law (issue 20)."""
     rows = []
+    kinds = ("ours", "thesis") + (("certified gains",) if certified is not None else ())
     for i, name in enumerate(TABLE_4_1_ROWS):
         row: dict[str, Any] = {"metric": name}
         for c in CONTROLLERS:
             m = results[c].metrics
             row[f"{c.upper()} ours"] = (m.ise + m.ist)[i]
             row[f"{c.upper()} thesis"] = THESIS_TABLE_4_1[c][i]
+            if certified is not None:
+                value = certified.get(c)
+                row[f"{c.upper()} certified gains"] = "not certifiable" if value is None and c == "sac" else \
+                    certified_column(value, i)
         rows.append(row)
-    columns = [f"{c.upper()} {w}" for c in CONTROLLERS for w in ("ours", "thesis")]
+    columns = [f"{c.upper()} {w}" for c in CONTROLLERS for w in kinds]
     rows += perfect_tracking_rows(perfect, columns, ("joint 1", "joint 2"))
     return pd.DataFrame(rows)
 
@@ -141,12 +151,15 @@ TRACE_EVERY = 10  # traces at 100 Hz: the figures need no more, the metrics are 
 
 def chapter4_report(
     root: Path, *, resume: bool = True, sensitivity: bool = True, console: Console | None = None,
-    overrides: dict[str, Any] | None = None, cache: ArtifactCache | None = None,
+    overrides: dict[str, Any] | None = None, cache: ArtifactCache | None = None, certified: bool = True,
 ) -> tuple[dict[str, RunOutcome], str]:
     """Run (or load) the chapter 4 study under ``root/ch4`` and return its outcomes and its Markdown
     section (figures written under ``root/ch4/figures``, each with its interactive twin; figures and
     derived numbers made before from the same inputs are reused from ``cache``, default: the artifact
     cache of ``root``, :mod:`.artifacts`).
+
+    With ``certified`` (default), Table 4.1 gets a "certified gains" column per law: the runs under the
+    best certified gains of a coarse gain search, cached like the figures (:mod:`.ch4_certified`).
 
     Raises :class:`~adaptarm.errors.SimulationDiverged` if a default run diverged (there is no Table
     4.1 without it)."""
@@ -185,13 +198,18 @@ def chapter4_report(
                                 lambda res=res, kind=kind: res.plot(kind), lambda res=res, kind=kind: result_panels(res, kind),
                                 code=("adaptarm.simulation.result",))
             figures.append((caption, png))
-    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides, cache=cache)
+    answer = None
+    if certified:
+        answer = certified_gains(Path(root), ch4_overrides, cache)
+    md = _markdown(results, outcomes, figures, sensitivity, time.perf_counter() - started, ch4_overrides, cache=cache,
+                   certified=answer)
     return outcomes, md
 
 
 def _markdown(
     results: dict[str, SimulationResult], outcomes: dict[str, RunOutcome], figures: list[tuple[str, str]],
     sensitivity: bool, wall: float, overrides: dict[str, Any] | None = None, cache: ArtifactCache | None = None,
+    certified: dict[str, Any] | None = None,
 ) -> str:
     settings = results["pac"].meta["settings"]
     t_run = results["pac"].metrics.duration
@@ -215,7 +233,7 @@ def _markdown(
         "",
         "## Table 4.1 beside the thesis",
         "",
-        table_md(_table_4_1(results, perfect)),
+        table_md(_table_4_1(results, perfect, None if certified is None else table_values(certified))),
         "",
         r"Ours: error integrals $\int_0^T e_i^2 \, dt$ of $e = q_d - q$ and torque integrals $\int_0^T \tau_i^2 \, dt$ "
         f"of the *commanded* torque over the run (T = {t_run:g} s). Thesis: the values printed in Table 4.1 under "
@@ -226,6 +244,7 @@ def _markdown(
         "",
         r"commanded $\tau^* / (1 + \delta)$.",
         "",
+        *(certified_markdown(certified) if certified is not None else []),
         "### The thesis's torque rows against perfect tracking",
         "",
         table_md(check),

@@ -263,9 +263,11 @@ def _verdicts(table: str) -> dict[str, bool]:
 
 def _check_verify_urdf(ws: Path, ran: Ran) -> None:
     verdicts = _verdicts(ran.stdout)
-    # the README: urdf:PATH keeps the generic gains, so (3.29) fails and verify exits 1 and says so; the
-    # model's identities hold on every shipped file
-    assert verdicts.get("bounding_function_3_29") is False, verdicts
+    # the README: urdf:PATH keeps the generic gains, so (3.29) fails and lyapunov_proof_pac is vacuous, and
+    # verify exits 1 and says so; every other check passes (update_paths from next to a bound: the raised
+    # gain diverges), and the model's identities hold on every shipped file
+    assert verdicts.get("bounding_function_3_29") is False and verdicts.get("lyapunov_proof_pac") is False, verdicts
+    assert {name for name, ok in verdicts.items() if not ok} == {"bounding_function_3_29", "lyapunov_proof_pac"}, verdicts
     model = ("inertia_symmetric", "inertia_positive_definite", "skew_symmetry", "regressor_identity",
              "forward_inverse_dynamics")
     assert all(verdicts.get(name) for name in model), verdicts
@@ -428,6 +430,20 @@ NORMAL: dict[str, Outcome] = {
     "adaptarm verify thesis-ch4 --controller pac --json": Outcome(
         '{"checks": [...]}; on the thesis\'s settings bounding_function_3_29 fails (1.58 against rho = 0.35): exit 1',
         exit=frozenset({1}), check=_check_verify_ch4),
+    "adaptarm certify thesis-ch4 --controller pac": Outcome(  # issue 20
+        "the thesis's gains: ratio_3_29 fails (3.588 against rho = 0.35): exit 1", exit=frozenset({1}),
+        files=("out/certify-thesis-ch4-pac/certificate.json",), output=(r"ratio_3_29: fails",)),
+    "adaptarm certify thesis-ch4 --controller pac --set rho=4.1 --set q0=0,0 --out out/cert-pac": Outcome(
+        "every premise certified: exit 0", files=("out/cert-pac/certificate.json",), output=(r"verdict: certified",)),
+    "adaptarm verify thesis-ch4 --controller pac --set rho=4.1 --set q0=0,0 --certificate out/cert-pac/certificate.json":
+        Outcome("the run stays inside the region and every certificate check passes", output=(r"certificate_region",)),
+    "adaptarm certify thesis-ch4 --controller pac --search": Outcome(  # issue 20, item 4
+        "the best certified gains beside the best of all, with both costs: exit 0", output=(
+            r"best certified", r"best of all", r"what certainty costs"),
+        files=("out/certify-search-thesis-ch4-pac/search.json", "out/certify-search-thesis-ch4-pac/certificate.json")),
+    "adaptarm certify thesis-ch4 --controller bac --search --grid kn=1,2,4 --budget 6 --set t_final=10 "
+    "--out out/search-bac": Outcome("6 of the grid's 37 candidates run, the thesis's gains among them", output=(
+        r"6 of 37 grid points run \(budget 6, seed 0\)",), files=("out/search-bac/search.json",)),
     "adaptarm run qarm-deficiency80 --controller bac --set fidelity=limits": Outcome("a QArm run with joint limits"),
     "adaptarm validate lab.mat --map lab-map.toml": Outcome(
         "a log beside its closed- and open-loop replays", before=_lab_recording,
@@ -450,9 +466,11 @@ SLOW: dict[str, Outcome] = {
     "adaptarm identify out/hw-qarm-pac-60 --out fit": Outcome(
         "parameters, friction, effectiveness from the hw run's log (its gaps split into stretches)",
         files=("fit/identify.md", "fit/identify.json", "fit/identify.csv"), check=_check_identify),
-    # The Dynamixel flow is here, not in make test: the emulator steps its plant in Python and still falls
-    # behind a 2 ms cycle when the machine is busy (5 of 7 runs tripped missed_deadlines at load 1.5-2.3),
-    # so on a shared CI machine it fails for reasons that are not the code's (issue 21 item 1, open)
+    # The Dynamixel flow is here, not in make test: paced to the wall clock, two processes beside the machine's
+    # other work. Against the emulator missed deadlines warn instead of tripping (issue 21 item 1), but on a
+    # machine loaded beyond its cores the controller can still be kept off the processor for longer than the
+    # servos' 20 ms Bus Watchdog, which trips (as it must), naming this machine's lateness
+    # (tests/test_emulator_lateness.py holds the flow to that)
     "adaptarm hw emulate examples/dynamixel-2dof.toml": Outcome(
         "prints the pseudo-terminal (e.g. /dev/pts/3) and emulates the bus until Ctrl-C or SIGTERM, then exit 130",
         exit=frozenset({130}), background=True, wallclock=True),

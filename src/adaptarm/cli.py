@@ -1,5 +1,5 @@
-"""Command line: ``adaptarm run | verify | reproduce | campaign | sweep | sweep-report | hw | identify | validate |
-scenarios``.
+"""Command line: ``adaptarm run | verify | certify | reproduce | campaign | sweep | sweep-report | hw | identify |
+validate | scenarios``.
 
 Exit codes: 0 success, 1 a verification check failed (or a hardware run tripped its supervisor), 2 bad
 input, 3 the simulation diverged or its result is invalid (non-finite metrics, an estimate outside its
@@ -68,6 +68,27 @@ def _parser() -> argparse.ArgumentParser:
     ver.add_argument("--seed", type=int, default=0, help="seed of the random test points (default 0)")
     ver.add_argument("--horizon", type=float, default=None,
                      help="length of the run-based checks [s] (default 5, or t_final if shorter)")
+    ver.add_argument("--certificate", type=Path, metavar="FILE",
+                     help="also check the run against a certificate.json of 'adaptarm certify' (its region and premises)")
+
+    cert = sub.add_parser("certify", help="prove the stability argument's premises over a region (certificate.json)")
+    common(cert)
+    cert.add_argument("--region", type=Path, metavar="FILE.toml",
+                      help="the region's entries (a [region] table: qd, dqd, ddqd, e, r, delta_hat, delta); "
+                           "--set region.KEY=VALUE overrides one")
+    cert.add_argument("--out", type=Path, help="write DIR/certificate.json (default out/certify-SCENARIO-CONTROLLER)")
+    cert.add_argument("--horizon", type=float, default=None, help="span of the default trajectory box [s] (default t_final)")
+    cert.add_argument("--rel-tol", type=float, default=0.05, help="branch and bound's relative gap (default 0.05)")
+    cert.add_argument("--max-boxes", type=int, default=20000, help="at most this many ball evaluations (default 20000)")
+    cert.add_argument("--seed", type=int, default=0, help="seed of the sampled bounds (default 0)")
+    cert.add_argument("--search", action="store_true",
+                      help="search the gains for the best cost subject to the certified premises (search.json)")
+    cert.add_argument("--grid", action="append", default=[], metavar="GAIN=V1,V2,...",
+                      help="with --search: the values of one gain (rho, kn, kr, mu, gamma_phi, gamma_delta; rho=auto; "
+                           "per joint: kr=[[0.5,0.6],[1,1.2]]); repeatable")
+    cert.add_argument("--budget", type=int, default=None, help="with --search: at most this many runs (default: the grid)")
+    cert.add_argument("--cost", default=None, help="with --search: the metric to minimise, summed over joints (default ise)")
+    cert.add_argument("--workers", type=int, default=None, help="with --search: processes of its sweep (default 1)")
 
     rep = sub.add_parser("reproduce", help="reproduce thesis chapters 4 and 5 (in simulation) and write one report")
     rep.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
@@ -270,6 +291,13 @@ def _run(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
+def _certify(args: argparse.Namespace, out: Console) -> int:
+    """``adaptarm certify``: the work is in :mod:`adaptarm.certify.cli`."""
+    from .certify.cli import run_certify
+
+    return run_certify(args, out, _print_table, _check_writable)
+
+
 def _check_controller(scenario: Any, controller: str) -> None:
     try:
         scenario.check_controller(controller)
@@ -304,7 +332,14 @@ def _verify(args: argparse.Namespace, out: Console) -> int:
                                           " (set t_final too for a longer check)")
     if args.seed < 0:
         raise ParameterError("--seed", f"must be >= 0, got {args.seed}")
+    certificate = None
+    if args.certificate is not None:  # issue 20: refused before any work if made for another closed loop
+        from .certify.cli import certificate_checks, matching_certificate
+
+        certificate = matching_certificate(scenario, settings, args.controller, args.certificate)
     checks = run_verification(scenario, settings, args.controller, seed=args.seed, horizon=args.horizon)
+    if certificate is not None:  # the run against the certificate's region and premises
+        checks = [*checks, *certificate_checks(scenario, settings, args.controller, certificate, args.horizon)]
     passed = all(c.passed for c in checks)
     if args.json:
         print(dumps_strict({"scenario": scenario.name, "controller": args.controller, "passed": passed,
@@ -505,7 +540,7 @@ def _hw(args: argparse.Namespace, out: Console) -> int:
 def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
     import time
 
-    from .hardware.emulator import FAULTS, BusEmulator
+    from .hardware.emulator import FAULTS, SWITCH_INTERVAL, BusEmulator
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ParameterError("--duration", f"must be a finite number of seconds > 0, got {args.duration}")
@@ -521,6 +556,8 @@ def _hw_emulate(args: argparse.Namespace, cfg: Any, out: Console) -> int:
         if kind not in FAULTS:
             raise ParameterError("--fault", f"kind must be one of {', '.join(FAULTS)}, got {kind!r}")
         faults.append((at, kind, dxl_id))
+    # this process is the emulator's: its bus thread waits at most this long for the GIL with a request to answer
+    sys.setswitchinterval(SWITCH_INTERVAL)
     with BusEmulator(cfg) as emu:
         ids = [i for ids in cfg.dynamixel.ids for i in ids]
         unknown = [i for _, _, i in faults if i not in ids]
@@ -755,7 +792,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers: dict[str, Any] = {
         "run": _run, "verify": _verify, "reproduce": _reproduce, "campaign": _campaign, "scenarios": _scenarios,
         "sweep": _sweep, "sweep-report": _sweep_report, "hw": _hw, "identify": _identify,
-        "validate": _validate, "fit-ch5": _fit_ch5,
+        "validate": _validate, "fit-ch5": _fit_ch5, "certify": _certify,
     }
     previous = signal.getsignal(signal.SIGTERM)
     # a hardware run handles its signals itself (it stops the arm first); only the main thread may set one

@@ -20,8 +20,12 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/adaptarm reproduce --out $(OUT)
 
+# the suite on every core (pytest-xdist: numba's compiles are most of its time), then the few tests that
+# follow the real clock on their own, so that their load is what they measure
+JOBS ?= auto
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q -m "not slow"
+	MPLBACKEND=Agg $(BIN)/python -m pytest tests src/adaptarm --doctest-modules -q -m "not slow and not wallclock" -n $(JOBS)
+	MPLBACKEND=Agg $(BIN)/python -m pytest tests -q -m "wallclock and not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

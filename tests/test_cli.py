@@ -181,3 +181,17 @@ def test_the_validate_and_verify_tables_keep_every_number_whole_at_80_columns(tm
     cells = _cells(text)
     for check in json.loads(out)["checks"]:
         assert {check["name"], f"{check['value']:.3g}", f"{check['tolerance']:.3g}"} <= cells, check["name"]
+
+
+def test_an_error_message_is_one_line_whatever_the_width():
+    """Piped stderr (no terminal, COLUMNS=40): the error is printed as one line, never folded at the width,
+    so that a path, a key or a number in it can be copied from a log whole."""
+    import os
+
+    env = dict(os.environ, COLUMNS="40")
+    done = subprocess.run([sys.executable, "-m", "adaptarm", "run", "thesis-ch4", "--set", "no_such_setting_with_a_long_name=1"],
+                          capture_output=True, text=True, env=env, check=False)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: no_such_setting_with_a_long_name: unknown setting"), lines
+    assert len(lines[0]) > 200 and "valid keys: " in lines[0] and "t_final" in lines[0]

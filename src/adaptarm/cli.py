@@ -34,7 +34,9 @@ from .errors import GainConditionWarning, ParameterError, ResultInvalid, Simulat
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_LATE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a reader that left (`| head`)
 
-err_console = Console(stderr=True, emoji=False, highlight=False)  # user text is shown as typed
+# user text is shown as typed; a message is one line, never folded at the console's width (a path or a
+# number cut in two cannot be copied from a log), and the terminal wraps it for the eye
+err_console = Console(stderr=True, emoji=False, highlight=False, soft_wrap=True)
 
 
 class _StderrLines(logging.Handler):

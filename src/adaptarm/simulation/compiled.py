@@ -286,8 +286,11 @@ def run_compiled(components: B.LoopComponents, q0: np.ndarray, dq0: np.ndarray,
             first_call(module, "loop", components, args.params, args.schedule, args.state,
                        D.allocate_records(args.sizes, 1), D.allocate_tallies(args.sizes), 0, 0)
             out = B.run_loop(module.loop, args, opts)
-            first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
-            guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, args.params), first)
+            if int(opts.record_every) == 1:  # the run's own first rows are the first samples, row for row
+                guard = out
+            else:
+                first = opts.model_copy(update={"t_final": min(opts.t_final, 2.0 * opts.period), "record_every": 1})
+                guard = B.run_loop(module.loop, B.loop_arguments(components, q0, dq0, first, args.params), first)
     except NumbaError as exc:  # compiled on first call: a kernel outside numba's nopython subset
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
         names = ", ".join(f"{alias} {getattr(fn, '__qualname__', fn)!s}" for alias, fn in kernels.items())

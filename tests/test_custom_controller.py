@@ -1,27 +1,15 @@
 """The README's "Writing your own controller" example runs compiled, and its state appears by name."""
 
-import importlib.util
-import re
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+from .support_readme import load_readme_example
 
 
 def load_example(tmp_path):
-    text = README.read_text()
-    block = re.search(r"<!-- example: custom-controller -->\n```python\n(.*?)```", text, re.S)
-    assert block, "the README lost its custom-controller example"
-    path = tmp_path / "readme_custom_controller.py"
-    path.write_text(block.group(1))
-    spec = importlib.util.spec_from_file_location("readme_custom_controller", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["readme_custom_controller"] = module  # importable by name, as from a user's file
-    spec.loader.exec_module(module)
-    return module
+    return load_readme_example("custom-controller", "readme_custom_controller", tmp_path)
 
 
 @pytest.fixture

@@ -1,28 +1,18 @@
 """The README's allocation-free-form example: declared on its pure kernel, found by the compiled loop,
 and the compiled run equals the Python engine's."""
 
-import importlib.util
-import re
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+from .support_readme import load_readme_example
 
 
 @pytest.fixture
 def example(tmp_path, capsys):
-    block = re.search(r"<!-- example: into-form -->\n```python\n(.*?)```", README.read_text(), re.S)
-    assert block, "the README lost its into-form example"
-    path = tmp_path / "readme_into_form.py"
-    path.write_text(block.group(1))
-    spec = importlib.util.spec_from_file_location("readme_into_form", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["readme_into_form"] = module  # importable by name, as from a user's file
     try:
-        spec.loader.exec_module(module)
+        module = load_readme_example("into-form", "readme_into_form", tmp_path)
         yield module, capsys.readouterr().out
     finally:
         sys.modules.pop("readme_into_form", None)

@@ -180,24 +180,28 @@ class SimBackend(Backend):
         self._fn.integrate_period(self._params, self._schedule, (self.k - 1) * self.h, self.z, self.held, self._work)
         self.k += 1
 
+    def _sense(self) -> tuple[FloatArray, FloatArray]:
+        """The sensor's sample of the present state, ``(q_m, dq_m)``; its state moves on."""
+        n = self.n_joints
+        q_m, dq_m, self.sensor_state = self._fn.measure(self._params.measure, self.sensor_state, self.z[:n],
+                                                        self.z[n:2 * n], self.h)
+        return q_m, dq_m
+
     def skipped(self, cycles: int) -> None:
         """The periods the runner skipped pass for the plant too, under the duty last written, and for
         its sensor (which samples every period: a velocity by difference spans one period, not the gap)."""
-        n, h, p = self.n_joints, self.h, self._params
         for _ in range(cycles if self.k > 0 else 0):
             self._advance()
-            _q, _dq, self.sensor_state = self._fn.measure(p.measure, self.sensor_state, self.z[:n], self.z[n:2 * n], h)
+            self._sense()
 
     def read(self) -> Reading:
         if not self.is_open:
             raise BackendError("sim backend read while closed")
-        n, h, p = self.n_joints, self.h, self._params
         if self.k > 0:
             self._advance()
         else:
             self.k = 1
-        q_m, dq_m, self.sensor_state = self._fn.measure(p.measure, self.sensor_state, self.z[:n], self.z[n:2 * n], h)
-        return self._reading(q_m, dq_m)
+        return self._reading(*self._sense())
 
     def advance_many(self, duties: FloatArray) -> Reading | None:
         """What ``write(duties[i]); read()`` does for each row ``i`` in turn, in one call: ``len(duties)``
@@ -215,14 +219,13 @@ class SimBackend(Backend):
             rows[:] = 0.0
         if rows.shape[0] == 0:
             return None
-        n, h = self.n_joints, self.h
+        h = self.h
         advance = self._multi_period()
         if advance is None:  # the Python engine: the loop itself
             for row in rows:
                 self.held = row.copy()
                 self._advance()
-                q_m, dq_m, self.sensor_state = self._fn.measure(self._params.measure, self.sensor_state, self.z[:n],
-                                                                self.z[n:2 * n], h)
+                q_m, dq_m = self._sense()
         else:
             q_m, dq_m, self.sensor_state = advance(self._params, self._schedule, (self.k - 1) * h, h, self.z, rows,
                                                    self._work, self.sensor_state)

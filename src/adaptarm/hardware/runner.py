@@ -444,6 +444,13 @@ def _final_report(backend: Backend) -> dict[str, Any] | None:
         return {"late": None, "worst_ms": None, "load": None, "error": f"{type(exc).__name__}: {exc}"}
 
 
+def _late_times(report: dict[str, Any]) -> str:
+    """How often, and by how much at worst, the emulator counted itself late (``report["late"]`` not None)."""
+    late = report["late"]
+    worst = f", by up to {report.get('worst_ms') or 0.0:.3g} ms" if late else ""
+    return f"more than {1e3 * LATE:g} ms late {'once' if late == 1 else f'{late} times'}{worst}"
+
+
 def emulator_cause(report: dict[str, Any] | None) -> str | None:
     """Whose lateness it was, against adaptarm's emulator (``report``: :meth:`Backend.emulator_report`):
     the emulator's (it counted itself late) or the controller's process (the emulator kept up), both on
@@ -456,9 +463,7 @@ def emulator_cause(report: dict[str, Any] | None) -> str | None:
     if late is None:
         return f"the emulator did not report its own lateness ({busy})"
     if late > 0:
-        times = "once" if late == 1 else f"{late} times"
-        return (f"the emulator fell behind ({busy}): it ran more than {1e3 * LATE:g} ms late {times}, by up to "
-                f"{report.get('worst_ms') or 0.0:.3g} ms")
+        return f"the emulator fell behind ({busy}): it ran {_late_times(report)}"
     return f"the controller's process ran late ({busy}); the emulator kept up"
 
 
@@ -472,8 +477,7 @@ def _emulator_note(report: dict[str, Any], silence: bool) -> str:
     if late is None:
         itself = "the emulator did not report its own lateness"
     else:
-        itself = (f"the emulator itself ran more than {1e3 * LATE:g} ms late {'once' if late == 1 else f'{late} times'}"
-                  + (f", by up to {report.get('worst_ms') or 0.0:.3g} ms" if late else ""))
+        itself = f"the emulator itself ran {_late_times(report)}"
     if silence:
         return f"this machine's lateness (machine busy: {loaded}), not the arm's; {itself}"
     return f"on this machine ({loaded}): {itself}"

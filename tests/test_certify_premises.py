@@ -1,6 +1,7 @@
 """Issue 20, the other premises: (3.37), the effectiveness bounds, V's positive definiteness, the
 discrete-time margin and the decrease condition, each against an independent computation."""
 
+import itertools
 import math
 
 import numpy as np
@@ -158,3 +159,59 @@ def test_decrease_condition_equals_the_thesis_premises_for_the_rescaled_gains(sm
         thesis = P.ratio_premise(small_ratio, rho, 0.0).holds and P.gain_condition(kr, mu, kn).holds
         assert not thesis or dec.holds  # (3.29) and (3.37) imply it
     assert not P.decrease_condition(kr, mu, 0.5, 0.35, small_ratio).required
+
+
+# -- positive definiteness of M on tree (URDF) arms -----------------------------------------------------
+
+@pytest.fixture(scope="module")
+def planar3_arm():
+    from adaptarm.scenarios.registry import get_scenario
+
+    sc = get_scenario("planar3")
+    return sc.build(sc.settings({}), "pac")
+
+
+def _grid_lmin(model, box, points):
+    axes = [np.linspace(a, b, points) if b > a else np.array([a]) for a, b in box]
+    return min(float(np.linalg.eigvalsh(model.inertia(np.array(q)))[0]) for q in itertools.product(*axes))
+
+
+def test_tree_inertia_bound_is_below_a_dense_grid_and_close_to_it(planar3_arm):
+    setup, planar3_arm = planar3_arm, planar3_arm.model
+    # M of a serial arm does not depend on q1: the grid spans q2 and q3 (the model's own kernel, not the balls)
+    region = region_from_mapping({"qd": [[0.0, 0.0], [0.3, 1.1], [-0.9, -0.2]], "dqd": [[0, 0]] * 3,
+                                  "ddqd": [[0, 0]] * 3, "e": 0.05, "r": 0.1}, 3)
+    res = P.inertia_bound(planar3_arm, region, samples=300)
+    box = P.q_box(region)
+    grid = _grid_lmin(planar3_arm, [(box[0][0], box[0][0]), box[1], box[2]], 121)
+    assert res.lower is not None and 0.0 < res.lower <= grid
+    # three joints converge slowly (lmin is small beside M's entries): within 25 % in the default 4000 pieces
+    assert res.lower >= 0.75 * grid
+    assert "Newton-Euler" in res.method
+    assert P.lyapunov_premise(setup.controller, res).status == P.CERTIFIED
+
+
+def test_tree_inertia_balls_contain_the_kernel_inertia(planar3_arm):
+    # the ball matrix over a box contains model.inertia (the compiled kernels' formula) at points of it
+    from adaptarm.certify import tree
+
+    planar3_arm = planar3_arm.model
+    arm = tree.tree_arm(planar3_arm).constants(P.ARB)
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([-0.2, 0.4, -0.8]), np.array([0.1, 0.7, -0.5])
+    balls = P._tree_inertia_balls(arm, lo, hi)
+    for q in rng.uniform(lo, hi, (50, 3)):
+        m = planar3_arm.inertia(q)
+        for i in range(3):
+            for j in range(3):
+                assert balls[i][j].lower() <= m[i, j] <= balls[i][j].upper()
+
+
+def test_seven_joint_trees_get_a_sampled_lyapunov_premise():
+    from adaptarm.scenarios.registry import get_scenario
+
+    sc = get_scenario("arm7")
+    model = sc.build(sc.settings({}), "pac").model
+    region = region_from_scenario(sc, "pac", settings=sc.settings({}))
+    res = P.inertia_bound(model, region, samples=100)
+    assert res.lower is None and "7 joints" in res.method and "not certified" in res.method

@@ -1,8 +1,9 @@
 """Arithmetic the interval form of X runs on: python-flint's ``arb`` balls, forward-mode derivatives,
 and a rigorous upper bound of a ball matrix's spectral norm.
 
-One piece of code (:mod:`adaptarm.certify.two_link`) computes X, and it runs unchanged on four kinds of
-number, chosen by the ``ops`` object passed to it:
+One piece of code per arm (:mod:`adaptarm.certify.two_link`, :mod:`adaptarm.certify.tree`) computes X, and
+it runs unchanged on four kinds of number, chosen by the ``ops`` object passed to it (``cos``, ``sin``,
+``tanh_over`` for the smooth Coulomb friction, ``rational`` for exact constants):
 
 - :data:`FLOAT`: floats or NumPy arrays (the point values the tests compare with
   :func:`adaptarm.analysis.lyapunov.auxiliary_term`, and vectorised heuristics);
@@ -12,9 +13,10 @@ number, chosen by the ``ops`` object passed to it:
 - :class:`Dual` wrapping either: a value with its gradient with respect to chosen inputs, carried
   through ``+``, ``-``, ``*``, ``cos`` and ``sin`` by the chain rule.  On balls the gradient's balls
   enclose the derivative at every point of the box (each derivative is itself a composition of ball
-  operations);
-- :data:`POLY`: exact rational polynomials (``fmpq_mpoly``) in which ``cos qd2`` and ``sin qd2`` are
-  free symbols, to prove an identity for every desired state at once.
+  operations); Duals nest by ``level`` (second derivatives, for the mean value form of J);
+- :data:`POLY`: exact rational polynomials (``fmpq_mpoly``) in which the cosines and sines of the desired
+  angles (and ``tanh(dqd_i / w)``, given as symbols) are free symbols, to prove an identity for every
+  desired state at once.
 """
 
 from __future__ import annotations
@@ -34,47 +36,63 @@ class Dual:
     """A value and its gradient (a tuple, one entry per input): forward-mode differentiation.
 
     The entries may be floats, arrays or ``arb`` balls; a constant operand is any non-Dual number.
+    Duals nest (derivatives of derivatives) by ``level``: a Dual of a higher level treats one of a
+    lower level as a constant of its own arithmetic (its value and gradient entries may be such
+    Duals), so two differentiations never mix their inputs.
     """
 
-    __slots__ = ("v", "g")
+    __slots__ = ("v", "g", "level")
     __array_ufunc__ = None  # an array operand defers to Dual's own (reflected) operators, not an object array
 
-
-    def __init__(self, v: Any, g: tuple[Any, ...]) -> None:
+    def __init__(self, v: Any, g: tuple[Any, ...], level: int = 0) -> None:
         self.v = v
         self.g = g
+        self.level = level
+
+    def _outer(self, other: Any) -> bool:
+        """Whether ``other`` is a Dual of a higher level (this one is then a constant of its arithmetic)."""
+        return isinstance(other, Dual) and other.level > self.level
+
+    def _same(self, other: Any) -> bool:
+        return isinstance(other, Dual) and other.level == self.level
 
     def __add__(self, other: Any) -> Dual:
-        if isinstance(other, Dual):
-            return Dual(self.v + other.v, tuple(a + b for a, b in zip(self.g, other.g, strict=True)))
-        return Dual(self.v + other, self.g)
+        if self._same(other):
+            return Dual(self.v + other.v, tuple(a + b for a, b in zip(self.g, other.g, strict=True)), self.level)
+        if self._outer(other):
+            return other.__add__(self)
+        return Dual(self.v + other, self.g, self.level)
 
     __radd__ = __add__
 
     def __neg__(self) -> Dual:
-        return Dual(-self.v, tuple(-a for a in self.g))
+        return Dual(-self.v, tuple(-a for a in self.g), self.level)
 
     def __sub__(self, other: Any) -> Dual:
-        if isinstance(other, Dual):
-            return Dual(self.v - other.v, tuple(a - b for a, b in zip(self.g, other.g, strict=True)))
-        return Dual(self.v - other, self.g)
+        if self._same(other):
+            return Dual(self.v - other.v, tuple(a - b for a, b in zip(self.g, other.g, strict=True)), self.level)
+        if self._outer(other):
+            return other.__rsub__(self)
+        return Dual(self.v - other, self.g, self.level)
 
     def __rsub__(self, other: Any) -> Dual:
-        return Dual(other - self.v, tuple(-a for a in self.g))
+        return Dual(other - self.v, tuple(-a for a in self.g), self.level)
 
     def __mul__(self, other: Any) -> Dual:
-        if isinstance(other, Dual):
+        if self._same(other):
             u, v = self.v, other.v
-            return Dual(u * v, tuple(u * b + v * a for a, b in zip(self.g, other.g, strict=True)))
-        return Dual(self.v * other, tuple(a * other for a in self.g))
+            return Dual(u * v, tuple(u * b + v * a for a, b in zip(self.g, other.g, strict=True)), self.level)
+        if self._outer(other):
+            return other.__mul__(self)
+        return Dual(self.v * other, tuple(a * other for a in self.g), self.level)
 
     __rmul__ = __mul__
 
 
-def variables(values: Sequence[Any], zero: Any, one: Any) -> list[Dual]:
-    """Independent inputs: ``values[k]`` with the unit gradient ``e_k``."""
+def variables(values: Sequence[Any], zero: Any, one: Any, level: int = 0) -> list[Dual]:
+    """Independent inputs: ``values[k]`` with the unit gradient ``e_k`` (of the given nesting ``level``)."""
     m = len(values)
-    return [Dual(v, tuple(one if j == k else zero for j in range(m))) for k, v in enumerate(values)]
+    return [Dual(v, tuple(one if j == k else zero for j in range(m)), level) for k, v in enumerate(values)]
 
 
 class _Ops:
@@ -89,19 +107,35 @@ class _Ops:
         raise NotImplementedError
 
     def cos(self, x: Any) -> Any:
-        if isinstance(x, Dual):
-            s = self._sin(x.v)
-            return Dual(self._cos(x.v), tuple(-(s * a) for a in x.g))
+        if isinstance(x, Dual):  # the value may itself be a Dual (nested): recurse
+            s = self.sin(x.v)
+            return Dual(self.cos(x.v), tuple(-(s * a) for a in x.g), x.level)
         return self._cos(x)
 
     def sin(self, x: Any) -> Any:
         if isinstance(x, Dual):
-            c = self._cos(x.v)
-            return Dual(self._sin(x.v), tuple(c * a for a in x.g))
+            c = self.cos(x.v)
+            return Dual(self.sin(x.v), tuple(c * a for a in x.g), x.level)
         return self._sin(x)
 
     def const(self, x: float) -> Any:
         return x
+
+    def rational(self, x: Fraction) -> Any:
+        """The exact rational ``x`` in this arithmetic (rounded to a float by :data:`FLOAT`, enclosed by a
+        ball by :data:`ARB`, exact in :data:`POLY`)."""
+        return float(x)
+
+    def _tanh_over(self, x: Any, width: Fraction) -> Any:
+        raise NotImplementedError
+
+    def tanh_over(self, x: Any, width: Fraction) -> Any:
+        """``tanh(x / width)`` (the smooth Coulomb friction of the tree models), ``width > 0``."""
+        if isinstance(x, Dual):
+            t = self.tanh_over(x.v, width)
+            slope = (1 - t * t) * self.rational(1 / width)  # d tanh(x / w) / dx = (1 - tanh^2) / w
+            return Dual(t, tuple(slope * a for a in x.g), x.level)
+        return self._tanh_over(x, width)
 
 
 class _FloatOps(_Ops):
@@ -112,6 +146,9 @@ class _FloatOps(_Ops):
 
     def _sin(self, x: Any) -> Any:
         return np.sin(x)
+
+    def _tanh_over(self, x: Any, width: Fraction) -> Any:
+        return np.tanh(x / float(width))
 
 
 class _ArbOps(_Ops):
@@ -125,6 +162,12 @@ class _ArbOps(_Ops):
 
     def const(self, x: float) -> Any:
         return arb(float(x))  # a float is exact as a ball
+
+    def rational(self, x: Fraction) -> Any:
+        return arb(fmpq(x.numerator, x.denominator))  # a ball containing the exact rational
+
+    def _tanh_over(self, x: Any, width: Fraction) -> Any:
+        return (x / self.rational(width)).tanh()
 
 
 class AngleSymbol:
@@ -141,7 +184,14 @@ class AngleSymbol:
 
 
 class _PolyOps(_Ops):
+    """Exact polynomials; ``tanh(x / width)`` is a free symbol where ``tanh_symbols`` names one for ``x``
+    (``(x, width, symbol)`` triples: the same symbol wherever the same function of the same velocity
+    appears, so an identity proved with it holds whatever value the function takes)."""
+
     name = "fmpq_mpoly"
+
+    def __init__(self, tanh_symbols: Sequence[tuple[Any, Fraction, Any]] = ()) -> None:
+        self.tanh_symbols = tuple(tanh_symbols)
 
     def _cos(self, x: Any) -> Any:
         return x.c
@@ -152,6 +202,19 @@ class _PolyOps(_Ops):
     def const(self, x: float) -> Any:
         f = Fraction(float(x))  # the float's exact rational value
         return fmpq(f.numerator, f.denominator)
+
+    def rational(self, x: Fraction) -> Any:
+        return fmpq(x.numerator, x.denominator)
+
+    def _tanh_over(self, x: Any, width: Fraction) -> Any:
+        for arg, w, symbol in self.tanh_symbols:
+            if w == width and arg == x:
+                return symbol
+        raise ValueError("tanh of a polynomial has no exact form: give it a symbol (tanh_symbols)")
+
+    def with_tanh_symbols(self, tanh_symbols: Sequence[tuple[Any, Fraction, Any]]) -> _PolyOps:
+        """A copy whose ``tanh(x / width)`` is the given symbol for each ``(x, width, symbol)``."""
+        return _PolyOps(tanh_symbols)
 
 
 FLOAT = _FloatOps()

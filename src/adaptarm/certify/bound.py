@@ -51,9 +51,18 @@ answers, :func:`ratio_bound` checks that the interval form agrees with ``auxilia
 points (to 1e-9) and that no sampled value exceeds the certified one; either failure is a
 :class:`CertificationError`, never a certificate.
 
-What is not certified: arms without an interval form of X (only the two-link arm has one so far), and
-regions of more than ``max_dims`` coordinates, where bisection is intractable (arm7: 35).  There the
-answer is the sampled bound, labelled ``"sampled, not certified"``, with the reason.
+Interval forms of X: the two-link arm (:mod:`adaptarm.certify.two_link`) and kinematic-tree (URDF) arms
+(:mod:`adaptarm.certify.tree`, :class:`TreeForm`), where the geometry is exactly orthonormal in its floats.
+For tree arms each box's J is the intersection of the direct ball evaluation and a mean value form
+(``J(m) + sum_k dJ/dx_k (x_k - m_k)``, second derivatives by nested forward differentiation), whose
+excess width is second order in the box's width, and a box is split along the coordinate of largest
+smear (``|dJ/dx_k|`` times its half-width) instead of step 4's estimate.  The stopping rule compares
+with the larger of the midpoints' ``||J||_2`` and the sampled lower bound (both are lower bounds of S).
+
+What is not certified: arms without an interval form of X (the QArm's own kernels; tree arms whose axes or
+fixed rotations are not exactly orthonormal as floats, as arm7's), and regions of more than ``max_dims``
+coordinates (default 15, three joints), where bisection is intractable (arm7: 35).  There the answer is the
+sampled bound, labelled ``"sampled, not certified"``, with the reason.
 """
 
 from __future__ import annotations
@@ -72,13 +81,16 @@ from .._validation import FloatArray, as_diagonal
 from ..analysis.lyapunov import auxiliary_term
 from ..errors import ParameterError
 from ..models.base import KernelModel
-from . import two_link
-from .balls import ARB, FLOAT, POLY, AngleSymbol, ball, poly_ring, sigma_max, spectral_norm_upper, variables
+from . import tree, two_link
+from .balls import ARB, FLOAT, POLY, AngleSymbol, Dual, ball, poly_ring, sigma_max, spectral_norm_upper, variables
 from .region import Region
 
 CERTIFIED = "certified"
 SAMPLED = "sampled, not certified"
 POINT_TOLERANCE = 1e-9  # interval form vs auxiliary_term at points (absolute, in N m)
+# three joints (15 coordinates): planar3's default region gets a rigorous bound 13 % above the sampled figure in
+# 20000 boxes (about 2.5 min on a shared 2-core machine; README); beyond, bisection is intractable
+MAX_DIMS = 15
 
 
 class CertificationError(RuntimeError):
@@ -110,7 +122,8 @@ class RatioBound:
     lower_at : dict
         The point of ``lower``: ``qd``, ``dqd``, ``ddqd``, ``e``, ``r``.
     jacobian_lower : float or None
-        The largest ``||J||_2`` at a box midpoint: what the branch and bound converged against.
+        The largest ``||J||_2`` at a box midpoint, or the sampled ``lower`` if larger: what the branch
+        and bound converged against.
     boxes : int
         Ball evaluations of J.
     converged : bool
@@ -208,9 +221,143 @@ class TwoLinkForm:
         return all((ring.constant(0) + xi).is_zero() for xi in x)
 
 
-def interval_form(model: KernelModel, mu: FloatArray) -> TwoLinkForm | None:
-    """The interval form of X for ``model``, or None where there is none yet."""
-    return TwoLinkForm(model, mu) if two_link.applies_to(model) else None
+class TreeForm:
+    """X and J = dX/dz of a kinematic-tree (URDF) arm (:mod:`adaptarm.certify.tree`) on a flat vector
+    ``[qd, dqd, ddqd, e, r]`` (5 n entries), in floats, NumPy arrays (one column per point) or ``arb`` balls.
+
+    ``auxiliary`` is the X code (default :func:`adaptarm.certify.tree.auxiliary`; a test may pass a broken
+    one), called as ``auxiliary(ops, arm, mu, qd, dqd, ddqd, e, r, desired)``.
+    """
+
+    def __init__(self, model: KernelModel, mu: FloatArray, auxiliary: Any = None) -> None:
+        self.model = model
+        self.n = model.n_joints
+        self.names = tuple(f"{k}[{i}]" for k in ("qd", "dqd", "ddqd", "e", "r") for i in range(self.n))
+        self.mu = [float(x) for x in mu]
+        self.auxiliary = auxiliary or tree.auxiliary
+        self.arm = tree.tree_arm(model)
+        self._float = self.arm.constants(FLOAT)
+        self._balls = self.arm.constants(ARB)
+        self._mu_b = [ARB.const(x) for x in self.mu]
+
+    def _split(self, v: Any) -> tuple[Any, Any, Any, Any, Any]:
+        n = self.n
+        return tuple(v[k * n:(k + 1) * n] for k in range(5))  # type: ignore[return-value]
+
+    def x_float(self, v: Any) -> list[Any]:
+        qd, dqd, ddqd, e, r = self._split(v)
+        return [x + 0.0 * qd[0] for x in self.auxiliary(FLOAT, self._float, self.mu, qd, dqd, ddqd, e, r, True)]
+
+    def x_balls(self, v: list[arb]) -> list[arb]:
+        qd, dqd, ddqd, e, r = self._split(v)
+        return [arb(0) + x for x in self.auxiliary(ARB, self._balls, self._mu_b, qd, dqd, ddqd, e, r, True)]
+
+    def _gradients(self, x: list[Any], zero: Any) -> list[list[Any]]:
+        m = 2 * self.n  # an entry that is not a Dual (an exact 0) does not depend on z
+        return [list(xi.g) if isinstance(xi, Dual) else [zero] * m for xi in x]
+
+    def jacobian_balls(self, v: list[arb]) -> list[list[arb]]:
+        """Balls containing ``dX_i / dz_j`` at every point of the box ``v`` (Yd phi left out: constant in z)."""
+        qd, dqd, ddqd, e, r = self._split(v)
+        z = variables(list(e) + list(r), arb(0), arb(1))
+        x = self.auxiliary(ARB, self._balls, self._mu_b, qd, dqd, ddqd, z[:self.n], z[self.n:], False)
+        return [[arb(0) + g for g in row] for row in self._gradients(x, arb(0))]
+
+    def jacobian_box(self, lo: FloatArray, hi: FloatArray) -> list[list[arb]]:
+        """:meth:`jacobian_box_smear` without the smear."""
+        return self.jacobian_box_smear(lo, hi)[0]
+
+    def jacobian_box_smear(self, lo: FloatArray, hi: FloatArray) -> tuple[list[list[arb]], FloatArray]:
+        """Balls containing ``dX_i / dz_j`` over the box ``[lo, hi]``: the intersection of the direct ball
+        evaluation and the mean value form ``J(m) + sum_k dJ/dx_k(box) (x_k - m_k)`` (``m`` the midpoint;
+        the second derivatives by a Dual over the box's coordinates nested around the Dual over z).  The
+        direct form's excess width is first order in the box's width, the mean value form's second order.
+
+        Also returns each coordinate's smear, ``||(|dJ/dx_k| (hi_k - lo_k) / 2)||_F``: how much of the
+        enclosure's width that coordinate makes (floats; only which split to make depends on it)."""
+        n, d = self.n, lo.size
+        boxes = [ball(a, b) for a, b in zip(lo, hi, strict=True)]
+        mid = 0.5 * (lo + hi)
+        outer = variables(boxes, arb(0), arb(1), level=1)  # d/dx_k, around ...
+        inner = variables(boxes[3 * n:], arb(0), arb(1), level=0)  # ... d/dz_j
+        z = [Dual(inner[j], outer[3 * n + j].g, 1) for j in range(2 * n)]
+        qd, dqd, ddqd = outer[:n], outer[n:2 * n], outer[2 * n:3 * n]
+        x = self.auxiliary(ARB, self._balls, self._mu_b, qd, dqd, ddqd, z[:n], z[n:], False)
+        at_mid = self.jacobian_balls([arb(float(c)) for c in mid])
+        offsets = [boxes[k] - arb(float(mid[k])) for k in range(d)]  # x_k - m_k, whatever m's rounding
+
+        def inner_grad(value: Any) -> list[Any]:
+            return list(value.g) if isinstance(value, Dual) else [arb(0)] * (2 * n)
+
+        smear = np.zeros(d)
+        half = 0.5 * (hi - lo)
+        out = []
+        for i, xi in enumerate(x):
+            if not isinstance(xi, Dual) or xi.level != 1:  # constant in x: its value is the direct form
+                out.append(self._gradients([xi], arb(0))[0] if not isinstance(xi, Dual) else inner_grad(xi))
+                continue
+            direct = inner_grad(xi.v)
+            slopes = [inner_grad(g) for g in xi.g]  # slopes[k][j] = d J_ij / d x_k over the box
+            for k in range(d):
+                smear[k] += sum(float(abs(arb(0) + sl).upper()) ** 2 for sl in slopes[k]) * half[k] ** 2
+            row = []
+            for j in range(2 * n):
+                mv = arb(0) + at_mid[i][j]
+                for k in range(d):
+                    mv += slopes[k][j] * offsets[k]
+                row.append((arb(0) + direct[j]).intersection(mv))
+            out.append(row)
+        return [[arb(0) + g for g in r] for r in out], np.sqrt(smear)
+
+    def jacobian_float(self, v: Any) -> FloatArray:
+        """J at points: ``v`` of shape (5n,) or (5n, k); returns (n, 2n) or (n, 2n, k)."""
+        arr = np.asarray(v, dtype=float)
+        qd, dqd, ddqd, e, r = self._split(arr)
+        z = variables(list(e) + list(r), 0.0, 1.0)
+        x = self.auxiliary(FLOAT, self._float, self.mu, list(qd), list(dqd), list(ddqd), z[:self.n], z[self.n:], False)
+        shape = np.shape(arr[0])
+        return np.array([[np.broadcast_to(np.asarray(g, dtype=float), shape) for g in row] for row in self._gradients(x, 0.0)])
+
+    def vanishes_at_zero_error(self) -> bool:
+        """Proof that ``X(w, 0) = 0`` for every desired state: X at ``e = r = 0`` in exact rational
+        polynomials in ``sin qd_i``, ``cos qd_i``, ``dqd_i``, ``ddqd_i`` and ``tanh(dqd_i / w)``, reduced
+        modulo ``sin^2 + cos^2 = 1`` (:func:`adaptarm.certify.tree.reduce_unit_circle`), is 0."""
+        n = self.n
+        if n > tree.MAX_PROOF_JOINTS:
+            raise CertificationError(f"the exact proof of X(w, 0) = 0 is not attempted beyond {tree.MAX_PROOF_JOINTS} joints "
+                                     f"(this arm has {n}): its polynomials grow too large")
+        names = [f"{k}{i}" for i in range(n) for k in ("s", "c", "v", "a", "t")]
+        ring = poly_ring(names)
+        gens = ring.gens()
+        s, c, v, a, t = (gens[j::5] for j in range(5))
+        ops = POLY.with_tanh_symbols([(v[i], self.arm.width, t[i]) for i in range(n)])
+        k = self.arm.constants(ops)
+        mu = [POLY.const(x) for x in self.mu]
+        zero = [0] * n
+        x = self.auxiliary(ops, k, mu, [AngleSymbol(c[i], s[i]) for i in range(n)], list(v), list(a), zero, zero, True)
+        pairs = [(5 * i, 5 * i + 1) for i in range(n)]
+        return all(tree.reduce_unit_circle(ring.constant(0) + xi, ring, pairs).is_zero() for xi in x)
+
+
+Form = TwoLinkForm | TreeForm
+
+
+def interval_form(model: KernelModel, mu: FloatArray) -> Form | None:
+    """The interval form of X for ``model``, or None where there is none (:func:`no_form_reason` says why)."""
+    if two_link.applies_to(model):
+        return TwoLinkForm(model, mu)
+    if tree.unsupported(model) is None:
+        return TreeForm(model, mu)
+    return None
+
+
+def no_form_reason(model: KernelModel) -> str:
+    """Why :func:`interval_form` has no form for ``model``."""
+    why = tree.unsupported(model) if tree.applies_to(model) else None
+    if why is not None:
+        return f"no interval form of X for model {model.name!r}: {why}"
+    return (f"no interval form of X for model {model.name!r} (there is one for the two-link arm and for tree (URDF) "
+            "arms of exact geometry)")
 
 
 # -- branch and bound ----------------------------------------------------------------------------------
@@ -223,7 +370,7 @@ class _Search:
     converged: bool
 
 
-def _split_dimension(form: TwoLinkForm, lo: FloatArray, hi: FloatArray) -> int:
+def _split_dimension(form: Form, lo: FloatArray, hi: FloatArray) -> int:
     """The coordinate along which J changes most across the box (secant and curvature of a float J
     at the midpoint and the two faces' centres): only which split to make depends on this estimate."""
     mid = 0.5 * (lo + hi)
@@ -244,15 +391,27 @@ def _split_dimension(form: TwoLinkForm, lo: FloatArray, hi: FloatArray) -> int:
     return int(np.argmax(score))
 
 
-def _box_bound(form: TwoLinkForm, lo: FloatArray, hi: FloatArray) -> float:
-    return spectral_norm_upper(form.jacobian_balls([ball(a, b) for a, b in zip(lo, hi, strict=True)]))
+def _box_bound(form: Form, lo: FloatArray, hi: FloatArray) -> float:
+    return _box_bound_split(form, lo, hi)[0]
 
 
-def _branch_and_bound(form: TwoLinkForm, lo: FloatArray, hi: FloatArray, rel_tol: float, max_boxes: int) -> _Search:
+def _box_bound_split(form: Form, lo: FloatArray, hi: FloatArray) -> tuple[float, int | None]:
+    """The box's bound of ``||J||_2``, and the coordinate to split it along where the form says (the
+    largest smear of a mean value enclosure; None: :func:`_split_dimension` decides)."""
+    if isinstance(form, TreeForm):
+        entries, smear = form.jacobian_box_smear(lo, hi)
+        smear[hi <= lo] = -1.0
+        return spectral_norm_upper(entries), (int(np.argmax(smear)) if np.any(smear > 0.0) else None)
+    return spectral_norm_upper(form.jacobian_balls([ball(a, b) for a, b in zip(lo, hi, strict=True)])), None
+
+
+def _branch_and_bound(form: Form, lo: FloatArray, hi: FloatArray, rel_tol: float, max_boxes: int, floor: float = 0.0) -> _Search:
+    """Best-first bisection (module docstring, step 4); ``floor`` is a known lower bound of the supremum
+    (the sampled figure), which the stopping rule may compare with instead of the midpoints' largest ``||J||``."""
     counter = itertools.count()
-    best = sigma_max(form.jacobian_float(0.5 * (lo + hi)))
-    first = _box_bound(form, lo, hi)
-    heap = [(-first, next(counter), lo, hi)]
+    best = max(floor, sigma_max(form.jacobian_float(0.5 * (lo + hi))))
+    first, hint = _box_bound_split(form, lo, hi)
+    heap = [(-first, next(counter), lo, hi, hint)]
     boxes, converged = 1, False
     while True:
         top = -heap[0][0]
@@ -261,15 +420,16 @@ def _branch_and_bound(form: TwoLinkForm, lo: FloatArray, hi: FloatArray, rel_tol
             break
         if boxes + 2 > max_boxes:
             break
-        _, _, blo, bhi = heapq.heappop(heap)
-        k = _split_dimension(form, blo, bhi)
+        _, _, blo, bhi, hint = heapq.heappop(heap)
+        k = _split_dimension(form, blo, bhi) if hint is None else hint
         cut = 0.5 * (blo[k] + bhi[k])
         for a, b in ((blo[k], cut), (cut, bhi[k])):
             clo, chi = blo.copy(), bhi.copy()
             clo[k], chi[k] = a, b
-            bound = min(_box_bound(form, clo, chi), top)  # both bound the child's J: keep the smaller
+            bound, hint = _box_bound_split(form, clo, chi)
+            bound = min(bound, top)  # both bound the child's J: keep the smaller
             best = max(best, sigma_max(form.jacobian_float(0.5 * (clo + chi))))
-            heapq.heappush(heap, (-bound, next(counter), clo, chi))
+            heapq.heappush(heap, (-bound, next(counter), clo, chi, hint))
         boxes += 2
     return _Search(upper=-heap[0][0], jacobian_lower=best, boxes=boxes, converged=converged)
 
@@ -337,7 +497,7 @@ def residual_at_zero_error(model: KernelModel, mu: FloatArray, region: Region, r
     return worst
 
 
-def check_against_reference(form: TwoLinkForm, region: Region, rng: np.random.Generator, points: int) -> float:
+def check_against_reference(form: Form, region: Region, rng: np.random.Generator, points: int) -> float:
     """The largest ``|X_balls - auxiliary_term|`` at ``points`` seeded points of the region (point balls);
     a :class:`CertificationError` above :data:`POINT_TOLERANCE`, or where a ball misses the reference by more."""
     lo, hi = _region_arrays(region)
@@ -363,9 +523,24 @@ def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
     return int(value)
 
 
+def _method(form: Form, samples: int, starts: int, seed: int) -> str:
+    """How a certified figure was obtained (the certificate's method string)."""
+    sampled = f"sampled lower bound from {samples} points and {starts} L-BFGS-B maximisations (seed {seed})"
+    if isinstance(form, TreeForm):
+        return ("branch and bound over the region's box: X of the tree arm by a polarised Newton-Euler pass (C the "
+                "Christoffel form), J = dX/dz by forward differentiation in arb ball arithmetic (python-flint), enclosed "
+                "per box by the intersection of the direct ball evaluation and the mean value form (second derivatives "
+                "by nested forward differentiation), split along the largest smear, ||J||_2 <= ||mid||_2 + ||rad||_F; "
+                "X(w, 0) = 0 proved in exact rational polynomials modulo cos^2 + sin^2 = 1 (the recursive dynamics "
+                "equals the base-frame regressor times phi for this geometry); that this X is the X of the model's "
+                "compiled kernels is checked at seeded points, not proved; " + sampled)
+    return ("branch and bound over the region's box: J = dX/dz by forward differentiation in arb ball arithmetic "
+            "(python-flint), ||J||_2 <= ||mid||_2 + ||rad||_F; X(w, 0) = 0 proved in exact rationals; " + sampled)
+
+
 def ratio_bound(
-    model: KernelModel, mu: Any, region: Region, *, rel_tol: float = 0.05, max_boxes: int = 20000, max_dims: int = 12,
-    seed: int = 0, samples: int = 4000, starts: int = 24, check_points: int = 64, form: TwoLinkForm | None = None,
+    model: KernelModel, mu: Any, region: Region, *, rel_tol: float = 0.05, max_boxes: int = 20000, max_dims: int = MAX_DIMS,
+    seed: int = 0, samples: int = 4000, starts: int = 24, check_points: int = 64, form: Form | None = None,
 ) -> RatioBound:
     """Certified upper and sampled lower bounds of ``sup ||X|| / ||z||`` over ``region`` (module docstring).
 
@@ -383,7 +558,8 @@ def ratio_bound(
     max_boxes : int
         At most this many ball evaluations of J (>= 1); the bound stays rigorous if it is reached.
     max_dims : int
-        Regions of more coordinates than this (5 per joint) get a sampled bound only (>= 1).
+        Regions of more coordinates than this (5 per joint) get a sampled bound only (>= 1; default 15:
+        three joints).
     seed : int
         Seed of the NumPy Generator for the sampled bound and the agreement check.
     samples, starts : int
@@ -419,7 +595,7 @@ def ratio_bound(
     form = form if form is not None else interval_form(model, mu)
     reason = ""
     if form is None:
-        reason = f"no interval form of X for model {model.name!r} yet (only the two-link arm has one)"
+        reason = no_form_reason(model)
     elif dims > max_dims:
         reason = f"{dims} coordinates exceed max_dims = {max_dims}: bisection is intractable"
     if reason:
@@ -437,8 +613,8 @@ def ratio_bound(
         raise CertificationError("X(w, 0) is not identically 0 (the regressor identity fails in exact arithmetic): "
                                  "||X|| / ||z|| is unbounded near z = 0, so no rho bounds it")
     lo, hi = _region_arrays(region)
-    search = _branch_and_bound(form, lo, hi, float(rel_tol), max_boxes)
     lower, at = sampled_lower(model, mu, region, rng, samples=samples, starts=starts)
+    search = _branch_and_bound(form, lo, hi, float(rel_tol), max_boxes, floor=lower)
     if lower > search.upper:
         raise CertificationError(f"a sampled ||X|| / ||z|| = {lower:.6g} exceeds the 'certified' bound {search.upper:.6g}: "
                                  "the interval form is wrong; no certificate")
@@ -448,9 +624,7 @@ def ratio_bound(
         status=CERTIFIED, upper=search.upper, lower=lower, gap=(search.upper - lower) / lower if lower > 0 else None,
         lower_at=at, jacobian_lower=search.jacobian_lower, boxes=search.boxes, converged=search.converged,
         rel_tol=float(rel_tol),
-        method=("branch and bound over the region's box: J = dX/dz by forward differentiation in arb ball arithmetic "
-                "(python-flint), ||J||_2 <= ||mid||_2 + ||rad||_F; X(w, 0) = 0 proved in exact rationals; "
-                f"sampled lower bound from {samples} points and {starts} L-BFGS-B maximisations (seed {seed})"),
+        method=_method(form, samples, starts, seed),
         reason=reason, wall_s=time.perf_counter() - started, region=region,
     )
 

@@ -49,7 +49,9 @@ covers each constant value, and the argument restarts at the change.
 Gamma^-1/2[, 1/(2 gamma)])``: it is positive definite over the region when ``lmin(M(q)) > 0`` for every
 ``q = qd - e`` of the region (Gamma and gamma are positive by construction of the controller).  For
 the two-link arm ``lmin(M)`` is bounded below over the region's ``q2`` range by subdivision and ball
-arithmetic (:func:`adaptarm.certify.balls.symmetric_min_eigen_lower`); for other arms it is sampled.
+arithmetic (:func:`adaptarm.certify.balls.symmetric_min_eigen_lower`), and for tree (URDF) arms over the
+q box the same way, M's balls by Newton-Euler (:mod:`adaptarm.certify.tree`); for other arms (the QArm's
+own kernels) it is sampled.
 
 **Discrete-time margin (a sufficient condition of this module's own derivation).**  At the controller's
 rate ``1/T`` the torque is held over each sample.  Keep only the fastest part of (3.36), the damping
@@ -82,8 +84,8 @@ from flint import arb
 
 from .._validation import FloatArray
 from ..models.base import KernelModel
-from . import two_link
-from .balls import ball, symmetric_min_eigen_lower, upper
+from . import tree, two_link
+from .balls import ARB, Dual, ball, symmetric_min_eigen_lower, upper, variables
 from .bound import RatioBound
 from .region import Region
 
@@ -93,6 +95,7 @@ UNDECIDED = "undecided"
 SAMPLED = "sampled, not certified"
 NOT_APPLICABLE = "not applicable"
 STATUSES = (CERTIFIED, FAILS, UNDECIDED, SAMPLED, NOT_APPLICABLE)
+MAX_TREE_JOINTS = 4  # tree arms with more joints get a sampled lmin(M): their q box is too wide to bisect
 POINT_RTOL = 1e-9  # a float value at a point counts as a counterexample only beyond this relative margin
 
 
@@ -294,17 +297,105 @@ def _two_link_lmin(th: list[float], lo: float, hi: float) -> float:
     return symmetric_min_eigen_lower([[m11, m12], [m12, m22]])
 
 
+def _tree_inertia(arm: tree.TreeArm, q: list[Any]) -> list[list[Any]]:
+    """``M(q)`` in the arithmetic of ``q``'s entries: column j is the Newton-Euler pass of
+    :func:`adaptarm.certify.tree.rnea` with zero velocities, no gravity and the unit acceleration of joint j,
+    plus the rotor inertias on the diagonal (``arm``'s constants in balls)."""
+    n = arm.n
+    rots = tree.rotations(ARB, arm, q)
+    zero = [0] * n
+    cols = [tree.rnea(arm, rots, zero, zero, [1 if j == i else 0 for j in range(n)], gravity=False) for i in range(n)]
+    return [[cols[j][i] + (arm.ia[i] if i == j else 0) for j in range(n)] for i in range(n)]
+
+
+def _tree_inertia_balls(arm: tree.TreeArm, lo: FloatArray, hi: FloatArray) -> list[list[arb]]:
+    """Balls containing ``M(q)`` at every ``q`` of the box ``[lo, hi]``: per entry the narrower of the direct
+    ball evaluation and the mean value form ``M(m) + sum_k dM/dq_k(box) (q_k - m_k)`` (``m`` the midpoint,
+    the slopes by forward differentiation over the box), whose excess width is second order in the box's."""
+    n = lo.size
+    boxes = [ball(a, b) for a, b in zip(lo, hi, strict=True)]
+    mid = [0.5 * (a + b) for a, b in zip(lo, hi, strict=True)]
+    offsets = [box - arb(m) for box, m in zip(boxes, mid, strict=True)]  # q - m over the box, rounded outwards
+    direct = _tree_inertia(arm, boxes)
+    at_mid = _tree_inertia(arm, [arb(m) for m in mid])
+    slopes = _tree_inertia(arm, variables(boxes, arb(0), arb(1)))
+    out = []
+    for i in range(n):
+        row = []
+        for j in range(n):
+            d = arb(0) + direct[i][j]
+            g = slopes[i][j].g if isinstance(slopes[i][j], Dual) else ()
+            mv = arb(0) + at_mid[i][j]
+            for k, gk in enumerate(g):
+                mv += gk * offsets[k]
+            row.append(mv if mv.rad() < d.rad() else d)  # both contain M_ij over the box: keep the narrower
+        out.append(row)
+    return out
+
+
+def _tree_inertia_bound(model: KernelModel, lo: FloatArray, hi: FloatArray, sampled: float, rel_tol: float,
+                        max_boxes: int) -> tuple[float, int, int]:
+    """Branch and bound of ``lmin(M(q))`` over the box: the piece with the lowest bound is bisected along
+    the coordinate whose halves' float M differ most (only the choice of split depends on floats), until
+    the lowest bound is within ``rel_tol`` of ``sampled`` or ``max_boxes`` pieces were bounded.  Returns the
+    certified lower bound, the pieces bounded and the pieces left."""
+    arm = tree.tree_arm(model).constants(ARB)
+
+    def bound(a: FloatArray, b: FloatArray) -> float:
+        return symmetric_min_eigen_lower(_tree_inertia_balls(arm, a, b))
+
+    def split(a: FloatArray, b: FloatArray) -> int:
+        mid, half = 0.5 * (a + b), 0.5 * (b - a)
+        moves = []
+        for k in range(a.size):
+            up, down = mid.copy(), mid.copy()
+            up[k] += half[k]
+            down[k] -= half[k]
+            moves.append(float(np.linalg.norm(model.inertia(up) - model.inertia(down))) if half[k] > 0 else -1.0)
+        return int(np.argmax(moves)) if max(moves) > 0.0 else int(np.argmax(b - a))
+
+    counter = itertools.count()
+    heap = [(bound(lo, hi), next(counter), lo, hi)]
+    boxes = 1
+    while heap[0][0] < sampled - rel_tol * abs(sampled) and boxes + 2 <= max_boxes:
+        _, _, a, b = heapq.heappop(heap)
+        k = split(a, b)
+        cut = 0.5 * (a[k] + b[k])
+        for x, y in ((a[k], cut), (cut, b[k])):
+            ca, cb = a.copy(), b.copy()
+            ca[k], cb[k] = x, y
+            heapq.heappush(heap, (bound(ca, cb), next(counter), ca, cb))
+        boxes += 2
+    return heap[0][0], boxes, len(heap)
+
+
 def inertia_bound(model: KernelModel, region: Region, *, seed: int = 0, samples: int = 2000, rel_tol: float = 1e-3,
                   max_boxes: int = 4000) -> InertiaBound:
     """``lmin(M(q))`` over the region (module docstring): certified for the two-link arm (M depends on q2
-    only; its interval is bisected until the bound is within ``rel_tol`` of the sampled minimum), sampled
-    from ``model.inertia`` at seeded points and the box's corners otherwise."""
+    only; its interval is bisected until the bound is within ``rel_tol`` of the sampled minimum) and for
+    tree (URDF) arms (M in ball arithmetic by Newton-Euler, the q box bisected the same way, at most
+    ``max_boxes`` pieces: the bound stays rigorous, with a wider gap, when that is reached); sampled from
+    ``model.inertia`` at seeded points and the box's corners otherwise."""
     box = q_box(region)
     rng = np.random.default_rng(seed)
     lo, hi = np.array([b[0] for b in box]), np.array([b[1] for b in box])
     points = list(rng.uniform(lo, hi, (samples, lo.size)))
     points += [np.array(c) for c in itertools.product(*box)] if lo.size <= 10 else []
     sampled = min(float(np.linalg.eigvalsh(model.inertia(q))[0]) for q in points)
+    if tree.applies_to(model) and model.n_joints > MAX_TREE_JOINTS:
+        return InertiaBound(None, sampled, 0, f"sampled: lmin(model.inertia(q)) at {len(points)} points of the q box "
+                                              f"(seed {seed}); {model.n_joints} joints: bisecting a q box of more than "
+                                              f"{MAX_TREE_JOINTS} is intractable (arm7: no proof in 400 pieces): not certified")
+    if tree.applies_to(model):
+        certified, boxes, pieces = _tree_inertia_bound(model, lo, hi, sampled, rel_tol, max_boxes)
+        if certified > -math.inf:
+            reached = "" if certified >= sampled - rel_tol * abs(sampled) else f"; max_boxes = {max_boxes} reached"
+            return InertiaBound(certified, sampled, boxes, f"arb ball arithmetic on M(q) by Newton-Euler over the q box, "
+                                                           f"bisected into {pieces} pieces (Weyl + a Cholesky proof per piece)"
+                                                           f"{reached}; sampled at {len(points)} points (seed {seed})")
+        return InertiaBound(None, sampled, boxes, f"sampled: lmin(model.inertia(q)) at {len(points)} points of the q box "
+                                                  f"(seed {seed}); the ball enclosure of M proved nothing in {boxes} pieces: "
+                                                  "not certified")
     if not two_link.applies_to(model):
         return InertiaBound(None, sampled, 0, f"sampled: lmin(model.inertia(q)) at {len(points)} points of the q box "
                                               f"(seed {seed}); no interval form of M for {model.name!r}: not certified")

@@ -53,6 +53,17 @@ class LazyArray:
         obj.__dict__[self.slot] = value
 
 
+def _arrow_column(values: np.ndarray) -> Any:
+    """``values`` as an Arrow array.  A float64 column is wrapped from its buffer: ``pa.array`` imports
+    pandas on its first call (about 0.3 s of a CLI run that never uses it otherwise)."""
+    import pyarrow as pa
+
+    if values.dtype == np.float64:
+        v = np.ascontiguousarray(values)
+        return pa.Array.from_buffers(pa.float64(), v.shape[0], [None, pa.py_buffer(v)])
+    return pa.array(values)
+
+
 @dataclass
 class SimulationResult:
     """Signals sampled at ``t`` (controller instants in sampled mode, ``record_dt`` in continuous mode).
@@ -286,6 +297,10 @@ class SimulationResult:
         """One row per sample; columns ``t``, ``q1``, ``q2``, ..., ``phi_hat_<name>``, ``V``."""
         import pandas as pd
 
+        return pd.DataFrame(self._columns())
+
+    def _columns(self) -> dict[str, FloatArray]:
+        """The table's columns by label, in order: what :meth:`to_pandas` and :meth:`save` write."""
         cols: dict[str, FloatArray] = {"t": self.t}
         arrays = {name: getattr(self, name) for name in MATRIX_SIGNALS}
         if self.lyapunov is not None:
@@ -299,7 +314,7 @@ class SimulationResult:
         for name, labels in self.signals().items():
             for j, label in enumerate(labels):
                 cols[label] = arrays[name][:, j]
-        return pd.DataFrame(cols)
+        return cols
 
     # -- persistence --------------------------------------------------------------------------
     def save(self, directory: str | Path) -> Path:
@@ -311,7 +326,8 @@ class SimulationResult:
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        table = pa.Table.from_pandas(self.to_pandas(), preserve_index=False)
+        cols = self._columns()
+        table = pa.Table.from_arrays([_arrow_column(v) for v in cols.values()], names=list(cols))
         meta = {
             "n_joints": self.n_joints, "n_phi": self.phi_hat.shape[1], "n_delta": self.delta_hat.shape[1],
             "parameter_names": list(self.parameter_names), "meta": self.meta,

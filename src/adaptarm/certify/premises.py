@@ -333,12 +333,31 @@ def _tree_inertia_balls(arm: tree.TreeArm, lo: FloatArray, hi: FloatArray) -> li
     return out
 
 
-def _tree_inertia_bound(model: KernelModel, lo: FloatArray, hi: FloatArray, sampled: float, rel_tol: float,
+def _lowest_bound(bound: Any, split: Any, lo: FloatArray, hi: FloatArray, target: float,
+                  max_boxes: int) -> tuple[float, int, int]:
+    """Branch and bound of a minimum over the box ``[lo, hi]``: the piece with the lowest ``bound(a, b)``
+    (a rigorous lower bound over the piece) is bisected along coordinate ``split(a, b)`` until the lowest
+    bound reaches ``target`` or ``max_boxes`` pieces were bounded.  Returns the lowest bound (rigorous
+    either way), the pieces bounded and the pieces left."""
+    counter = itertools.count()
+    heap = [(bound(lo, hi), next(counter), lo, hi)]
+    boxes = 1
+    while heap[0][0] < target and boxes + 2 <= max_boxes:
+        _, _, a, b = heapq.heappop(heap)
+        k = split(a, b)
+        cut = 0.5 * (a[k] + b[k])
+        for x, y in ((a[k], cut), (cut, b[k])):
+            ca, cb = a.copy(), b.copy()
+            ca[k], cb[k] = x, y
+            heapq.heappush(heap, (bound(ca, cb), next(counter), ca, cb))
+        boxes += 2
+    return heap[0][0], boxes, len(heap)
+
+
+def _tree_inertia_bound(model: KernelModel, lo: FloatArray, hi: FloatArray, target: float,
                         max_boxes: int) -> tuple[float, int, int]:
-    """Branch and bound of ``lmin(M(q))`` over the box: the piece with the lowest bound is bisected along
-    the coordinate whose halves' float M differ most (only the choice of split depends on floats), until
-    the lowest bound is within ``rel_tol`` of ``sampled`` or ``max_boxes`` pieces were bounded.  Returns the
-    certified lower bound, the pieces bounded and the pieces left."""
+    """:func:`_lowest_bound` of ``lmin(M(q))`` over the q box, each piece split along the coordinate whose
+    halves' float M differ most (only the choice of split depends on floats)."""
     arm = tree.tree_arm(model).constants(ARB)
 
     def bound(a: FloatArray, b: FloatArray) -> float:
@@ -354,19 +373,7 @@ def _tree_inertia_bound(model: KernelModel, lo: FloatArray, hi: FloatArray, samp
             moves.append(float(np.linalg.norm(model.inertia(up) - model.inertia(down))) if half[k] > 0 else -1.0)
         return int(np.argmax(moves)) if max(moves) > 0.0 else int(np.argmax(b - a))
 
-    counter = itertools.count()
-    heap = [(bound(lo, hi), next(counter), lo, hi)]
-    boxes = 1
-    while heap[0][0] < sampled - rel_tol * abs(sampled) and boxes + 2 <= max_boxes:
-        _, _, a, b = heapq.heappop(heap)
-        k = split(a, b)
-        cut = 0.5 * (a[k] + b[k])
-        for x, y in ((a[k], cut), (cut, b[k])):
-            ca, cb = a.copy(), b.copy()
-            ca[k], cb[k] = x, y
-            heapq.heappush(heap, (bound(ca, cb), next(counter), ca, cb))
-        boxes += 2
-    return heap[0][0], boxes, len(heap)
+    return _lowest_bound(bound, split, lo, hi, target, max_boxes)
 
 
 def inertia_bound(model: KernelModel, region: Region, *, seed: int = 0, samples: int = 2000, rel_tol: float = 1e-3,
@@ -382,14 +389,15 @@ def inertia_bound(model: KernelModel, region: Region, *, seed: int = 0, samples:
     points = list(rng.uniform(lo, hi, (samples, lo.size)))
     points += [np.array(c) for c in itertools.product(*box)] if lo.size <= 10 else []
     sampled = min(float(np.linalg.eigvalsh(model.inertia(q))[0]) for q in points)
+    target = sampled - rel_tol * abs(sampled)
     if tree.applies_to(model) and model.n_joints > MAX_TREE_JOINTS:
         return InertiaBound(None, sampled, 0, f"sampled: lmin(model.inertia(q)) at {len(points)} points of the q box "
                                               f"(seed {seed}); {model.n_joints} joints: bisecting a q box of more than "
                                               f"{MAX_TREE_JOINTS} is intractable (arm7: no proof in 400 pieces): not certified")
     if tree.applies_to(model):
-        certified, boxes, pieces = _tree_inertia_bound(model, lo, hi, sampled, rel_tol, max_boxes)
+        certified, boxes, pieces = _tree_inertia_bound(model, lo, hi, target, max_boxes)
         if certified > -math.inf:
-            reached = "" if certified >= sampled - rel_tol * abs(sampled) else f"; max_boxes = {max_boxes} reached"
+            reached = "" if certified >= target else f"; max_boxes = {max_boxes} reached"
             return InertiaBound(certified, sampled, boxes, f"arb ball arithmetic on M(q) by Newton-Euler over the q box, "
                                                            f"bisected into {pieces} pieces (Weyl + a Cholesky proof per piece)"
                                                            f"{reached}; sampled at {len(points)} points (seed {seed})")
@@ -403,17 +411,11 @@ def inertia_bound(model: KernelModel, region: Region, *, seed: int = 0, samples:
     a, b = box[1]
     for q2 in np.linspace(a, b, 65):  # the sampled figure along q2 alone (M does not depend on q1)
         sampled = min(sampled, float(np.linalg.eigvalsh(model.inertia(np.array([box[0][0], q2])))[0]))
-    counter = itertools.count()
-    heap = [(_two_link_lmin(th, a, b), next(counter), a, b)]
-    boxes = 1
-    while heap[0][0] < sampled - rel_tol * abs(sampled) and boxes + 2 <= max_boxes:
-        _, _, blo, bhi = heapq.heappop(heap)
-        cut = 0.5 * (blo + bhi)
-        for x, y in ((blo, cut), (cut, bhi)):
-            heapq.heappush(heap, (_two_link_lmin(th, x, y), next(counter), x, y))
-        boxes += 2
-    return InertiaBound(heap[0][0], sampled, boxes, f"arb ball arithmetic on M(q2) over q2 in [{a:.6g}, {b:.6g}] bisected "
-                                                    f"into {len(heap)} pieces (Weyl + a Cholesky proof per piece)")
+    target = sampled - rel_tol * abs(sampled)
+    certified, boxes, pieces = _lowest_bound(lambda lo2, hi2: _two_link_lmin(th, float(lo2[0]), float(hi2[0])),
+                                             lambda lo2, hi2: 0, np.array([a]), np.array([b]), target, max_boxes)
+    return InertiaBound(certified, sampled, boxes, f"arb ball arithmetic on M(q2) over q2 in [{a:.6g}, {b:.6g}] bisected "
+                                                   f"into {pieces} pieces (Weyl + a Cholesky proof per piece)")
 
 
 def lyapunov_premise(controller: Any, bound: InertiaBound) -> Premise:
